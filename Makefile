@@ -1,0 +1,40 @@
+# The whole set-up on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test install install-baselines bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# open3d-cpu (the FPFH+RANSAC baseline) needs libusb on a fresh Debian machine.
+$(VENV)/.baselines: $(STAMP)
+	@if ! ldconfig -p | grep -q libusb-1.0; then \
+		(apt-get update -qq && apt-get install -y -qq libusb-1.0-0) >/dev/null 2>&1 \
+		|| echo "warning: could not apt-get install libusb-1.0-0; the fpfh baseline may be unavailable"; \
+	fi
+	$(BIN)/python -m pip install -q -e '.[baselines,dev]' || echo "warning: open3d-cpu not installed; fpfh tests will skip"
+	touch $(VENV)/.baselines
+
+install-baselines: $(VENV)/.baselines
+
+demo: $(STAMP)
+	$(BIN)/oreos demo --out demo_out
+
+test: $(VENV)/.baselines
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	for f in benchmarks/bench_*.py; do $(BIN)/python $$f || exit 1; done
+
+clean:
+	rm -rf $(VENV) demo_out .pytest_cache

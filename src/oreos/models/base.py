@@ -1,0 +1,60 @@
+"""The interface every descriptor architecture implements.
+
+A model maps a batch of normalised range images ``(B, 1, rows, cols)`` (see
+:func:`oreos.projection.normalize_range`) to
+
+* ``v``: a place descriptor ``(B, Dv)``, L2-normalised, compared by Euclidean
+  distance (kNN in the map);
+* ``w``: an orientation descriptor, ``(B, Dw)`` or ``(B, C, cols')`` — any
+  shape, as long as :meth:`estimate_yaw` and :meth:`yaw_loss` understand it.
+
+Yaw convention (:mod:`oreos.projection`): ``delta_deg`` is the yaw of the
+query's pose in the map scan's frame, ``p_map = Rz(delta) p_query``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import torch
+from torch import nn
+
+
+@dataclass
+class ModelConfig:
+    """Everything needed to rebuild a model and feed it (stored with the weights)."""
+
+    arch: str
+    sensor: str = "hdl64"
+    rows: int = 64
+    cols: int = 900
+    max_range_m: float = 80.0
+    place_dim: int = 64
+    orient_dim: int = 64
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        return cls(**d)
+
+
+class DescriptorModel(nn.Module):
+    """Base class of ``oreos`` and ``oreos-eq``; see the module docstring."""
+
+    config: ModelConfig
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover - abstract
+        """Return ``(v, w)`` for a ``(B, 1, rows, cols)`` batch."""
+        raise NotImplementedError
+
+    def estimate_yaw(self, w_query: torch.Tensor, w_map: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover
+        """Yaw difference ``delta_deg (B,)`` in [-180, 180) and a confidence ``(B,)`` in [0, 1]."""
+        raise NotImplementedError
+
+    def yaw_loss(self, w_query: torch.Tensor, w_map: torch.Tensor, delta_deg: torch.Tensor) -> torch.Tensor:  # pragma: no cover
+        """Orientation loss of a batch of pairs against the true yaw difference."""
+        raise NotImplementedError
