@@ -1,6 +1,12 @@
-"""The ``oreos`` command line: one sub-command a stage of the pipeline."""
+"""The ``oreos`` command line: one sub-command a stage of the pipeline.
+
+Each sub-command lives in its own module of this package and exposes
+``register(app)``; add a module's name to ``_COMMANDS`` to wire it in.
+"""
 
 from __future__ import annotations
+
+import importlib
 
 import typer
 
@@ -14,6 +20,10 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+_COMMANDS: tuple[str, ...] = (
+    "project",
+)
+
 
 def _version(value: bool) -> None:
     if value:
@@ -23,6 +33,12 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def main(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
 ) -> None:
     """oreos: scan file -> points -> range image -> descriptors -> map -> pose."""
+
+
+for _name in _COMMANDS:
+    importlib.import_module(f"oreos.cli.{_name}").register(app)
