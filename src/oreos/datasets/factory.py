@@ -1,0 +1,50 @@
+"""One entry point that guesses a dataset's format from a path, as a user points at a folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from oreos.datasets.base import ScanDataset
+from oreos.errors import DatasetError
+
+DATASET_FORMATS = ("kitti", "nclt", "folder")
+
+
+def guess_dataset_format(path: Path) -> str:
+    if (path / "velodyne").is_dir():
+        return "kitti"
+    if (path / "velodyne_sync").is_dir():
+        return "nclt"
+    if (path / "sequences").is_dir():
+        seqs = sorted(p.name for p in (path / "sequences").iterdir() if p.is_dir())
+        raise DatasetError(
+            f"{path}: a KITTI root; point at one sequence, e.g. {path / 'sequences' / (seqs[0] if seqs else '00')}"
+        )
+    return "folder"
+
+
+def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None = None, **kwargs) -> ScanDataset:
+    """Open a KITTI sequence, an NCLT session or a folder of scans.
+
+    ``fmt`` forces a format (``kitti``, ``nclt``, ``folder``); ``sensor`` names
+    the sensor preset (defaults: hdl64 for KITTI, hdl32 for NCLT).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such dataset folder")
+    if not path.is_dir():
+        raise DatasetError(f"{path}: a dataset is a folder (a KITTI sequence, an NCLT session or a folder of scans)")
+    fmt = fmt or guess_dataset_format(path)
+    if fmt == "kitti":
+        from oreos.datasets.kitti import KittiSequence
+
+        return KittiSequence(path, sensor=sensor or "hdl64", **kwargs)
+    if fmt == "nclt":
+        from oreos.datasets.nclt import NcltSession
+
+        return NcltSession(path, sensor=sensor or "hdl32", **kwargs)
+    if fmt == "folder":
+        from oreos.datasets.folder import FolderDataset
+
+        return FolderDataset(path, sensor=sensor, **kwargs)
+    raise DatasetError(f"unknown dataset format {fmt!r}; choose one of {', '.join(DATASET_FORMATS)}")
