@@ -38,27 +38,29 @@ EMPTY: float = -1.0
 
 def _pixel_coordinates(
     points: np.ndarray, sensor: SensorPreset
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return (row, col, range_m, kept_mask) of the points inside the range gate."""
-    x = points[:, 0]
-    y = points[:, 1]
-    z = points[:, 2]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (flat pixel index, range_m, kept_mask); index and range only of kept points."""
+    xyz = np.ascontiguousarray(points[:, :3].T)  # contiguous x, y, z rows are faster
+    x, y, z = xyz[0], xyz[1], xyz[2]
     range_m = np.sqrt(x * x + y * y + z * z)
     keep = (range_m > sensor.min_range_m) & (range_m < sensor.max_range_m)
-    if not keep.all():
-        x, y, z, range_m = x[keep], y[keep], z[keep], range_m[keep]
     fov_up = sensor.fov_up_deg / 180.0 * math.pi
     fov_down = sensor.fov_down_deg / 180.0 * math.pi
     fov = abs(fov_down) + abs(fov_up)
     # Same order of float32 operations as OverlapNet, so that the `overlapnet`
     # preset reproduces its images bit for bit.
-    azimuth = -np.arctan2(y, x)
-    elevation = np.arcsin(z / range_m)
-    col = np.floor(0.5 * (azimuth / math.pi + 1.0) * sensor.cols)
-    row = np.floor((1.0 - (elevation + abs(fov_down)) / fov) * sensor.rows)
-    col = np.clip(col, 0, sensor.cols - 1).astype(np.int64)
-    row = np.clip(row, 0, sensor.rows - 1).astype(np.int64)
-    return row, col, range_m, keep
+    with np.errstate(invalid="ignore", divide="ignore"):
+        azimuth = -np.arctan2(y, x)
+        elevation = np.arcsin(z / range_m)
+        col = np.floor(0.5 * (azimuth / math.pi + 1.0) * sensor.cols)
+        row = np.floor((1.0 - (elevation + abs(fov_down)) / fov) * sensor.rows)
+    all_kept = bool(keep.all())
+    if not all_kept:
+        col, row, range_m = col[keep], row[keep], range_m[keep]
+    np.clip(col, 0, sensor.cols - 1, out=col)
+    np.clip(row, 0, sensor.rows - 1, out=row)
+    flat = (row * sensor.cols + col).astype(np.int64)
+    return flat, range_m, keep
 
 
 def project(
@@ -83,16 +85,15 @@ def project(
     if pts.dtype != np.float32:
         pts = pts.astype(np.float32)
     n_pix = sensor.rows * sensor.cols
-    row, col, range_m, keep = _pixel_coordinates(pts, sensor)
-    flat = row * sensor.cols + col
+    flat, range_m, keep = _pixel_coordinates(pts, sensor)
     best = np.full(n_pix, np.inf, dtype=np.float32)
     np.minimum.at(best, flat, range_m)
-    hit = np.isfinite(best)
-    image = np.where(hit, best, np.float32(EMPTY)).astype(np.float32).reshape(sensor.rows, sensor.cols)
+    best[best == np.inf] = EMPTY
+    image = best.reshape(sensor.rows, sensor.cols)
     if not with_intensity:
         return image
     intensity = np.full(n_pix, EMPTY, dtype=np.float32)
-    winner = range_m == best[flat]
+    winner = range_m == best[flat]  # (an empty pixel, EMPTY, never equals a range > 0)
     intensity[flat[winner]] = pts[keep, 3][winner] if not keep.all() else pts[:, 3][winner]
     return np.stack([image, intensity.reshape(sensor.rows, sensor.cols)])
 
