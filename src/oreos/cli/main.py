@@ -21,7 +21,9 @@ app = typer.Typer(
 )
 
 _COMMANDS: tuple[str, ...] = (
+    "train",
     "project",
+    "evaluate",
 )
 
 

@@ -1,0 +1,77 @@
+"""Build any evaluated method by name: ``make_method("oreos" | "oreos-eq" | "locnet" |
+"locnet++" | "fpfh" | "scancontext", weights=...)``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from oreos.baselines.base import Method
+from oreos.errors import ConfigError, WeightsError
+
+METHOD_NAMES: tuple[str, ...] = ("oreos", "oreos-eq", "locnet", "locnet++", "fpfh", "scancontext")
+
+_ARCH = {"oreos": "oreos", "oreos-eq": "oreos-eq", "locnet": "locnet", "locnet++": "locnet"}
+
+
+def parse_methods(spec: str) -> list[str]:
+    """``"oreos,locnet"`` -> ``["oreos", "locnet"]``, checked against :data:`METHOD_NAMES`."""
+    names = [s.strip().lower() for s in spec.split(",") if s.strip()]
+    if not names:
+        raise ConfigError("--methods is empty; choose from " + ", ".join(METHOD_NAMES))
+    bad = [n for n in names if n not in METHOD_NAMES]
+    if bad:
+        raise ConfigError(f"unknown method(s) {', '.join(bad)} in --methods; choose from {', '.join(METHOD_NAMES)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--methods names a method twice: {spec}")
+    return names
+
+
+def parse_weights(items: list[str]) -> dict[str, Path]:
+    """``["locnet=/p/a.safetensors"]`` -> ``{"locnet": Path(...)}``."""
+    out: dict[str, Path] = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        name = name.strip().lower()
+        if not sep or not path or name not in _ARCH:
+            raise ConfigError(
+                f"--weights {item!r}: expected METHOD=PATH with METHOD one of {', '.join(_ARCH)}"
+            )
+        out[name] = Path(path)
+    return out
+
+
+def load_model(name: str, weights: dict[str, Path]):
+    """The model of a learned method: the given weights file, else the shipped default."""
+    from oreos.models.weights import load_default, load_weights
+
+    arch = _ARCH[name]
+    if name in weights:
+        return load_weights(weights[name], arch=arch)
+    if name in ("locnet", "locnet++"):
+        raise WeightsError(
+            f"method {name!r} has no shipped weights; train it (oreos train, arch locnet) and pass "
+            f"--weights {name}=PATH.safetensors"
+        )
+    return load_default(arch)
+
+
+def make_method(name: str, *, weights: dict[str, Path] | None = None, fpfh_place: str = "locnet++",
+                fpfh_config=None) -> Method:
+    """A fresh, map-less :class:`Method` called ``name``."""
+    weights = weights or {}
+    if name in _ARCH:
+        from oreos.baselines.deep import DeepMethod
+
+        return DeepMethod(name, load_model(name, weights))
+    if name == "scancontext":
+        from oreos.baselines.scancontext import ScanContextMethod
+
+        return ScanContextMethod()
+    if name == "fpfh":
+        from oreos.baselines.fpfh import FpfhRansacMethod, require_open3d
+
+        require_open3d()
+        if fpfh_place == "fpfh":
+            raise ConfigError("fpfh needs another method for place retrieval")
+        return FpfhRansacMethod(make_method(fpfh_place, weights=weights), fpfh_config)
+    raise ConfigError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")

@@ -1,0 +1,107 @@
+"""``oreos evaluate``: the paper's protocols for several methods on several datasets."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from oreos.cli.common import console, err_console, handle_errors, progress
+from oreos.errors import ConfigError
+
+
+def _open_group(spec: str, sensor: str | None):
+    """``A`` (one KITTI-style sequence) or ``A,B,...`` (sessions of one world, the first is the map)."""
+    from oreos.datasets.factory import open_dataset
+
+    paths = [p for p in spec.split(",") if p]
+    if not paths:
+        raise ConfigError(f"DATA {spec!r} names no dataset")
+    return [open_dataset(p, sensor=sensor) for p in paths]
+
+
+def _subset_mask(R: int, Q: int, rotations: np.ndarray, n_queries: int, rotation_step_deg: float) -> np.ndarray:
+    """(R, Q) mask: ``n_queries`` evenly spread queries at rotations that are multiples of the step."""
+    mask = np.zeros((R, Q), dtype=bool)
+    qs = np.unique(np.linspace(0, Q - 1, min(n_queries, Q)).round().astype(int)) if n_queries > 0 else []
+    rs = [i for i, a in enumerate(rotations) if abs((a / rotation_step_deg) - round(a / rotation_step_deg)) < 1e-6]
+    for r in rs:
+        mask[r, qs] = True
+    return mask
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("evaluate")
+    @handle_errors
+    def evaluate_cmd(
+        data: list[str] = typer.Argument(..., help="Datasets: a KITTI-style sequence (map = first 170 s), or "
+                                                   "comma-joined sessions of one world (the first is the map)."),
+        methods: str = typer.Option("oreos,oreos-eq,locnet,locnet++,fpfh,scancontext", "--methods", "-m",
+                                    help="Comma-separated methods to compare."),
+        out: Path = typer.Option(..., "--out", "-o", help="Output folder (figures, results.md, results.json)."),
+        weights: list[str] = typer.Option([], "--weights", "-w", help="METHOD=PATH.safetensors (repeatable); "
+                                          "oreos / oreos-eq default to the shipped weights."),
+        queries: int = typer.Option(0, "--queries", help="At most this many queries per dataset (0: all)."),
+        rotation_step: float = typer.Option(10.0, "--rotation-step", help="Query rotations 0..180 deg in this step."),
+        map_split: float = typer.Option(170.0, "--map-split", help="Seconds of a single sequence that form the map."),
+        map_spacing: float = typer.Option(0.0, "--map-spacing", help="Thin map places to this spacing in m (0: all)."),
+        fpfh_queries: int = typer.Option(10, "--fpfh-queries", help="FPFH+RANSAC runs on this many queries (it is slow)."),
+        fpfh_rotation_step: float = typer.Option(30.0, "--fpfh-rotation-step",
+                                                 help="FPFH+RANSAC runs at rotations that are multiples of this."),
+        fpfh_place: str = typer.Option("locnet++", "--fpfh-place", help="Place method that FPFH+RANSAC refines."),
+        fpfh_iterations: int = typer.Option(100_000, "--fpfh-iterations", help="RANSAC iterations at most."),
+        sensor: str = typer.Option(None, "--sensor", help="Sensor preset of the datasets (default: the loader's)."),
+        as_json: bool = typer.Option(False, "--json", help="Print the JSON of every number instead of the tables."),
+    ) -> None:
+        """Metric global localization vs rotation, recall@k, yaw error, runtime and PR metrics."""
+        from oreos.baselines.factory import make_method, parse_methods, parse_weights
+        from oreos.baselines.fpfh import FpfhConfig
+        from oreos.evaluation.protocols import ProtocolConfig, make_split, run_evaluation
+        from oreos.evaluation.report import markdown, summarize, write_outputs
+
+        names = parse_methods(methods)
+        wmap = parse_weights(weights)
+        if rotation_step <= 0 or rotation_step > 180:
+            raise ConfigError(f"--rotation-step must be in (0, 180], got {rotation_step}")
+        if queries < 0 or fpfh_queries < 0:
+            raise ConfigError("--queries and --fpfh-queries must be >= 0")
+        if fpfh_rotation_step <= 0:
+            raise ConfigError(f"--fpfh-rotation-step must be > 0, got {fpfh_rotation_step}")
+        rotations = tuple(float(a) for a in np.arange(0.0, 180.0 + 1e-9, rotation_step))
+        cfg = ProtocolConfig(rotations_deg=rotations, max_queries=queries or None, map_split_s=map_split,
+                             map_spacing_m=map_spacing)
+        groups = [_open_group(spec, sensor) for spec in data]
+        command = "oreos evaluate " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "oreos evaluate"
+        summaries, all_results = [], []
+        for spec, datasets in zip(data, groups):
+            split = make_split(datasets, cfg, name=",".join(Path(p).name or p for p in spec.split(",")))
+            built = [make_method(n, weights=wmap, fpfh_place=fpfh_place,
+                                 fpfh_config=FpfhConfig(max_iterations=fpfh_iterations)) for n in names]
+            R, Q = len(rotations), len(split.query_refs)
+            subsets = {}
+            if "fpfh" in names:
+                subsets["fpfh"] = _subset_mask(R, Q, np.asarray(rotations), fpfh_queries, fpfh_rotation_step)
+            with progress() as bar:
+                t_map = bar.add_task(f"{split.name}: map", total=len(split.map_refs), info="")
+                t_q = bar.add_task(f"{split.name}: queries", total=Q, info=f"{R} rotations x {len(built)} methods")
+                results = run_evaluation(
+                    split, built, cfg, subsets=subsets,
+                    on_map_place=lambda: bar.advance(t_map), on_query=lambda: bar.advance(t_q),
+                )
+            summary = summarize(split, results, cfg)
+            summaries.append(summary)
+            all_results.append(results)
+            if not as_json:
+                console.print(markdown(summary), markup=False, highlight=False)
+        files = write_outputs(out, summaries, all_results, command)
+        if as_json:
+            typer.echo(json.dumps({"command": command, "datasets": summaries}, indent=1))
+        else:
+            console.print(f"wrote {files['markdown']}, {files['json']} and {len(files) - 2} figures in {out}",
+                          highlight=False)
+        err_console.print(f"figures: {', '.join(str(p.name) for k, p in files.items() if k not in ('markdown', 'json'))}",
+                          highlight=False)

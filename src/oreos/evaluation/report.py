@@ -1,0 +1,186 @@
+"""Every number of an evaluation as a JSON-able dict, Markdown tables, and the files on disk."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oreos.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
+from oreos.baselines.base import STAGES
+from oreos.evaluation import plots
+from oreos.evaluation.protocols import (
+    EvalSplit,
+    MethodResult,
+    ProtocolConfig,
+    localization_recall,
+    modern_metrics,
+    place_recognition,
+    runtime_table,
+    yaw_summary,
+)
+
+
+def _f(x: float) -> float | None:
+    """JSON-safe float (NaN -> None)."""
+    x = float(x)
+    return None if math.isnan(x) or math.isinf(x) else x
+
+
+def _fl(a: np.ndarray) -> list[float | None]:
+    return [_f(x) for x in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def summarize(split: EvalSplit, results: dict[str, MethodResult], config: ProtocolConfig) -> dict[str, Any]:
+    """All numbers of one dataset's evaluation."""
+    methods: dict[str, Any] = {}
+    runtime = runtime_table(results)
+    for name, res in results.items():
+        yaw, yaw_per_rot = yaw_summary(res)
+        pr_mean, pr_std = place_recognition(res, config.max_k)
+        mm = modern_metrics(res)
+        rec = localization_recall(res)
+        methods[name] = {
+            "has_yaw": res.has_yaw,
+            "evaluated_pairs": int(res.evaluated.sum()),
+            "evaluated_queries": int(res.evaluated.any(axis=0).sum()),
+            "evaluated_rotations_deg": _fl(res.rotations_deg[res.evaluated.any(axis=1)]),
+            "localization_recall_vs_rotation": _fl(rec),
+            "localization_recall_mean": _f(np.nanmean(rec)) if np.isfinite(rec).any() else None,
+            "recall_at_k_mean": _fl(pr_mean),
+            "recall_at_k_std": _fl(pr_std),
+            "yaw": {
+                "mean_abs_error_deg": _f(yaw.mean_deg),
+                "std_abs_error_deg": _f(yaw.std_deg),
+                "median_abs_error_deg": _f(yaw.median_deg),
+                "estimate_fraction": _f(yaw.estimate_fraction),
+                "count": yaw.count,
+                "mean_abs_error_vs_rotation_deg": _fl(yaw_per_rot),
+            },
+            "icp": {
+                "median_yaw_error_deg": _f(np.nanmedian(res.yaw_error_icp_deg)) if np.isfinite(res.yaw_error_icp_deg).any() else None,
+                "median_translation_error_m": _f(np.nanmedian(res.translation_error_icp_m)) if np.isfinite(res.translation_error_icp_m).any() else None,
+            },
+            "modern": {
+                "recall_at_1": _f(mm.recall_at_1),
+                "recall_at_1pct": _f(mm.recall_at_1pct),
+                "one_percent_k": mm.one_percent_k,
+                "f1_max": _f(mm.f1_max),
+                "auc": _f(mm.auc),
+            },
+            "runtime_ms": {k: _f(v) for k, v in runtime[name].items()},
+        }
+    return {
+        "format_version": FORMAT_VERSION,
+        "dataset": split.name,
+        "map_places": len(split.map_refs),
+        "queries": len(split.query_refs),
+        "candidate_query_frames": split.candidate_queries,
+        "rotations_deg": _fl(np.asarray(config.rotations_deg)),
+        "protocol": {
+            "map_split_s": config.map_split_s,
+            "query_spacing_m": config.query_spacing_m,
+            "positive_radius_m": config.positive_radius_m,
+            "yaw_tol_deg": config.yaw_tol_deg,
+            "max_k": config.max_k,
+        },
+        "methods": methods,
+    }
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.1f}"
+
+
+def _num(x: float | None, nd: int = 2) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The tables of one dataset's summary as Markdown."""
+    ms = summary["methods"]
+    rots = summary["rotations_deg"]
+    lines = [
+        f"### {summary['dataset']}",
+        "",
+        f"{summary['map_places']} map places, {summary['queries']} queries "
+        f"(of {summary['candidate_query_frames']} candidate frames: map place within "
+        f"{summary['protocol']['positive_radius_m']} m, >= {summary['protocol']['query_spacing_m']} m apart), "
+        f"{len(rots)} rotations {rots[0]:.0f}..{rots[-1]:.0f} deg.",
+        "",
+    ]
+    subset = [f"{n}: {m['evaluated_queries']} queries x {len(m['evaluated_rotations_deg'])} rotations"
+              for n, m in ms.items() if m["evaluated_pairs"] < summary["queries"] * len(rots)]
+    if subset:
+        lines += ["Evaluated on a subset: " + "; ".join(subset) + ".", ""]
+    # Fig. 4 as a table (every 30 deg) + mean.
+    show = [i for i, a in enumerate(rots) if round(a) % 30 == 0]
+    lines += ["**Metric global localization** (k = 1; place within 1.5 m and yaw after ICP within 2.5 deg), recall %:", ""]
+    lines.append("| method | " + " | ".join(f"{rots[i]:.0f} deg" for i in show) + " | mean |")
+    lines.append("|---" * (len(show) + 2) + "|")
+    for n, m in ms.items():
+        r = m["localization_recall_vs_rotation"]
+        lines.append(f"| {n} | " + " | ".join(_pct(r[i]) for i in show) + f" | {_pct(m['localization_recall_mean'])} |")
+    lines += ["", "**Place recognition** recall@k %, mean +- std over the rotated copies:", ""]
+    ks = [k for k in (1, 5, 10, 25) if k <= len(next(iter(ms.values()))["recall_at_k_mean"])]
+    lines.append("| method | " + " | ".join(f"@{k}" for k in ks) + " |")
+    lines.append("|---" * (len(ks) + 1) + "|")
+    for n, m in ms.items():
+        cells = []
+        for k in ks:
+            mu, sd = m["recall_at_k_mean"][k - 1], m["recall_at_k_std"][k - 1]
+            cells.append("-" if mu is None else f"{100 * mu:.1f} +- {100 * (sd or 0):.1f}")
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    lines += ["", "**Yaw estimation** before ICP (correct top-1 places, all rotations):", "",
+              "| method | mean [deg] | std [deg] | median [deg] | with estimate [%] | max over rotations of the mean [deg] |",
+              "|---|---|---|---|---|---|"]
+    for n, m in ms.items():
+        y = m["yaw"]
+        per = [v for v in y["mean_abs_error_vs_rotation_deg"] if v is not None]
+        lines.append(f"| {n} | {_num(y['mean_abs_error_deg'])} | {_num(y['std_abs_error_deg'])} | "
+                     f"{_num(y['median_abs_error_deg'])} | {_pct(y['estimate_fraction'])} | {_num(max(per) if per else None)} |")
+    lines += ["", "**Modern metrics** (top-1 descriptor distance as the score, pooled over rotations):", "",
+              "| method | recall@1 % | recall@1% % (k) | F1 max | AUC |", "|---|---|---|---|---|"]
+    for n, m in ms.items():
+        mo = m["modern"]
+        lines.append(f"| {n} | {_pct(mo['recall_at_1'])} | {_pct(mo['recall_at_1pct'])} ({mo['one_percent_k']}) | "
+                     f"{_num(mo['f1_max'], 3)} | {_num(mo['auc'], 3)} |")
+    stages = [s for s in STAGES if any(s in m["runtime_ms"] for m in ms.values())]
+    lines += ["", "**Runtime** per query, median ms per stage on this machine (same run):", "",
+              "| method | " + " | ".join(stages) + " | total | x OREOS |",
+              "|---" * (len(stages) + 3) + "|"]
+    for n, m in ms.items():
+        rt = m["runtime_ms"]
+        lines.append(f"| {n} | " + " | ".join(_num(rt.get(s)) for s in stages)
+                     + f" | {_num(rt.get('total'))} | {_num(rt.get('ratio_to_oreos'))} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_outputs(out_dir: Path, summaries: list[dict[str, Any]], results: list[dict[str, MethodResult]],
+                  command: str) -> dict[str, Path]:
+    """Figures per dataset, ``results.md`` and ``results.json`` under ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    for summary, res in zip(summaries, results):
+        tag = "".join(c if c.isalnum() or c in "-_" else "_" for c in summary["dataset"])[:60]
+        rots = np.asarray(summary["rotations_deg"])
+        rec = {n: np.asarray(localization_recall(r)) for n, r in res.items()}
+        files[f"{tag}_fig4"] = plots.plot_recall_vs_rotation(
+            rots, rec, out_dir / f"{tag}_localization_vs_rotation.png", f"Metric global localization: {summary['dataset']}")
+        curves = {n: place_recognition(r) for n, r in res.items()}
+        files[f"{tag}_fig5"] = plots.plot_recall_at_k(curves, out_dir / f"{tag}_recall_at_k.png",
+                                                      f"Place recognition: {summary['dataset']}")
+        yaw = {n: yaw_summary(r)[1] for n, r in res.items() if r.has_yaw}
+        if yaw:
+            files[f"{tag}_yaw"] = plots.plot_yaw_error_vs_rotation(
+                rots, yaw, out_dir / f"{tag}_yaw_error_vs_rotation.png", f"Yaw before ICP: {summary['dataset']}")
+    md = ["# oreos evaluate", "", f"Command: `{command}`", ""] + [markdown(s) for s in summaries]
+    files["markdown"] = out_dir / "results.md"
+    atomic_write_text(files["markdown"], "\n".join(md))
+    files["json"] = out_dir / "results.json"
+    atomic_write_json(files["json"], {"format_version": FORMAT_VERSION, "command": command, "datasets": summaries})
+    return files
