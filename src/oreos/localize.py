@@ -1,0 +1,406 @@
+"""3-DoF global localization of one scan in a place map.
+
+Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
+
+1. ``project``: check the scan (points, NaN, count, does it fit the map's
+   sensor), spherical projection, normalisation.
+2. ``describe``: the model's ``(v, w)`` of the scan.
+3. ``search``: the ``k`` nearest map places by ``v``.
+4. ``yaw``: the model's yaw of the query in each candidate's frame
+   (``estimate_yaw``; convention of :mod:`oreos.projection`).
+5. ``icp``: the query is downsampled once; then for each yaw hypothesis
+   (the estimate, then the estimate + each of ``yaw_offsets_deg``, default
+   +180 deg: the typical failure of a yaw head is the reverse direction) and
+   each candidate, VGICP from ``(0, 0, yaw)`` in the candidate's frame. The
+   first alignment whose fitness reaches ``accept_fitness`` ends the search;
+   otherwise the best fitness over all tries wins. The map places' clouds
+   are prepared (covariances, voxel maps, kd-trees) at map load.
+
+The result is a success when the best fitness (share of query points within
+``inlier_distance_m`` of the map place's cloud) reaches ``min_fitness`` and
+ICP did not wander more than ``max_correction_m`` from the candidate;
+otherwise ``success=False`` with the reason, and the best guess is still
+reported. Bad scans (empty, too few points, only NaN, another sensor than the
+map's) give ``success=False`` with a reason and never a pose.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from oreos.errors import LocalizationError, MapError, OreosError
+from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
+from oreos.mapping import PlaceMap, check_model_matches, describe_images, scan_to_input
+from oreos.models.base import DescriptorModel
+from oreos.registration import PreparedTarget, RegistrationConfig, prepare_source, prepare_target, register
+from oreos.sensors import SensorPreset
+
+log = logging.getLogger(__name__)
+
+STAGES: tuple[str, ...] = ("project", "describe", "search", "yaw", "icp", "total")
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """Knobs of the localizer (defaults tuned on simulated and KITTI HDL-64E scans)."""
+
+    k: int = 3
+    """Candidates retrieved and verified by registration."""
+    yaw_offsets_deg: tuple[float, ...] = (180.0,)
+    """Extra yaw hypotheses (added to the estimate) tried when no candidate reaches ``accept_fitness``."""
+    min_fitness: float = 0.5
+    """Best fitness below this: ``success=False``."""
+    accept_fitness: float = 0.7
+    """A try reaching this fitness ends the search early."""
+    max_correction_m: float = 10.0
+    """ICP moving the query farther than this from the candidate place: ``success=False``."""
+    min_points: int = 1000
+    """Fewer valid points than this: a tiny scan, ``success=False``."""
+    max_outside_fov: float = 0.10
+    """More than this share of points outside the sensor's vertical field of view (+-3 deg): another sensor."""
+    min_row_share: float = 0.5
+    """The scan must fill at least this share of the image rows (2% of a row's pixels): else another sensor."""
+    preload: int = 2000
+    """Map places prepared for registration at load (the rest on first use)."""
+    cache_size: int = 4096
+    """Prepared places kept in memory (least recently used dropped)."""
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+
+    def __post_init__(self) -> None:
+        from oreos.errors import ConfigError
+
+        if self.k < 1:
+            raise ConfigError(f"k must be >= 1, got {self.k}")
+        if not 0.0 <= self.min_fitness <= 1.0 or not 0.0 <= self.accept_fitness <= 1.0:
+            raise ConfigError("min_fitness and accept_fitness must lie in [0, 1]")
+
+
+@dataclass
+class Candidate:
+    """One place tried by the verification."""
+
+    index: int
+    frame_id: int
+    descriptor_distance: float
+    yaw_delta_deg: float
+    """Model's yaw of the query in this place's frame."""
+    yaw_confidence: float
+    fitness: float = float("nan")
+    """Best fitness of the tries on this place (nan if not tried)."""
+
+
+@dataclass
+class LocalizationResult:
+    """What :meth:`Localizer.localize` found; see the module docstring.
+
+    Angles in degrees, positions in metres, all in the map's world frame.
+    ``yaw_estimate_deg`` is the model's heading of the query before ICP, in
+    the world frame (candidate's yaw + ``yaw_delta_deg``).
+    """
+
+    success: bool
+    reason: str
+    x_m: float = float("nan")
+    y_m: float = float("nan")
+    yaw_deg: float = float("nan")
+    T_world_scan: np.ndarray | None = None
+    candidate: int = -1
+    """Index of the chosen map place (-1: none)."""
+    candidate_frame_id: int = -1
+    yaw_estimate_deg: float = float("nan")
+    yaw_delta_deg: float = float("nan")
+    """Model's yaw of the query in the chosen place's frame, before ICP."""
+    yaw_confidence: float = float("nan")
+    yaw_hypothesis_deg: float = float("nan")
+    """The initial yaw (place frame) of the winning ICP try."""
+    fitness: float = 0.0
+    rmse_m: float = float("nan")
+    icp_iterations: int = 0
+    icp_converged: bool = False
+    icp_tries: int = 0
+    candidates: list[Candidate] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def to_json_dict(self, scan: str | None = None) -> dict[str, Any]:
+        """The JSON line of ``oreos localize --json`` (NaN -> null)."""
+
+        def num(x: float, nd: int = 4) -> float | None:
+            return None if x is None or not math.isfinite(x) else round(float(x), nd)
+
+        out: dict[str, Any] = {}
+        if scan is not None:
+            out["scan"] = scan
+        out.update({
+            "x": num(self.x_m), "y": num(self.y_m), "yaw_deg": num(self.yaw_deg, 3),
+            "candidate": self.candidate, "candidate_frame_id": self.candidate_frame_id,
+            "yaw_estimate_deg": num(self.yaw_estimate_deg, 3), "yaw_confidence": num(self.yaw_confidence, 3),
+            "fitness": num(self.fitness), "success": self.success, "reason": self.reason,
+            "timings_ms": {k: round(float(v), 3) for k, v in self.timings_ms.items()},
+        })
+        return out
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.ms: dict[str, float] = {s: 0.0 for s in STAGES}
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.ms[stage] += 1e3 * (now - self.last)
+        self.last = now
+
+    def done(self) -> dict[str, float]:
+        self.ms["total"] = 1e3 * (time.perf_counter() - self.t0)
+        return self.ms
+
+
+def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig) -> tuple[np.ndarray | None, str, list[str]]:
+    """Clean a query scan: ``(points or None, reason if unusable, notes)``.
+
+    Drops non-finite rows; refuses an empty or tiny scan and a scan whose
+    vertical structure does not fit ``sensor`` (points far outside its field
+    of view, or too few of its image rows filled).
+    """
+    notes: list[str] = []
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] < 3:
+        raise LocalizationError(f"a scan must be an (N, 3) or (N, 4) array of points, got shape {pts.shape}")
+    if len(pts) == 0:
+        return None, "empty scan: no points", notes
+    finite = np.isfinite(pts[:, :3]).all(axis=1)
+    n_bad = int((~finite).sum())
+    if n_bad:
+        if n_bad == len(pts):
+            return None, f"no valid points: all {len(pts)} points are NaN or inf", notes
+        notes.append(f"dropped {n_bad} of {len(pts)} points with NaN or inf coordinates")
+        pts = pts[finite]
+    xyz = pts[:, :3].astype(np.float32, copy=False)
+    r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+    in_range = (r > max(sensor.min_range_m, 0.5)) & (r < sensor.max_range_m)
+    n_valid = int(in_range.sum())
+    if n_valid < config.min_points:
+        return None, (f"tiny scan: {n_valid} points within {sensor.max_range_m:g} m, "
+                      f"fewer than the minimum of {config.min_points}"), notes
+    elev = np.degrees(np.arcsin(np.clip(xyz[in_range, 2] / r[in_range], -1.0, 1.0)))
+    outside = float(((elev > sensor.fov_up_deg + 3.0) | (elev < sensor.fov_down_deg - 3.0)).mean())
+    if outside > config.max_outside_fov:
+        return None, (f"scan does not fit the map's sensor {sensor.name!r}: {100 * outside:.0f}% of its points lie "
+                      f"outside the vertical field of view {sensor.fov_down_deg:g}..{sensor.fov_up_deg:g} deg "
+                      "(a scan of another LiDAR?)"), notes
+    return (pts if pts.dtype == np.float32 else pts.astype(np.float32)), "", notes
+
+
+def _row_share(image: np.ndarray) -> float:
+    """Share of image rows with at least 2% of their pixels filled."""
+    return float(((image > 0).mean(axis=1) >= 0.02).mean())
+
+
+class Localizer:
+    """Localize scans in a :class:`~oreos.mapping.PlaceMap` with a model.
+
+    ``Localizer.load(map_dir)`` reads the map and the model it was built with
+    (shipped weights, or the weights file the map names); pass ``model=`` to
+    use a model in memory (it must be the map's model).
+    """
+
+    def __init__(self, place_map: PlaceMap, model: DescriptorModel, config: LocalizerConfig | None = None) -> None:
+        from oreos.mapping import check_model_sensor, model_identity, same_model
+
+        self.map = place_map
+        self.model = model.eval()
+        self.config = config or LocalizerConfig()
+        if not same_model(place_map.model, model_identity(model)):
+            raise MapError(
+                f"the map was built with {place_map.model.get('arch')!r} weights "
+                f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
+            )
+        check_model_sensor(model, place_map.sensor)
+        self._w = torch.from_numpy(place_map.w.astype(np.float32))
+        self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
+        self._index = place_map.index()
+        t0 = time.perf_counter()
+        for i in range(min(len(place_map), self.config.preload, self.config.cache_size)):
+            self._target(i)
+        self.prepare_s = time.perf_counter() - t0
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def load(cls, map_dir: str | Path, model: DescriptorModel | None = None, config: LocalizerConfig | None = None,
+             *, weights: str | Path | None = None) -> Localizer:
+        """Read ``map_dir`` and its model; ``weights`` overrides where the model comes from."""
+        manifest = PlaceMap.read_manifest(map_dir)
+        if model is None:
+            model = load_map_model(manifest, map_dir, weights)
+        check_model_matches(manifest, model, map_dir)
+        return cls(PlaceMap.load(map_dir), model, config)
+
+    def _target(self, i: int) -> PreparedTarget:
+        t = self._targets.get(i)
+        if t is not None:
+            self._targets.move_to_end(i)
+            return t
+        t = prepare_target(self.map.cloud(i), self.config.registration, downsampled=True)
+        self._targets[i] = t
+        if len(self._targets) > self.config.cache_size:
+            self._targets.popitem(last=False)
+        return t
+
+    # ---------------------------------------------------------------- localization
+    def localize(self, points: np.ndarray, k: int | None = None) -> LocalizationResult:
+        """Pose of one scan (``(N, 3|4)`` points in its sensor frame) in the map's world frame."""
+        cfg = self.config
+        k = max(1, min(int(k or cfg.k), len(self.map)))
+        timer = _Timer()
+        sensor = self.map.sensor
+
+        pts, reason, notes = check_scan(points, sensor, cfg)
+        if pts is None:
+            timer.lap("project")
+            return LocalizationResult(False, reason, notes=notes, timings_ms=timer.done())
+        image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
+        share = _row_share(image)
+        if share < cfg.min_row_share:
+            timer.lap("project")
+            return LocalizationResult(
+                False, f"scan does not fit the map's sensor {sensor.name!r}: it fills only "
+                       f"{round(share * sensor.rows)} of the {sensor.rows} image rows (a scan of another LiDAR?)",
+                notes=notes, timings_ms=timer.done())
+        timer.lap("project")
+
+        v, w = describe_images(self.model, image[None])
+        timer.lap("describe")
+
+        idx, dist = self._index.search(v[0], k)
+        timer.lap("search")
+
+        with torch.inference_mode():
+            w_q = torch.from_numpy(w).expand(len(idx), *w.shape[1:])
+            delta_t, conf_t = self.model.estimate_yaw(w_q, self._w[torch.from_numpy(idx)])
+        deltas = delta_t.float().numpy().astype(np.float64)
+        confs = conf_t.float().numpy().astype(np.float64)
+        cands = [Candidate(int(i), int(self.map.frame_ids[i]), float(d), float(wrap_deg(float(dl))), float(c))
+                 for i, d, dl, c in zip(idx, dist, deltas, confs)]
+        timer.lap("yaw")
+
+        source = prepare_source(pts, cfg.registration)
+        best: tuple[Any, Candidate, float] | None = None
+        tries = 0
+        offsets = (0.0, *cfg.yaw_offsets_deg)
+        done = False
+        for off in offsets:
+            for cand in cands:
+                yaw0 = float(wrap_deg(cand.yaw_delta_deg + off))
+                res = register(self._target(cand.index), source, rot_z(yaw0), cfg.registration)
+                tries += 1
+                if not math.isfinite(cand.fitness) or res.fitness > cand.fitness:
+                    cand.fitness = res.fitness
+                if best is None or res.fitness > best[0].fitness:
+                    best = (res, cand, yaw0)
+                if res.fitness >= cfg.accept_fitness:
+                    done = True
+                    break
+            if done:
+                break
+        timer.lap("icp")
+        assert best is not None
+        res, cand, yaw0 = best
+        T_place = self.map.poses[cand.index]
+        T_world = T_place @ res.T_target_source
+        correction = float(np.hypot(*res.T_target_source[:2, 3]))
+        if res.fitness < cfg.min_fitness:
+            success, reason = False, (f"no candidate verified: best ICP fitness {res.fitness:.2f} "
+                                      f"< {cfg.min_fitness:.2f} (place {cand.index}, {tries} tries)")
+        elif correction > cfg.max_correction_m:
+            success, reason = False, (f"ICP moved {correction:.1f} m from place {cand.index}, "
+                                      f"more than {cfg.max_correction_m:g} m")
+        else:
+            success, reason = True, "ok"
+        return LocalizationResult(
+            success=success, reason=reason,
+            x_m=float(T_world[0, 3]), y_m=float(T_world[1, 3]), yaw_deg=yaw_deg_of(T_world), T_world_scan=T_world,
+            candidate=cand.index, candidate_frame_id=cand.frame_id,
+            yaw_estimate_deg=float(wrap_deg(yaw_deg_of(T_place) + cand.yaw_delta_deg)),
+            yaw_delta_deg=cand.yaw_delta_deg, yaw_confidence=cand.yaw_confidence, yaw_hypothesis_deg=yaw0,
+            fitness=res.fitness, rmse_m=res.rmse_m, icp_iterations=res.iterations, icp_converged=res.converged,
+            icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(),
+        )
+
+    def localize_file(self, path: str | Path, k: int | None = None) -> LocalizationResult:
+        """Read a scan file and localize it; an unreadable file is a failed result, not an exception."""
+        from oreos.io.readers import read_scan
+
+        t0 = time.perf_counter()
+        try:
+            points = read_scan(path, min_points=1)
+        except OreosError as exc:
+            return LocalizationResult(False, f"cannot read scan: {exc}",
+                                      timings_ms={"total": 1e3 * (time.perf_counter() - t0)})
+        return self.localize(points, k)
+
+    def with_config(self, **changes: Any) -> Localizer:
+        """A copy sharing map, model and prepared places, with some config fields changed."""
+        new = object.__new__(Localizer)
+        new.__dict__.update(self.__dict__)
+        new.config = replace(self.config, **changes)
+        return new
+
+
+def load_map_model(manifest: dict[str, Any], map_dir: str | Path, weights: str | Path | None = None) -> DescriptorModel:
+    """The model a map was built with: ``weights`` if given, else shipped or file weights named in the map."""
+    ident = manifest["model"]
+    arch = ident.get("arch")
+    if weights is not None:
+        return load_model(weights)
+    source = str(ident.get("weights_source", ""))
+    if source.startswith("packaged:"):
+        return load_model(arch=source.split(":", 1)[1])
+    if source and source not in ("in-memory", "file") and Path(source).is_file():
+        return load_model(source)
+    raise MapError(
+        f"{map_dir}: the map was built with a {arch!r} model from {source or 'an unknown source'}, "
+        "which cannot be found; pass its weights (--weights / model=)"
+    )
+
+
+def load_model(weights: str | Path | None = None, arch: str | None = None) -> DescriptorModel:
+    """A model from a weights path, or the shipped default of ``arch`` (``oreos-eq``, else ``oreos``).
+
+    The model remembers where it came from (``weights_info["_source"]``), so
+    that a map built with it can find it again.
+    """
+    from oreos.errors import WeightsError
+    from oreos.models.weights import load_default, load_weights
+
+    if weights is not None:
+        path = Path(weights).expanduser().resolve()
+        model = load_weights(path, arch=arch)
+        source = str(path)
+    else:
+        archs = [arch] if arch else ["oreos-eq", "oreos"]
+        model = None
+        errors = []
+        for a in archs:
+            try:
+                model = load_default(a)
+                source = f"packaged:{a}"
+                break
+            except WeightsError as exc:
+                errors.append(str(exc))
+        if model is None:
+            raise WeightsError("; ".join(errors))
+    info = getattr(model, "weights_info", None)
+    if isinstance(info, dict):
+        info["_source"] = source
+    return model

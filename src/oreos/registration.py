@@ -1,0 +1,295 @@
+"""Scan-to-scan registration with small_gicp: the metric refinement of a place match.
+
+A map place is registered once, at map load (:func:`prepare_target`): its
+downsampled cloud gets covariances, a Gaussian voxel map (VGICP) or a kd-tree
+(GICP / point-to-plane), and a kd-tree for the fitness. A query is prepared
+once per localization (:func:`prepare_source`: strided subsampling, a voxel
+grid, a cap on the point count, covariances) and can then be aligned against
+several candidates and yaw hypotheses cheaply (:func:`register`).
+
+Frames: ``T_target_source`` maps source (query) points into the target (map
+place) frame, ``p_target = T p_source``. The initial guess of a query at yaw
+``delta`` in a place's frame is :func:`initial_guess` ``(0, 0, delta)``.
+
+The fitness is the share of the downsampled source points whose nearest
+target point lies within ``inlier_distance_m`` after alignment, measured
+independently of the solver's own inlier count, so that every method is
+judged by the same number.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import small_gicp
+
+from oreos.errors import ConfigError
+from oreos.geometry import se2_to_matrix
+
+log = logging.getLogger(__name__)
+
+METHODS: tuple[str, ...] = ("vgicp", "gicp", "plane_icp", "icp")
+"""Registration methods: voxelized GICP (default, fastest and widest basin
+measured here), GICP, point-to-plane ICP, point-to-point ICP."""
+
+_SOLVER_NAME = {"gicp": "GICP", "plane_icp": "PLANE_ICP", "icp": "ICP"}
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Parameters of the refinement; the defaults are tuned on KITTI HDL-64E scans.
+
+    On the KITTI 08 reverse loop (frames 720/1500) these defaults converge
+    from yaw guesses -140 .. -160 deg to within about 1 cm and 0.02 deg of
+    the fine GICP reference, in about 3 ms on 2 cores.
+    """
+
+    method: str = "vgicp"
+    map_voxel_m: float = 0.75
+    """Voxel size of a map place's cloud (applied by :func:`prepare_target` on raw points)."""
+    query_voxel_m: float = 1.0
+    """Voxel size of the query cloud."""
+    query_raw_points: int = 32_000
+    """The query is strided down to about this many raw points before the voxel grid."""
+    max_query_points: int = 2_000
+    """At most this many query points after the voxel grid (a seeded random subset)."""
+    vgicp_voxel_m: float = 1.0
+    """Voxel size of the Gaussian voxel map (VGICP only)."""
+    num_neighbors: int = 10
+    """Neighbours for covariance / normal estimation."""
+    max_correspondence_m: float = 2.0
+    max_iterations: int = 30
+    rotation_epsilon_rad: float = 0.1 * np.pi / 180.0
+    translation_epsilon_m: float = 5e-3
+    """5 mm: with 1 mm VGICP can oscillate between voxel boundaries and never report convergence."""
+    inlier_distance_m: float = 1.0
+    """A source point is an inlier if its nearest target point is closer than this."""
+    max_range_m: float = 80.0
+    """Points farther than this from the sensor are ignored (both sides)."""
+    num_threads: int = 2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f"registration method {self.method!r} unknown; choose one of: {', '.join(METHODS)}")
+        for name in ("map_voxel_m", "query_voxel_m", "vgicp_voxel_m", "max_correspondence_m",
+                     "inlier_distance_m", "max_range_m"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"registration {name} must be > 0, got {getattr(self, name)}")
+        if self.max_iterations < 1 or self.num_threads < 1 or self.num_neighbors < 3:
+            raise ConfigError("registration max_iterations and num_threads must be >= 1, num_neighbors >= 3")
+
+
+@dataclass
+class PreparedTarget:
+    """A map place ready for registration (built once, reused for every query)."""
+
+    points: np.ndarray
+    """(N, 3) float32 downsampled points in the place's sensor frame."""
+    method: str
+    tree: small_gicp.KdTree
+    cloud: small_gicp.PointCloud | None = field(default=None, repr=False)
+    voxelmap: small_gicp.GaussianVoxelMap | None = field(default=None, repr=False)
+
+    @property
+    def size(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclass
+class PreparedSource:
+    """A query cloud ready for registration against any number of targets."""
+
+    points: np.ndarray
+    """(M, 3) float64 downsampled points used for alignment and fitness."""
+    cloud: small_gicp.PointCloud = field(repr=False)
+
+    @property
+    def size(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclass
+class RegistrationResult:
+    """Outcome of one alignment."""
+
+    T_target_source: np.ndarray
+    """4x4 float64, maps source points into the target frame."""
+    fitness: float
+    """Share of source points with a target point within ``inlier_distance_m`` (0..1)."""
+    rmse_m: float
+    """RMS distance of the inliers (nan without inliers)."""
+    iterations: int
+    converged: bool
+    num_source_points: int
+    num_target_points: int
+    time_ms: float
+
+
+def initial_guess(x_m: float = 0.0, y_m: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
+    """The 4x4 initial ``T_target_source`` of a planar guess."""
+    return se2_to_matrix(x_m, y_m, yaw_deg)
+
+
+def _finite_xyz(points: np.ndarray, max_range_m: float) -> np.ndarray:
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] < 3:
+        raise ConfigError(f"points must be an (N, 3) or (N, 4) array, got shape {pts.shape}")
+    xyz = pts[:, :3]
+    ok = np.isfinite(xyz).all(axis=1)
+    r2 = np.einsum("ij,ij->i", xyz, xyz, dtype=np.float64) if len(xyz) else np.zeros(0)
+    ok &= r2 < max_range_m * max_range_m
+    return np.ascontiguousarray(xyz[ok], dtype=np.float64)
+
+
+def downsample(points: np.ndarray, voxel_m: float, *, max_range_m: float = 80.0, num_threads: int = 1) -> np.ndarray:
+    """Voxel-grid downsampling (centroid per voxel) of a scan's xyz: (N, 3) float32.
+
+    Non-finite points and points beyond ``max_range_m`` are dropped first.
+    Single-threaded by default so that the result is deterministic.
+    """
+    xyz = _finite_xyz(points, max_range_m)
+    if len(xyz) == 0:
+        return np.zeros((0, 3), np.float32)
+    cloud = small_gicp.voxelgrid_sampling(xyz, voxel_m, num_threads=num_threads)
+    return np.ascontiguousarray(cloud.points()[:, :3], dtype=np.float32)
+
+
+def prepare_target(
+    points: np.ndarray,
+    config: RegistrationConfig | None = None,
+    *,
+    downsampled: bool = False,
+) -> PreparedTarget:
+    """Covariances, kd-tree and (VGICP) voxel map of a map place's cloud.
+
+    ``points`` are raw scan points unless ``downsampled`` says they already
+    went through :func:`downsample` (as a map's stored clouds have).
+    """
+    cfg = config or RegistrationConfig()
+    if downsampled:
+        xyz = _finite_xyz(points, np.inf)
+    else:
+        xyz = downsample(points, cfg.map_voxel_m, max_range_m=cfg.max_range_m).astype(np.float64)
+    cloud = small_gicp.PointCloud(xyz)
+    tree = small_gicp.KdTree(cloud, num_threads=cfg.num_threads)
+    voxelmap = None
+    if len(xyz) >= cfg.num_neighbors:
+        if cfg.method in ("vgicp", "gicp"):
+            small_gicp.estimate_covariances(cloud, tree, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
+        elif cfg.method == "plane_icp":
+            small_gicp.estimate_normals(cloud, tree, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
+        if cfg.method == "vgicp":
+            voxelmap = small_gicp.GaussianVoxelMap(cfg.vgicp_voxel_m)
+            voxelmap.insert(cloud)
+    return PreparedTarget(
+        points=xyz.astype(np.float32),
+        method=cfg.method,
+        tree=tree,
+        cloud=None if cfg.method == "vgicp" else cloud,
+        voxelmap=voxelmap,
+    )
+
+
+def prepare_source(points: np.ndarray, config: RegistrationConfig | None = None) -> PreparedSource:
+    """Downsample a query scan (stride, voxel grid, random cap) and estimate covariances.
+
+    Deterministic for a given scan and ``config.seed``.
+    """
+    cfg = config or RegistrationConfig()
+    xyz = _finite_xyz(points, cfg.max_range_m)
+    stride = max(1, len(xyz) // cfg.query_raw_points)
+    if stride > 1:
+        xyz = np.ascontiguousarray(xyz[::stride])
+    if len(xyz) == 0:
+        return PreparedSource(points=np.zeros((0, 3)), cloud=small_gicp.PointCloud(np.zeros((0, 3))))
+    cloud = small_gicp.voxelgrid_sampling(xyz, cfg.query_voxel_m, num_threads=1)
+    pts = cloud.points()[:, :3]
+    if len(pts) > cfg.max_query_points:
+        rng = np.random.default_rng(cfg.seed)
+        keep = np.sort(rng.choice(len(pts), cfg.max_query_points, replace=False))
+        pts = pts[keep]
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    cloud = small_gicp.PointCloud(pts)
+    if len(pts) >= cfg.num_neighbors:
+        if cfg.method in ("vgicp", "gicp"):
+            small_gicp.estimate_covariances(cloud, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
+        elif cfg.method == "plane_icp":
+            small_gicp.estimate_normals(cloud, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
+    return PreparedSource(points=pts, cloud=cloud)
+
+
+def fitness(
+    target: PreparedTarget,
+    source_points: np.ndarray,
+    T_target_source: np.ndarray,
+    inlier_distance_m: float,
+    num_threads: int = 1,
+) -> tuple[float, float]:
+    """(inlier ratio, inlier RMSE in m) of ``source_points`` moved by ``T`` against ``target``."""
+    if len(source_points) == 0 or target.size == 0:
+        return 0.0, float("nan")
+    moved = source_points[:, :3] @ T_target_source[:3, :3].T + T_target_source[:3, 3]
+    _, sq = target.tree.batch_nearest_neighbor_search(np.ascontiguousarray(moved), num_threads=num_threads)
+    sq = np.asarray(sq, dtype=np.float64)
+    inl = sq < inlier_distance_m * inlier_distance_m
+    n_in = int(inl.sum())
+    rmse = float(np.sqrt(sq[inl].mean())) if n_in else float("nan")
+    return n_in / len(source_points), rmse
+
+
+def register(
+    target: PreparedTarget,
+    source: PreparedSource,
+    init_T_target_source: np.ndarray | None = None,
+    config: RegistrationConfig | None = None,
+) -> RegistrationResult:
+    """Refine ``init_T_target_source`` (4x4) by aligning ``source`` to ``target``."""
+    cfg = config or RegistrationConfig()
+    if target.method != cfg.method:
+        raise ConfigError(f"target was prepared for {target.method!r}, config asks for {cfg.method!r}")
+    init = np.eye(4) if init_T_target_source is None else np.asarray(init_T_target_source, dtype=np.float64)
+    t0 = time.perf_counter()
+    if source.size < cfg.num_neighbors or target.size < cfg.num_neighbors:
+        return RegistrationResult(init.copy(), 0.0, float("nan"), 0, False, source.size, target.size,
+                                  1e3 * (time.perf_counter() - t0))
+    common = dict(
+        max_correspondence_distance=cfg.max_correspondence_m,
+        num_threads=cfg.num_threads,
+        max_iterations=cfg.max_iterations,
+        rotation_epsilon=cfg.rotation_epsilon_rad,
+        translation_epsilon=cfg.translation_epsilon_m,
+    )
+    if cfg.method == "vgicp":
+        assert target.voxelmap is not None
+        res = small_gicp.align(target.voxelmap, source.cloud, init, **common)
+    else:
+        assert target.cloud is not None
+        res = small_gicp.align(target.cloud, source.cloud, target.tree, init,
+                               registration_type=_SOLVER_NAME[cfg.method], **common)
+    T = np.array(res.T_target_source, dtype=np.float64)
+    fit, rmse = fitness(target, source.points, T, cfg.inlier_distance_m, cfg.num_threads)
+    return RegistrationResult(
+        T_target_source=T,
+        fitness=fit,
+        rmse_m=rmse,
+        iterations=int(res.iterations),
+        converged=bool(res.converged),
+        num_source_points=source.size,
+        num_target_points=target.size,
+        time_ms=1e3 * (time.perf_counter() - t0),
+    )
+
+
+def register_points(
+    target_points: np.ndarray,
+    source_points: np.ndarray,
+    init_T_target_source: np.ndarray | None = None,
+    config: RegistrationConfig | None = None,
+) -> RegistrationResult:
+    """One-shot :func:`register` of two raw scans (prepares both)."""
+    cfg = config or RegistrationConfig()
+    return register(prepare_target(target_points, cfg), prepare_source(source_points, cfg), init_T_target_source, cfg)
