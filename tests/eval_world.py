@@ -52,3 +52,23 @@ class WorldDataset(ScanDataset):
 
     def read_points(self, index: int) -> np.ndarray:
         return scan_at(self.world, self.poses[index])
+
+
+def write_kitti_layout(root: Path, sessions: list[WorldDataset]) -> list[Path]:
+    """Write sessions as ``root/sequences/NN`` (velodyne, calib with identity Tr, times) + ``root/poses/NN.txt``."""
+    from oreos.datasets.kitti import write_kitti_poses_text
+    from oreos.io.writers import write_kitti_bin
+
+    out = []
+    (root / "poses").mkdir(parents=True, exist_ok=True)
+    for s, ds in enumerate(sessions):
+        seq = root / "sequences" / f"{s:02d}"
+        (seq / "velodyne").mkdir(parents=True, exist_ok=True)
+        for i in range(len(ds)):
+            write_kitti_bin(seq / "velodyne" / f"{i:06d}.bin", ds.read_points(i))
+        eye = np.eye(4)
+        (seq / "calib.txt").write_text("Tr: " + " ".join(f"{v:.6e}" for v in eye[:3].ravel()) + "\n")
+        (seq / "times.txt").write_text("".join(f"{t:.6e}\n" for t in ds.times_s))
+        (root / "poses" / f"{s:02d}.txt").write_text(write_kitti_poses_text(ds.poses, eye))
+        out.append(seq)
+    return out

@@ -41,10 +41,14 @@ def ring_histograms(images: torch.Tensor, bins: int) -> torch.Tensor:
     all-empty row stays zero).
     """
     x = images[:, 0]
+    b, rows, cols = x.shape
     valid = x > 0
     idx = torch.clamp((x * bins).long(), 0, bins - 1)
-    one_hot = F.one_hot(idx, bins).to(images.dtype) * valid.unsqueeze(-1).to(images.dtype)
-    hist = one_hot.sum(dim=2)  # (B, rows, bins)
+    row_base = (torch.arange(b * rows, device=x.device) * bins).view(b, rows, 1)
+    flat = (row_base + idx).reshape(-1)
+    hist = torch.zeros(b * rows * bins, dtype=images.dtype, device=x.device)
+    hist.scatter_add_(0, flat, valid.reshape(-1).to(images.dtype))
+    hist = hist.view(b, rows, bins)
     count = valid.sum(dim=2, keepdim=True).clamp(min=1).to(images.dtype)
     return (hist / count).unsqueeze(1)
 

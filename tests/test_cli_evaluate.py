@@ -1,0 +1,41 @@
+"""`oreos evaluate` end to end on a tiny two-session world written in the KITTI layout."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from eval_world import WorldDataset, box_world, write_kitti_layout
+from oreos.cli.main import app
+
+runner = CliRunner()
+
+
+def test_evaluate_two_sessions_scancontext(tmp_path):
+    world = box_world(1)
+    a = WorldDataset(world, np.c_[np.arange(-30, 31, 4.0), np.zeros(16), np.zeros(16)], "a")
+    b = WorldDataset(world, np.c_[np.arange(-27, 28, 9.0) + 0.2, np.full(7, 0.4), np.full(7, -20.0)], "b")
+    seqs = write_kitti_layout(tmp_path / "world", [a, b])
+    out = tmp_path / "eval"
+    r = runner.invoke(app, ["evaluate", f"{seqs[0]},{seqs[1]}", "--methods", "scancontext", "--out", str(out),
+                            "--rotation-step", "90", "--queries", "4", "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout[r.stdout.index("{"):])
+    m = data["datasets"][0]["methods"]["scancontext"]
+    assert data["datasets"][0]["queries"] == 4
+    assert m["localization_recall_vs_rotation"] == [1.0, 1.0, 1.0]
+    assert json.loads((out / "results.json").read_text())["datasets"][0]["methods"]["scancontext"]["yaw"]["estimate_fraction"] == 1.0
+    assert (out / "results.md").read_text().startswith("# oreos evaluate")
+    assert len(list(out.glob("*.png"))) == 3
+
+
+def test_evaluate_bad_arguments_are_one_line_errors(tmp_path):
+    r = runner.invoke(app, ["evaluate", str(tmp_path), "--methods", "oreos,bogus", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1 and "unknown method(s) bogus" in r.output
+    r = runner.invoke(app, ["evaluate", str(tmp_path / "missing"), "--methods", "scancontext", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1 and "no such dataset folder" in r.output
+    r = runner.invoke(app, ["evaluate", str(tmp_path), "--methods", "scancontext", "--out", str(tmp_path / "o"),
+                            "--rotation-step", "0"])
+    assert r.exit_code == 1 and "--rotation-step" in r.output
