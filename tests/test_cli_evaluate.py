@@ -19,7 +19,7 @@ def test_evaluate_two_sessions_scancontext(tmp_path):
     b = WorldDataset(world, np.c_[np.arange(-27, 28, 9.0) + 0.2, np.full(7, 0.4), np.full(7, -20.0)], "b")
     seqs = write_kitti_layout(tmp_path / "world", [a, b])
     out = tmp_path / "eval"
-    r = runner.invoke(app, ["evaluate", f"{seqs[0]},{seqs[1]}", "--methods", "scancontext", "--out", str(out),
+    r = runner.invoke(app, ["evaluate", str(tmp_path / "world"), "--methods", "scancontext", "--out", str(out),
                             "--rotation-step", "90", "--queries", "4", "--json"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout[r.stdout.index("{"):])
@@ -29,13 +29,19 @@ def test_evaluate_two_sessions_scancontext(tmp_path):
     assert json.loads((out / "results.json").read_text())["datasets"][0]["methods"]["scancontext"]["yaw"]["estimate_fraction"] == 1.0
     assert (out / "results.md").read_text().startswith("# oreos evaluate")
     assert len(list(out.glob("*.png"))) == 3
+    # the same sessions named explicitly give the same numbers
+    r2 = runner.invoke(app, ["evaluate", f"{seqs[0]},{seqs[1]}", "--methods", "scancontext", "--out", str(out),
+                             "--rotation-step", "90", "--queries", "4", "--json"])
+    assert r2.exit_code == 0, r2.output
+    m2 = json.loads(r2.stdout[r2.stdout.index("{"):])["datasets"][0]["methods"]["scancontext"]
+    assert m2["recall_at_k_mean"] == m["recall_at_k_mean"]
 
 
 def test_evaluate_bad_arguments_are_one_line_errors(tmp_path):
     r = runner.invoke(app, ["evaluate", str(tmp_path), "--methods", "oreos,bogus", "--out", str(tmp_path / "o")])
     assert r.exit_code == 1 and "unknown method(s) bogus" in r.output
     r = runner.invoke(app, ["evaluate", str(tmp_path / "missing"), "--methods", "scancontext", "--out", str(tmp_path / "o")])
-    assert r.exit_code == 1 and "no such dataset folder" in r.output
+    assert r.exit_code == 1 and "no such data folder" in r.output
     r = runner.invoke(app, ["evaluate", str(tmp_path), "--methods", "scancontext", "--out", str(tmp_path / "o"),
                             "--rotation-step", "0"])
     assert r.exit_code == 1 and "--rotation-step" in r.output

@@ -15,13 +15,19 @@ from oreos.errors import ConfigError
 
 
 def _open_group(spec: str, sensor: str | None):
-    """``A`` (one KITTI-style sequence) or ``A,B,...`` (sessions of one world, the first is the map)."""
-    from oreos.datasets.factory import open_dataset
+    """The sessions of one evaluation world, the first being the map.
+
+    ``spec`` is one dataset folder (a KITTI-style sequence: map = first 170 s),
+    a KITTI-layout root whose ``sequences/`` are sessions of one world (the
+    simulator's output; one session is split by time like a sequence), or
+    comma-joined paths of either kind.
+    """
+    from oreos.training.data import open_world
 
     paths = [p for p in spec.split(",") if p]
     if not paths:
         raise ConfigError(f"DATA {spec!r} names no dataset")
-    return [open_dataset(p, sensor=sensor) for p in paths]
+    return [ds for p in paths for ds in open_world(p, sensor=sensor)]
 
 
 def _subset_mask(R: int, Q: int, rotations: np.ndarray, n_queries: int, rotation_step_deg: float) -> np.ndarray:
@@ -38,8 +44,9 @@ def register(app: typer.Typer) -> None:
     @app.command("evaluate")
     @handle_errors
     def evaluate_cmd(
-        data: list[str] = typer.Argument(..., help="Datasets: a KITTI-style sequence (map = first 170 s), or "
-                                                   "comma-joined sessions of one world (the first is the map)."),
+        data: list[str] = typer.Argument(..., help="Evaluation worlds: a KITTI-style sequence (map = first 170 s), "
+                                                   "a root with sequences/ (sessions of one world: the first is the "
+                                                   "map, the others are queries), or comma-joined paths."),
         methods: str = typer.Option("oreos,oreos-eq,locnet,locnet++,fpfh,scancontext", "--methods", "-m",
                                     help="Comma-separated methods to compare."),
         out: Path = typer.Option(..., "--out", "-o", help="Output folder (figures, results.md, results.json)."),
