@@ -1,0 +1,77 @@
+"""Opening training and validation data: folders -> cached sequences with world ids.
+
+Each path given is one *world*: either one dataset folder (a KITTI sequence,
+an NCLT session, a folder of scans with poses) or a KITTI-layout root with a
+``sequences/`` folder, whose sequences are sessions of the same world sharing
+one pose frame (the simulator's output, ``oreos simulate``). Positives and
+hard negatives are only drawn within a world.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from oreos.datasets.base import ScanDataset
+from oreos.datasets.factory import open_dataset
+from oreos.errors import DatasetError
+from oreos.sensors import get_sensor
+from oreos.training.cache import CachedSequence, cache_dataset
+
+ProgressFn = Callable[[str, int, int], None]
+
+
+def open_world(path: str | Path, sensor: str | None = None) -> list[ScanDataset]:
+    """The datasets (sessions) of one world folder, see the module docstring."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such data folder")
+    seq_root = path / "sequences"
+    if seq_root.is_dir():
+        seqs = sorted(p for p in seq_root.iterdir() if p.is_dir())
+        if not seqs:
+            raise DatasetError(f"{seq_root}: no sequence folders inside")
+        return [open_dataset(p, sensor=sensor) for p in seqs]
+    return [open_dataset(path, sensor=sensor)]
+
+
+def world_info(path: str | Path, datasets: Sequence[ScanDataset]) -> dict[str, Any]:
+    """What to record about a world in the weights: its folder name, sessions, frames, and
+    the simulator's JSON metadata if there is one (no absolute paths)."""
+    path = Path(path)
+    info: dict[str, Any] = {"name": path.name, "sessions": len(datasets), "frames": sum(len(d) for d in datasets)}
+    metas = {}
+    for js in sorted(path.glob("*.json")):
+        try:
+            metas[js.name] = json.loads(js.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+    if metas:
+        info["metadata"] = metas
+    return info
+
+
+def load_worlds(
+    paths: Sequence[str | Path],
+    sensor: str,
+    cache_dir: str | Path | None,
+    progress: ProgressFn | None = None,
+) -> tuple[list[tuple[CachedSequence, int]], list[dict[str, Any]]]:
+    """Cache every session of every world; returns ``[(sequence, world id)]`` and the worlds' info."""
+    preset = get_sensor(sensor)
+    out: list[tuple[CachedSequence, int]] = []
+    infos = []
+    for g, p in enumerate(paths):
+        datasets = open_world(p, sensor=preset.name)
+        infos.append(world_info(p, datasets))
+        for ds in datasets:
+            label = f"{Path(p).name}/{ds.name}"
+
+            def cb(done: int, total: int, label: str = label) -> None:
+                if progress is not None:
+                    progress(label, done, total)
+
+            out.append((cache_dataset(ds, preset, cache_dir, cb), g))
+    return out, infos

@@ -1,0 +1,36 @@
+"""Training losses: the paper's triplet hinge, a contrastive loss, the orientation loss.
+
+Distances are Euclidean between (L2-normalised) place descriptors.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from oreos.models.yaw import orientation_loss
+
+__all__ = ["contrastive_loss", "orientation_loss", "pair_distance", "triplet_loss"]
+
+
+def pair_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Row-wise Euclidean distance ``||a_i - b_i||_2`` of two ``(B, D)`` batches."""
+    return torch.linalg.vector_norm(a - b, dim=1)
+
+
+def triplet_loss(
+    anchor: torch.Tensor, positive: torch.Tensor, negative: torch.Tensor, margin: float
+) -> torch.Tensor:
+    """Mean of the hinge ``max(0, d_p^2 - d_n^2 + m)`` (paper, Eq. 1, as a proper hinge)."""
+    d_p2 = ((anchor - positive) ** 2).sum(dim=1)
+    d_n2 = ((anchor - negative) ** 2).sum(dim=1)
+    return torch.clamp(d_p2 - d_n2 + margin, min=0.0).mean()
+
+
+def contrastive_loss(a: torch.Tensor, b: torch.Tensor, similar: torch.Tensor, margin: float) -> torch.Tensor:
+    """Mean of ``y d^2 + (1 - y) max(0, m - d)^2`` (Hadsell et al.; LocNet's loss).
+
+    ``similar`` is ``(B,)`` of 1 for a similar pair and 0 for a dissimilar one.
+    """
+    d = pair_distance(a, b)
+    y = similar.to(d.dtype)
+    return (y * d**2 + (1.0 - y) * torch.clamp(margin - d, min=0.0) ** 2).mean()

@@ -1,0 +1,263 @@
+"""The trainer: a tiny model on tiny synthetic data; resume after interruption, config errors, CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from conftest import synthetic_scan
+from oreos.errors import ConfigError
+from oreos.geometry import se2_to_matrix
+from oreos.models.weights import load_weights
+from oreos.training.cache import CachedSequence
+from oreos.training.sampling import TripletSampler
+from oreos.training.trainer import (
+    Trainer,
+    TrainingInterrupted,
+    TrainingSet,
+    load_config,
+    make_batch,
+    make_config,
+    validate,
+)
+
+TINY = {"channels": [2, 4, 4], "pools": [[1, 2], [2, 2], [2, 2]], "fc_hidden": 16, "yaw_hidden": 8}
+ROWS, COLS = 8, 32
+
+
+def tiny_config(**kw):
+    base = dict(arch="oreos", image_rows=ROWS, image_cols=COLS, arch_options=TINY, batch_size=4,
+                epochs=2, steps_per_epoch=3, checkpoint_every_steps=2, stage2_start_epoch=1, seed=3)
+    base.update(kw)
+    return make_config(base)
+
+
+def world_sessions(seed: int = 0, n: int = 24, step_m: float = 0.5) -> list[CachedSequence]:
+    """Two sessions along a line; a place's image is a fixed random texture rolled by the heading."""
+    g = np.random.default_rng(seed)
+    textures = g.integers(1000, 60000, size=(int(n * step_m) + 2, ROWS, COLS), dtype=np.uint16)
+    seqs = []
+    for s, yaw in enumerate((0.0, 90.0)):
+        xs = np.arange(n) * step_m
+        poses = np.array([se2_to_matrix(x, 0.2 * s, yaw) for x in xs])
+        shift = int(round(yaw / (360 / COLS)))
+        imgs = np.stack([np.roll(textures[int(x)], shift, axis=-1) for x in xs])
+        seqs.append(CachedSequence(f"s{s}", imgs, poses, list(range(n)), xs.copy()))
+    return seqs
+
+
+def tiny_set(seed: int = 0) -> TrainingSet:
+    seqs = world_sessions(seed)
+    return TrainingSet(seqs, [0, 0])
+
+
+def test_batch_targets_include_augmentation():
+    torch.set_num_threads(1)
+    data = tiny_set()
+    sampler = TripletSampler(data.pool, 1.5, (2.0, 5.0))
+    b = make_batch(data, sampler, np.random.default_rng(0), 6, hard=False, augment=True)
+    assert b.images.shape == (18, 1, ROWS, COLS) and b.images.dtype == torch.float32
+    assert 0 <= float(b.images.min()) and float(b.images.max()) <= 1
+    # recompute the target by hand: pose yaw difference (0 or +-90) plus the rolls in degrees
+    t = sampler.sample(np.random.default_rng(0), 6, hard=False)  # same RNG stream -> same triplets
+    yaw = np.degrees(np.arctan2(data.pool.poses[:, 1, 0], data.pool.poses[:, 0, 0]))
+    deg_per_col = 360 / COLS
+    hand = yaw[t.anchor] - yaw[t.positive] + (b.shifts[0] - b.shifts[1]) * deg_per_col
+    hand = (hand + 180) % 360 - 180
+    assert np.allclose(b.yaw_target_deg.numpy(), hand, atol=1e-4)
+    # and the anchor image is its cached image rolled by its shift
+    a0 = np.roll(data.images_u16[t.anchor[0]], b.shifts[0, 0], axis=-1) / 65535.0
+    assert np.allclose(b.images[0, 0].numpy(), a0, atol=1e-6)
+
+
+def run_to_end(out: Path, stop: int | None = None) -> Trainer:
+    trainer = Trainer(tiny_config(), tiny_set(), out, val=[(s, 0) for s in world_sessions(5)])
+    if stop is None:
+        trainer.run()
+    else:
+        with pytest.raises(TrainingInterrupted):
+            trainer.run(stop_after_steps=stop)
+    return trainer
+
+
+def test_resume_after_interruption_gives_identical_weights(tmp_path):
+    torch.set_num_threads(1)
+    straight = run_to_end(tmp_path / "a")
+    run_to_end(tmp_path / "b", stop=4)  # killed in epoch 2, step 1
+    ckpt = json.loads((tmp_path / "b" / "checkpoint.json").read_text())
+    assert (ckpt["epoch"], ckpt["step"], ckpt["global_step"]) == (1, 1, 4)
+    resumed = Trainer(tiny_config(), tiny_set(), tmp_path / "b", val=[(s, 0) for s in world_sessions(5)])
+    assert resumed.resumed and resumed.global_step == 4
+    resumed.run()
+    sa, sb = straight.model.state_dict(), resumed.model.state_dict()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    assert len(resumed.history) == 2
+    for k in ("loss", "val_recall_at_1"):
+        assert straight.history[-1][k] == resumed.history[-1][k]
+    # outputs: csv, curves, last + best weights
+    rows = list(csv.DictReader((tmp_path / "b" / "log.csv").open()))
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+    assert (tmp_path / "b" / "curves.png").stat().st_size > 1000
+    m = load_weights(tmp_path / "b" / "model.safetensors", arch="oreos")
+    info = json.loads((tmp_path / "b" / "model.json").read_text())
+    assert info["training_data"]["epochs"] == 2
+    assert m.config.rows == ROWS
+    assert (tmp_path / "b" / "best.json").is_file()
+
+
+def test_resume_refuses_other_config(tmp_path):
+    torch.set_num_threads(1)
+    run_to_end(tmp_path / "r", stop=2)
+    with pytest.raises(ConfigError, match=r"different config \(differs in \['margin'\]\)"):
+        Trainer(tiny_config(margin=0.9), tiny_set(), tmp_path / "r")
+    # more epochs is fine
+    t = Trainer(tiny_config(epochs=3), tiny_set(), tmp_path / "r")
+    assert t.resumed
+
+
+def test_stage2_hard_negatives_used_in_later_epochs(tmp_path):
+    torch.set_num_threads(1)
+    t = run_to_end(tmp_path / "h")
+    assert t.history[0]["hard_fraction"] == 0.0
+    assert t.history[1]["hard_fraction"] == 1.0
+
+
+def test_validation_metrics_range_and_perfect_case():
+    torch.set_num_threads(1)
+    cfg = tiny_config()
+    seqs = world_sessions(2)
+    t = Trainer(cfg, tiny_set(), Path("unused"))
+    out = validate(t.model, [(s, 0) for s in seqs], cfg)
+    assert out["val_queries"] > 0 and 0 <= out["val_recall_at_1"] <= 1
+    assert 0 <= out["val_mean_yaw_error_deg"] <= 180
+
+    class Oracle(torch.nn.Module):
+        """v = the place's texture id, w = the heading: recall 1, yaw error 0."""
+
+        has_yaw = True
+
+        def forward(self, x):
+            flat = x.flatten(1)
+            # roll-invariant place code: sorted pixel values; w: the roll that aligns with texture
+            v = torch.nn.functional.normalize(flat.sort(dim=1).values, dim=1)
+            return v, x[:, 0]
+
+        def estimate_yaw(self, w_q, w_m):
+            cols = w_q.shape[-1]
+            scores = torch.stack([(torch.roll(w_m, k, dims=-1) - w_q).abs().sum(dim=(1, 2)) for k in range(cols)], 1)
+            k = scores.argmin(dim=1).float()
+            deg = k * 360.0 / cols
+            return torch.remainder(deg + 180, 360) - 180, torch.ones_like(deg)
+
+    perfect = validate(Oracle(), [(s, 0) for s in seqs], cfg)
+    assert perfect["val_recall_at_1"] == 1.0
+    assert perfect["val_mean_yaw_error_deg"] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_model_without_yaw_skips_yaw_loss(tmp_path):
+    t = Trainer(tiny_config(epochs=1, steps_per_epoch=1), tiny_set(), tmp_path / "n")
+    t.model.has_yaw = False
+    from oreos.models.registry import has_yaw
+
+    assert not has_yaw(t.model)
+    t.use_yaw = False
+    t.run()
+    assert t.history[0]["loss_yaw"] == 0.0 and math.isnan(t.history[0]["val_mean_yaw_error_deg"])
+
+
+def test_contrastive_loss_trains(tmp_path):
+    t = Trainer(tiny_config(epochs=1, steps_per_epoch=2, loss="contrastive", yaw_weight=0.0), tiny_set(), tmp_path / "c")
+    t.run()
+    assert t.history[0]["loss_place"] > 0 and t.history[0]["loss_yaw"] == 0.0
+
+
+def test_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="margin: Input should be greater than 0"):
+        make_config({"margin": -1})
+    with pytest.raises(ConfigError, match="lossy: Extra inputs are not permitted"):
+        make_config({"lossy": "triplet"})
+    with pytest.raises(ConfigError, match="loss: Input should be 'triplet' or 'contrastive'"):
+        make_config({"loss": "hinge"})
+    with pytest.raises(ConfigError, match=r"inner radius 1.0 must not be inside"):
+        make_config({"hard_negative_ring_m": [1.0, 5.0]})
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("margin: [1, 2\n")
+    with pytest.raises(ConfigError, match="bad.yaml is not valid YAML"):
+        load_config(bad)
+    bad.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="must hold a mapping"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="config file .*missing.yaml not found"):
+        load_config(tmp_path / "missing.yaml")
+    ok = tmp_path / "ok.yaml"
+    ok.write_text("epochs: 3\nmargin: 0.3\n")
+    cfg = load_config(ok, {"epochs": 7, "arch": None})
+    assert cfg.epochs == 7 and cfg.margin == 0.3 and cfg.arch == "oreos"
+    with pytest.raises(ConfigError, match="unknown architecture 'nope'"):
+        Trainer(tiny_config(arch="nope"), tiny_set(), tmp_path / "x")
+    with pytest.raises(ConfigError, match="sensor: unknown sensor"):
+        tiny_config(sensor="lidar9").model_cfg()
+
+
+def test_image_size_mismatch(tmp_path):
+    with pytest.raises(ConfigError, match="training images are 8x32 but"):
+        Trainer(tiny_config(image_cols=64), tiny_set(), tmp_path / "x")
+
+
+def test_shipped_configs_parse():
+    root = Path(__file__).resolve().parents[1] / "configs"
+    files = sorted(root.glob("*.yaml"))
+    assert files, "configs/*.yaml missing"
+    for f in files:
+        load_config(f)
+
+
+def write_kitti_world(root: Path, n: int = 10) -> None:
+    """A tiny simulated-style KITTI root: two sessions of one world in one pose frame."""
+    for s in range(2):
+        seq = root / "sequences" / f"{s:02d}"
+        (seq / "velodyne").mkdir(parents=True)
+        (seq / "calib.txt").write_text("Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+        (seq / "times.txt").write_text("".join(f"{0.1 * i:.6e}\n" for i in range(n)))
+        lines = []
+        for i in range(n):
+            synthetic_scan(3000, seed=i).tofile(seq / "velodyne" / f"{i:06d}.bin")
+            T = se2_to_matrix(0.5 * i, 0.3 * s, 0.0)
+            lines.append(" ".join(f"{v:.6e}" for v in T[:3].reshape(-1)))
+        (root / "poses").mkdir(exist_ok=True)
+        (root / "poses" / f"{s:02d}.txt").write_text("\n".join(lines) + "\n")
+
+
+def test_cli_train_end_to_end_and_resume(tmp_path):
+    from oreos.cli.main import app
+
+    write_kitti_world(tmp_path / "world")
+    write_kitti_world(tmp_path / "val")
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(json.dumps({"arch_options": {"channels": [2, 2, 2], "pools": [[2, 4], [2, 5], [2, 5]],
+                                                "fc_hidden": 8, "yaw_hidden": 4},
+                               "batch_size": 2, "steps_per_epoch": 2, "epochs": 1, "seed": 1}))
+    run = tmp_path / "run"
+    args = ["train", "--data", str(tmp_path / "world"), "--out", str(run), "--config", str(cfg),
+            "--val", str(tmp_path / "val")]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    text = " ".join(res.output.split())
+    assert "val recall@1" in text and "mean yaw error" in text
+    assert list(run.glob("cache/*.npy")) and (run / "model.safetensors").is_file()
+    # a second call with more epochs resumes (and reuses the cache)
+    res = CliRunner().invoke(app, args + ["--epochs", "2"])
+    assert res.exit_code == 0, res.output
+    assert "resuming at epoch 2" in " ".join(res.output.split())
+    assert len(list(csv.DictReader((run / "log.csv").open()))) == 2
+    # errors are one line, exit 1
+    res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "nope"), "--out", str(run)])
+    assert res.exit_code == 1 and "no such data folder" in res.output
