@@ -1,0 +1,297 @@
+"""The simulated spinning LiDAR: Embree ray casting against the tiles near the sensor.
+
+Ray casting goes through ``embreex`` (Intel Embree) directly: one call casts
+every ray of a scan (64 x 2083 for the HDL-64E) against a BVH of the triangles
+within reach of the sensor. The world is cut in square tiles; a
+:class:`SceneCache` keeps the Embree scene of the tiles around the sensor's
+current tile and rebuilds it only when the sensor enters another tile, so a
+town of any size costs the same per scan.
+
+The sensor model (:class:`LidarParams`, :func:`cast_scan`): the real beam
+elevations of the preset, a per-scan random azimuth phase, rays that pass
+through foliage and fences with a probability (then re-cast behind the hit),
+windows that swallow or pass rays, moving agents and the ego vehicle in a
+second tiny scene (points on the ego car are removed), range noise, random and
+incidence-dependent dropout, no return from the sky (a ray that hits nothing),
+and intensity from material albedo and incidence angle, quantised like KITTI's.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+from oreos.errors import SensorError
+from oreos.sensors import SensorPreset, get_sensor
+from oreos.sim.world import MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to_mesh
+
+log = logging.getLogger(__name__)
+
+SIM_SENSORS: tuple[str, ...] = ("hdl64", "hdl32")
+
+
+@dataclass(frozen=True)
+class LidarParams:
+    """A spinning LiDAR as simulated."""
+
+    name: str
+    elevations_deg: tuple[float, ...]
+    azimuth_samples: int
+    max_range_m: float
+    min_range_m: float
+    mount_height_m: float
+    range_noise_m: float = 0.02
+    dropout: float = 0.02
+    """Probability that a return is lost at random."""
+    grazing_dropout: float = 0.6
+    """Extra loss probability at grazing incidence (cos < 0.12)."""
+    intensity_noise: float = 0.08
+    ego_boxes_m: tuple[tuple[float, float, float, float, float, float], ...] = ()
+    """The ego vehicle in the sensor frame as boxes x0 x1 y0 y1 z0 z1 (rays hitting it give no point)."""
+
+    @staticmethod
+    def from_sensor(sensor: str | SensorPreset, azimuth_samples: int | None = None) -> LidarParams:
+        preset = get_sensor(sensor)
+        if not preset.beam_elevations_deg or not preset.azimuth_samples:
+            raise SensorError(f"sensor {preset.name!r} has no beam pattern to simulate")
+        az = int(azimuth_samples or preset.azimuth_samples)
+        if az < 8:
+            raise SensorError(f"azimuth_samples must be >= 8, got {az}")
+        h = preset.mount_height_m
+        # a station wagon under a roof-mounted sensor (KITTI): body with hood / trunk, cabin;
+        # blocks the lowest beams to the front and back, not sideways (as in the real frames)
+        ego = ((-3.0, 2.3, -0.95, 0.95, -h - 0.2, -0.85), (-1.9, 0.3, -0.7, 0.7, -h - 0.2, -0.45))
+        if h < 1.5:  # a small platform (NCLT Segway): a small footprint
+            ego = ((-0.6, 0.5, -0.4, 0.4, -h - 0.2, -0.3),)
+        return LidarParams(preset.name, tuple(float(e) for e in preset.beam_elevations_deg), az,
+                           float(preset.max_range_m), max(float(preset.min_range_m), 0.9),
+                           float(preset.mount_height_m), float(preset.range_noise_m), ego_boxes_m=ego)
+
+    def randomized(self, rng: np.random.Generator) -> LidarParams:
+        """The same sensor with per-session variation: height, noise, dropout (what real rigs vary)."""
+        return replace(
+            self,
+            mount_height_m=self.mount_height_m + float(rng.uniform(-0.04, 0.04)),
+            range_noise_m=float(self.range_noise_m * rng.uniform(0.6, 1.5)),
+            dropout=float(rng.uniform(0.005, 0.04)),
+            grazing_dropout=float(rng.uniform(0.4, 0.8)),
+            intensity_noise=float(rng.uniform(0.05, 0.12)),
+        )
+
+    @property
+    def n_beams(self) -> int:
+        return len(self.elevations_deg)
+
+    def directions(self, phase: float = 0.0) -> np.ndarray:
+        """Unit ray directions in the sensor frame, ``(beams * azimuths, 3)`` float32, beam-major.
+
+        ``phase`` (in units of one azimuth step) shifts the azimuth grid.
+        """
+        el = np.radians(np.asarray(self.elevations_deg, np.float64))
+        az = (np.arange(self.azimuth_samples) + phase) * (2 * np.pi / self.azimuth_samples) - np.pi
+        ce, se = np.cos(el)[:, None], np.sin(el)[:, None]
+        d = np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :],
+                      np.broadcast_to(se, (len(el), len(az)))], -1)
+        return d.reshape(-1, 3).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+@dataclass
+class _Scene:
+    scene: rtcore_scene.EmbreeScene | None
+    origin: np.ndarray
+    material: np.ndarray
+    albedo: np.ndarray
+    facade: np.ndarray
+    n_triangles: int
+
+
+def build_scene(chunk: MeshChunk, origin: np.ndarray) -> _Scene:
+    """An Embree scene of ``chunk`` with coordinates relative to ``origin`` (float32 precision)."""
+    if not len(chunk.faces):
+        return _Scene(None, origin, chunk.material, chunk.albedo, chunk.facade, 0)
+    sc = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene=sc, vertices=(chunk.vertices - origin).astype(np.float32),
+                 indices=chunk.faces.astype(np.int32))
+    return _Scene(sc, origin, chunk.material, chunk.albedo, chunk.facade, len(chunk.faces))
+
+
+class SceneCache:
+    """Embree scenes of the tiles around the sensor, for one session's parts.
+
+    Parts are binned by the tile of their centre; the scene for a sensor in
+    tile ``c`` holds every tile whose centre is within ``reach_m`` of ``c``'s
+    centre (max range + tile half-diagonal + the largest object), and is kept
+    until the sensor leaves ``c``.
+    """
+
+    def __init__(self, world: World, parts: Parts, max_range_m: float) -> None:
+        self.world = world
+        self.parts = parts
+        t = world.config.tile_m
+        self.reach_m = max_range_m + t * 0.7072 + 25.0
+        tiles = world.tile_of(parts.center[:, :2]) if len(parts) else np.zeros((0, 2), np.int64)
+        self._bins: dict[tuple[int, int], np.ndarray] = {}
+        if len(parts):
+            order = np.lexsort((tiles[:, 1], tiles[:, 0]))
+            keys, starts = np.unique(tiles[order], axis=0, return_index=True)
+            ends = list(starts[1:]) + [len(order)]
+            for k, s, e in zip(keys, starts, ends):
+                self._bins[(int(k[0]), int(k[1]))] = order[s:e]
+        self._tile_mesh: dict[tuple[int, int], MeshChunk] = {}
+        self._key: tuple[int, int] | None = None
+        self._scene: _Scene | None = None
+        self.rebuilds = 0
+        r = int(np.ceil(self.reach_m / t))
+        off = np.array([(i, j) for i in range(-r, r + 1) for j in range(-r, r + 1)
+                        if np.hypot(i, j) * t <= self.reach_m], np.int64)
+        self._offsets = off
+
+    def tile_mesh(self, key: tuple[int, int]) -> MeshChunk:
+        m = self._tile_mesh.get(key)
+        if m is None:
+            chunks = [self.world.ground_tile(*key)]
+            idx = self._bins.get(key)
+            if idx is not None:
+                chunks.append(parts_to_mesh(self.parts.select(idx)))
+            m = MeshChunk.concat(chunks)
+            self._tile_mesh[key] = m
+        return m
+
+    def scene_at(self, xy: np.ndarray) -> _Scene:
+        key = tuple(int(v) for v in self.world.tile_of(np.asarray(xy)[:2]))
+        if key != self._key or self._scene is None:
+            keys = [(key[0] + int(i), key[1] + int(j)) for i, j in self._offsets]
+            chunk = MeshChunk.concat([self.tile_mesh(k) for k in keys])
+            t = self.world.config.tile_m
+            origin = np.array([key[0] * t, key[1] * t, 0.0])
+            self._scene = build_scene(chunk, origin)
+            self._key = key
+            self.rebuilds += 1
+            # forget tile meshes far away (bounded memory on long drives)
+            if len(self._tile_mesh) > 4 * len(keys):
+                keep = set(keys)
+                self._tile_mesh = {k: v for k, v in self._tile_mesh.items() if k in keep}
+        return self._scene
+
+
+# --------------------------------------------------------------------------- casting
+
+def _cast(scene: _Scene, origins: np.ndarray, dirs: np.ndarray):
+    """(t, prim, Ng) of the first hit (t = inf, prim = -1 on a miss)."""
+    n = len(dirs)
+    if scene.scene is None or n == 0:
+        return np.full(n, np.inf, np.float32), np.full(n, -1, np.int32), np.zeros((n, 3), np.float32)
+    o = np.ascontiguousarray((origins - scene.origin).astype(np.float32))
+    res = scene.scene.run(o, np.ascontiguousarray(dirs, dtype=np.float32), output=1)
+    prim = res["primID"]
+    t = np.where(prim >= 0, res["tfar"], np.inf).astype(np.float32)
+    return t, prim, res["Ng"]
+
+
+def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams, rng: np.random.Generator,
+              agents: Parts | None = None, foliage_pass: float | None = None,
+              max_passes: int = 3) -> np.ndarray:
+    """One revolution of the LiDAR at ``T_world_sensor``: ``(N, 4)`` float32 x y z intensity, sensor frame."""
+    R = T_world_sensor[:3, :3]
+    o = T_world_sensor[:3, 3]
+    d_s = params.directions(phase=float(rng.uniform(0.0, 1.0)))
+    d_w = (d_s.astype(np.float64) @ R.T).astype(np.float32)
+    n = len(d_s)
+    scene = cache.scene_at(o)
+    pass_p = PASS_THROUGH.copy()
+    if foliage_pass is not None:
+        pass_p[MAT["foliage"]] = foliage_pass
+    origins = np.broadcast_to(o, (n, 3))
+    t, prim, ng = _cast(scene, origins, d_w)
+    t_acc = np.zeros(n, np.float32)
+    lost = np.zeros(n, bool)
+    u_pass = rng.random((max_passes, n), dtype=np.float32)
+    for k in range(max_passes):
+        hit = prim >= 0
+        mat = np.where(hit, scene.material[np.maximum(prim, 0)], -1)
+        p = np.where(hit, pass_p[np.maximum(mat, 0)], 0.0)
+        # windows: part of a facade is glass, which swallows most rays and lets some through
+        bmask = hit & (mat == MAT["building"])
+        if bmask.any():
+            bi = np.flatnonzero(bmask)
+            fac = scene.facade[prim[bi]]
+            pts = o + d_w[bi] * (t_acc[bi] + t[bi])[:, None]
+            nz = np.abs(ng[bi, 2]) / np.maximum(np.linalg.norm(ng[bi], axis=1), 1e-9)
+            along = pts[:, 0] * np.cos(fac[:, 0]) + pts[:, 1] * np.sin(fac[:, 0])
+            across = -pts[:, 0] * np.sin(fac[:, 0]) + pts[:, 1] * np.cos(fac[:, 0])
+            # pick the horizontal coordinate that runs along the wall that was hit
+            nx = np.abs(ng[bi, 0] * np.cos(fac[:, 0]) + ng[bi, 1] * np.sin(fac[:, 0]))
+            ny = np.abs(-ng[bi, 0] * np.sin(fac[:, 0]) + ng[bi, 1] * np.cos(fac[:, 0]))
+            h = np.where(nx > ny, across, along)
+            spacing = np.maximum(fac[:, 2], 1e-3)
+            zrel = pts[:, 2] - fac[:, 1]
+            win = ((fac[:, 3] > 0) & (nz < 0.5) & (zrel > 1.5)
+                   & (np.mod(zrel, 3.0) > 0.9) & (np.mod(zrel, 3.0) < 2.3)
+                   & (np.mod(h, spacing) < fac[:, 3] * spacing))
+            wi = bi[win]
+            lost[wi] |= u_pass[k, wi] < 0.45
+            p[wi] = np.where(lost[wi], 0.0, 0.5)
+        through = hit & ~lost & (u_pass[k] < p)
+        if not through.any() or k == max_passes - 1:
+            break
+        idx = np.flatnonzero(through)
+        step = t[idx] + 0.05
+        t_acc[idx] += step
+        t2, p2, n2 = _cast(scene, origins[idx] + d_w[idx] * t_acc[idx, None], d_w[idx])
+        t[idx], prim[idx], ng[idx] = t2, p2, n2
+    t_static = t_acc + t
+    mat_hit = np.where(prim >= 0, scene.material[np.maximum(prim, 0)], -1)
+    alb = np.where(prim >= 0, scene.albedo[np.maximum(prim, 0)], 0.0).astype(np.float32)
+    # moving agents and the ego vehicle: a small second scene
+    dyn_chunks = []
+    if agents is not None and len(agents):
+        dyn_chunks.append(parts_to_mesh(agents))
+    ego = _ego_chunk(params, T_world_sensor)
+    dyn_chunks.append(ego)
+    dyn = MeshChunk.concat(dyn_chunks)
+    dsc = build_scene(dyn, o.copy())
+    td, pd, nd = _cast(dsc, origins, d_w)
+    use_dyn = td < t_static
+    t_final = np.where(use_dyn, td, t_static)
+    on_ego = use_dyn & (pd >= len(dyn.faces) - len(ego.faces))
+    mat_hit = np.where(use_dyn, dsc.material[np.maximum(pd, 0)], mat_hit)
+    alb = np.where(use_dyn, dsc.albedo[np.maximum(pd, 0)], alb)
+    ng = np.where(use_dyn[:, None], nd, ng)
+    # returns
+    valid = np.isfinite(t_final) & ~lost & ~on_ego
+    valid &= (t_final > params.min_range_m) & (t_final < params.max_range_m)
+    cos_inc = np.abs((ng * d_w).sum(1)) / np.maximum(np.linalg.norm(ng, axis=1), 1e-9)
+    u = rng.random(n, dtype=np.float32)
+    p_drop = params.dropout + params.grazing_dropout * np.clip((0.12 - cos_inc) / 0.12, 0.0, 1.0)
+    p_drop = p_drop + 0.5 * (t_final / params.max_range_m) ** 2 * (alb < 0.12)
+    valid &= u >= p_drop
+    idx = np.flatnonzero(valid)
+    r = t_final[idx] + rng.normal(0.0, params.range_noise_m, len(idx)).astype(np.float32)
+    inten = alb[idx] * (0.45 + 0.55 * cos_inc[idx]) * (1.0 + params.intensity_noise
+                                                        * rng.standard_normal(len(idx)).astype(np.float32))
+    inten = np.round(np.clip(inten, 0.0, 0.99), 2)
+    pts = np.empty((len(idx), 4), np.float32)
+    pts[:, :3] = d_s[idx] * r[:, None]
+    pts[:, 3] = inten
+    return pts
+
+
+def _ego_chunk(params: LidarParams, T_world_sensor: np.ndarray) -> MeshChunk:
+    from oreos.sim.world import TEMPLATES
+
+    v0, f0 = TEMPLATES["box"]
+    chunks = []
+    for x0, x1, y0, y1, z0, z1 in params.ego_boxes_m:
+        v = v0 * [x1 - x0, y1 - y0, z1 - z0] + [(x0 + x1) / 2, (y0 + y1) / 2, z0]
+        v = v @ T_world_sensor[:3, :3].T + T_world_sensor[:3, 3]
+        F = len(f0)
+        chunks.append(MeshChunk(v, f0.copy(), np.full(F, MAT["car"], np.int16), np.full(F, 0.2, np.float32),
+                                np.zeros((F, 4), np.float32)))
+    return MeshChunk.concat(chunks)
