@@ -1,0 +1,25 @@
+# LocNet++ (the OREOS paper): the LocNet input and network trained with the triplet loss and hard negatives.
+# oreos train --data WORLD... --val VAL --out RUN --config configs/locnet++.yaml
+# Budget-sized for this 2-core machine (a few minutes); see docs/results.md.
+arch: locnet
+sensor: hdl64
+arch_options: {bins: 80, width: 32, hidden: 256}
+loss: triplet
+margin: 0.5
+yaw_weight: 0.0            # LocNet has no yaw
+positive_radius_m: 1.5
+hard_negative_ring_m: [2.0, 5.0]
+stage2_start_epoch: 1     # stage 2 (hard negatives from the 2-5 m ring) from the 2nd epoch
+cross_session_prob: 0.5
+augment_yaw: true          # histograms are yaw-invariant; harmless
+batch_size: 16
+lr: 0.001
+seed: 0
+epochs: 3
+steps_per_epoch: 50
+checkpoint_every_steps: 25
+threads: 1
+device: cpu
+val_radius_m: 1.5
+val_query_spacing_m: 3.0
+val_max_queries: 150
