@@ -59,7 +59,7 @@ class LocalizerConfig:
     """Extra yaw hypotheses (added to the estimate) tried when no candidate reaches ``accept_fitness``."""
     min_fitness: float = 0.5
     """Best fitness below this: ``success=False``."""
-    accept_fitness: float = 0.7
+    accept_fitness: float = 0.65
     """A try reaching this fitness ends the search early."""
     max_correction_m: float = 10.0
     """ICP moving the query farther than this from the candidate place: ``success=False``."""

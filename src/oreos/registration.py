@@ -11,10 +11,12 @@ Frames: ``T_target_source`` maps source (query) points into the target (map
 place) frame, ``p_target = T p_source``. The initial guess of a query at yaw
 ``delta`` in a place's frame is :func:`initial_guess` ``(0, 0, delta)``.
 
-The fitness is the share of the downsampled source points whose nearest
-target point lies within ``inlier_distance_m`` after alignment, measured
-independently of the solver's own inlier count, so that every method is
-judged by the same number.
+The fitness is the share of the downsampled, non-ground source points whose
+nearest target point lies within ``inlier_distance_m`` after alignment,
+measured independently of the solver's own inlier count, so that every
+method is judged by the same number. Ground points are left out of it
+because a flat ground matches at any wrong pose (with them, a scan of
+another street reached a fitness of 0.85 in a synthetic test).
 """
 
 from __future__ import annotations
@@ -65,8 +67,12 @@ class RegistrationConfig:
     rotation_epsilon_rad: float = 0.1 * np.pi / 180.0
     translation_epsilon_m: float = 5e-3
     """5 mm: with 1 mm VGICP can oscillate between voxel boundaries and never report convergence."""
-    inlier_distance_m: float = 1.0
+    inlier_distance_m: float = 0.6
     """A source point is an inlier if its nearest target point is closer than this."""
+    fitness_ignores_ground: bool = True
+    """Measure the fitness on non-ground query points only: the ground plane matches anywhere."""
+    ground_clearance_m: float = 0.3
+    """Points less than this above the estimated ground height count as ground."""
     max_range_m: float = 80.0
     """Points farther than this from the sensor are ignored (both sides)."""
     num_threads: int = 2
@@ -104,8 +110,10 @@ class PreparedSource:
     """A query cloud ready for registration against any number of targets."""
 
     points: np.ndarray
-    """(M, 3) float64 downsampled points used for alignment and fitness."""
+    """(M, 3) float64 downsampled points used for alignment."""
     cloud: small_gicp.PointCloud = field(repr=False)
+    fitness_points: np.ndarray | None = None
+    """The points the fitness is measured on: the non-ground ones (see :func:`ground_mask`)."""
 
     @property
     def size(self) -> int:
@@ -194,6 +202,25 @@ def prepare_target(
     )
 
 
+def ground_mask(points: np.ndarray, clearance_m: float = 0.3) -> np.ndarray:
+    """Boolean mask of ground points of a scan in its sensor frame (z up).
+
+    The ground height is the densest 0.1 m slice of z among points within
+    30 m horizontally and below the sensor; points less than ``clearance_m``
+    above it are ground. Returns all False when no slice stands out.
+    """
+    z = points[:, 2]
+    near = (np.einsum("ij,ij->i", points[:, :2], points[:, :2]) < 900.0) & (z < 0.0) & (z > -4.0)
+    if near.sum() < 20:
+        return np.zeros(len(points), bool)
+    hist, edges = np.histogram(z[near], bins=40, range=(-4.0, 0.0))
+    j = int(hist.argmax())
+    if hist[j] < 0.05 * near.sum():
+        return np.zeros(len(points), bool)
+    ground_z = 0.5 * (edges[j] + edges[j + 1])
+    return z < ground_z + 0.05 + clearance_m
+
+
 def prepare_source(points: np.ndarray, config: RegistrationConfig | None = None) -> PreparedSource:
     """Downsample a query scan (stride, voxel grid, random cap) and estimate covariances.
 
@@ -219,7 +246,12 @@ def prepare_source(points: np.ndarray, config: RegistrationConfig | None = None)
             small_gicp.estimate_covariances(cloud, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
         elif cfg.method == "plane_icp":
             small_gicp.estimate_normals(cloud, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
-    return PreparedSource(points=pts, cloud=cloud)
+    fit_pts = pts
+    if cfg.fitness_ignores_ground:
+        above = ~ground_mask(pts, cfg.ground_clearance_m)
+        if above.sum() >= 50:
+            fit_pts = np.ascontiguousarray(pts[above])
+    return PreparedSource(points=pts, cloud=cloud, fitness_points=fit_pts)
 
 
 def fitness(
@@ -271,7 +303,8 @@ def register(
         res = small_gicp.align(target.cloud, source.cloud, target.tree, init,
                                registration_type=_SOLVER_NAME[cfg.method], **common)
     T = np.array(res.T_target_source, dtype=np.float64)
-    fit, rmse = fitness(target, source.points, T, cfg.inlier_distance_m, cfg.num_threads)
+    fit_pts = source.points if source.fitness_points is None else source.fitness_points
+    fit, rmse = fitness(target, fit_pts, T, cfg.inlier_distance_m, cfg.num_threads)
     return RegistrationResult(
         T_target_source=T,
         fitness=fit,
