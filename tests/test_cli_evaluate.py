@@ -45,3 +45,15 @@ def test_evaluate_bad_arguments_are_one_line_errors(tmp_path):
     r = runner.invoke(app, ["evaluate", str(tmp_path), "--methods", "scancontext", "--out", str(tmp_path / "o"),
                             "--rotation-step", "0"])
     assert r.exit_code == 1 and "--rotation-step" in r.output
+
+
+def test_fpfh_subset_mask_picks_spread_queries_at_rotation_multiples():
+    from oreos.cli.evaluate import _subset_mask
+
+    rot = np.arange(0.0, 181.0, 10.0)
+    mask = _subset_mask(len(rot), 9, rot, 3, 60.0)
+    assert mask.shape == (19, 9)
+    assert np.flatnonzero(mask.any(axis=1)).tolist() == [0, 6, 12, 18]
+    assert np.flatnonzero(mask.any(axis=0)).tolist() == [0, 4, 8]
+    assert mask.sum() == 12
+    assert not _subset_mask(len(rot), 9, rot, 0, 60.0).any()
