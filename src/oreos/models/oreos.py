@@ -40,7 +40,7 @@ DEFAULTS: dict[str, Any] = {
     "channels": [16, 32, 64],
     "pools": [[2, 4], [2, 5], [2, 3]],
     "fc_hidden": 256,
-    "yaw_hidden": 128,
+    "yaw_hidden": 256,
     "circular": True,
 }
 """Default ``ModelConfig.extra`` of the ``oreos`` architecture (64 x 900 input)."""
