@@ -79,7 +79,7 @@ def test_reverse_hypothesis_rescues_a_wrong_yaw(world):
     scan = scan_at(world, 22.3, 0.2, 60.0)
     with_rev = Localizer(pm, model).localize(scan)
     assert with_rev.success and abs(wrap_deg(with_rev.yaw_deg - 60.0)) < 0.5 and with_rev.icp_tries >= 2
-    without = Localizer(pm, model, LocalizerConfig(yaw_offsets_deg=())).localize(scan)
+    without = Localizer(pm, model, LocalizerConfig(yaw_offsets_deg=(-10.0, 10.0))).localize(scan)
     assert not without.success and "no candidate verified" in without.reason
 
 
@@ -89,7 +89,7 @@ def test_a_scan_of_somewhere_else_is_not_a_success(localizer):
         res = localizer.localize(scan_at(other, x, 0.3, 90.0))
         assert not res.success, (res.fitness, res.x_m)
         assert "no candidate verified" in res.reason
-        assert res.icp_tries == localizer.config.k * 2  # every candidate, both yaw hypotheses
+        assert res.icp_tries == localizer.config.k * (1 + len(localizer.config.yaw_offsets_deg))  # all tried
 
 
 def test_empty_scan(localizer):

@@ -10,7 +10,7 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
    (``estimate_yaw``; convention of :mod:`oreos.projection`).
 5. ``icp``: the query is downsampled once; then for each yaw hypothesis
    (the estimate, then the estimate + each of ``yaw_offsets_deg``, default
-   +180 deg: the typical failure of a yaw head is the reverse direction) and
+   +180 deg, the typical failure of a yaw head, then -10 and +10 deg) and
    each candidate, VGICP from ``(0, 0, yaw)`` in the candidate's frame. The
    first alignment whose fitness reaches ``accept_fitness`` ends the search;
    otherwise the best fitness over all tries wins. The map places' clouds
@@ -55,11 +55,14 @@ class LocalizerConfig:
 
     k: int = 3
     """Candidates retrieved and verified by registration."""
-    yaw_offsets_deg: tuple[float, ...] = (180.0,)
-    """Extra yaw hypotheses (added to the estimate) tried when no candidate reaches ``accept_fitness``."""
-    min_fitness: float = 0.5
-    """Best fitness below this: ``success=False``."""
-    accept_fitness: float = 0.65
+    yaw_offsets_deg: tuple[float, ...] = (180.0, -10.0, 10.0)
+    """Extra yaw hypotheses (added to the estimate), tried in this order when no candidate reaches
+    ``accept_fitness``: the reverse direction (the typical failure of a yaw head), then +-10 deg
+    (VGICP converges from about +-8 deg on simulated scans, +-15 deg on the KITTI 08 pair)."""
+    min_fitness: float = 0.4
+    """Best fitness below this: ``success=False``. Measured on simulated HDL-64E pairs: a wrong place
+    reaches at most 0.27, a right one 0.57-0.91 (median 0.72); KITTI 08 720/1500: 0.81 right, <= 0.20 wrong."""
+    accept_fitness: float = 0.55
     """A try reaching this fitness ends the search early."""
     max_correction_m: float = 10.0
     """ICP moving the query farther than this from the candidate place: ``success=False``."""
