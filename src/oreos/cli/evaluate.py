@@ -103,7 +103,7 @@ def register(app: typer.Typer) -> None:
             summaries.append(summary)
             all_results.append(results)
             if not as_json:
-                console.print(markdown(summary), markup=False, highlight=False)
+                typer.echo(markdown(summary))
         files = write_outputs(out, summaries, all_results, command)
         if as_json:
             typer.echo(json.dumps({"command": command, "datasets": summaries}, indent=1))

@@ -24,6 +24,9 @@ _COMMANDS: tuple[str, ...] = (
     "train",
     "project",
     "evaluate",
+    "build_map",
+    "localize",
+    "demo",
 )
 
 

@@ -87,6 +87,8 @@ class EvalSplit:
     """(Q, 4, 4) world poses of the queries."""
     candidate_queries: int = 0
     """Query frames before the 1.5 m / 3 m selection (for the report)."""
+    selected_queries: int = 0
+    """Queries after the 1.5 m / 3 m selection, before ``max_queries`` thinned them."""
 
     def read(self, ref: tuple[int, int]) -> np.ndarray:
         return self.datasets[ref[0]].read_points(ref[1])
@@ -141,10 +143,13 @@ def make_split(datasets: Sequence[ScanDataset], config: ProtocolConfig, name: st
         map_poses = map_poses[keep]
     cand_poses = (np.stack([datasets[d].poses[i] for d, i in cand_refs]) if cand_refs
                   else np.zeros((0, 4, 4)))
-    sel = select_queries(
+    all_sel = select_queries(
         cand_poses[:, :2, 3], map_poses[:, :2, 3],
-        spacing_m=config.query_spacing_m, radius_m=config.positive_radius_m, max_queries=config.max_queries,
+        spacing_m=config.query_spacing_m, radius_m=config.positive_radius_m,
     )
+    sel = all_sel
+    if config.max_queries is not None and len(sel) > config.max_queries:
+        sel = sel[np.unique(np.linspace(0, len(sel) - 1, config.max_queries).round().astype(np.int64))]
     if len(sel) == 0:
         raise DatasetError(
             f"{name or datasets[0].name!r}: no query has a map place within {config.positive_radius_m} m "
@@ -158,6 +163,7 @@ def make_split(datasets: Sequence[ScanDataset], config: ProtocolConfig, name: st
         map_poses=map_poses,
         query_poses=cand_poses[sel],
         candidate_queries=len(cand_refs),
+        selected_queries=len(all_sel),
     )
 
 

@@ -33,6 +33,24 @@ def _fl(a: np.ndarray) -> list[float | None]:
     return [_f(x) for x in np.asarray(a, dtype=np.float64).ravel()]
 
 
+def _records(res: MethodResult) -> dict[str, Any]:
+    """The per-(rotation, query) raw numbers, as nested lists [rotation][query] (null: not run)."""
+    ev = res.evaluated
+
+    def grid(a: np.ndarray) -> list[list[float | None]]:
+        return [[_f(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(a)]
+
+    return {
+        "top1_place": [[int(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.retrieved[:, :, 0])],
+        "top1_distance": grid(res.distances[:, :, 0]),
+        "top1_correct": [[bool(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.correct[:, :, 0])],
+        "yaw_estimate_deg": grid(res.yaw_estimate_deg),
+        "yaw_truth_deg": grid(res.yaw_truth_deg),
+        "yaw_error_after_icp_deg": grid(res.yaw_error_icp_deg),
+        "success": [[bool(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.success)],
+    }
+
+
 def summarize(split: EvalSplit, results: dict[str, MethodResult], config: ProtocolConfig) -> dict[str, Any]:
     """All numbers of one dataset's evaluation."""
     methods: dict[str, Any] = {}
@@ -71,6 +89,7 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
                 "auc": _f(mm.auc),
             },
             "runtime_ms": {k: _f(v) for k, v in runtime[name].items()},
+            "records": _records(res),
         }
     return {
         "format_version": FORMAT_VERSION,
@@ -78,6 +97,9 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
         "map_places": len(split.map_refs),
         "queries": len(split.query_refs),
         "candidate_query_frames": split.candidate_queries,
+        "selected_queries_before_cap": split.selected_queries,
+        "query_frames": [[int(d), int(i)] for d, i in split.query_refs],
+        "map_frames": [[int(d), int(i)] for d, i in split.map_refs],
         "rotations_deg": _fl(np.asarray(config.rotations_deg)),
         "protocol": {
             "map_split_s": config.map_split_s,
@@ -106,8 +128,9 @@ def markdown(summary: dict[str, Any]) -> str:
         f"### {summary['dataset']}",
         "",
         f"{summary['map_places']} map places, {summary['queries']} queries "
-        f"(of {summary['candidate_query_frames']} candidate frames: map place within "
-        f"{summary['protocol']['positive_radius_m']} m, >= {summary['protocol']['query_spacing_m']} m apart), "
+        f"({summary['selected_queries_before_cap']} of {summary['candidate_query_frames']} candidate frames have a map "
+        f"place within {summary['protocol']['positive_radius_m']} m and are >= {summary['protocol']['query_spacing_m']} m "
+        f"apart{'' if summary['selected_queries_before_cap'] == summary['queries'] else '; evenly thinned to the count'}), "
         f"{len(rots)} rotations {rots[0]:.0f}..{rots[-1]:.0f} deg.",
         "",
     ]

@@ -50,6 +50,8 @@ class LidarParams:
     grazing_dropout: float = 0.6
     """Extra loss probability at grazing incidence (cos < 0.12)."""
     intensity_noise: float = 0.08
+    beam_z_offsets_m: tuple[float, ...] = ()
+    """Height of each laser's origin above the sensor frame's origin (HDL-64E: two blocks)."""
     ego_boxes_m: tuple[tuple[float, float, float, float, float, float], ...] = ()
     """The ego vehicle in the sensor frame as boxes x0 x1 y0 y1 z0 z1 (rays hitting it give no point)."""
 
@@ -64,12 +66,18 @@ class LidarParams:
         h = preset.mount_height_m
         # a station wagon under a roof-mounted sensor (KITTI): body with hood / trunk, cabin;
         # blocks the lowest beams to the front and back, not sideways (as in the real frames)
-        ego = ((-3.0, 2.3, -0.95, 0.95, -h - 0.2, -0.85), (-1.9, 0.3, -0.7, 0.7, -h - 0.2, -0.45))
+        ego = ((-2.6, 2.2, -0.9, 0.9, -h - 0.2, -0.95), (-1.2, 0.4, -0.7, 0.7, -h - 0.2, -0.35))
         if h < 1.5:  # a small platform (NCLT Segway): a small footprint
             ego = ((-0.6, 0.5, -0.4, 0.4, -h - 0.2, -0.3),)
+        n = len(preset.beam_elevations_deg)
+        # the HDL-64E's lasers sit in two blocks above the frame origin (vertical offset corrections of
+        # the S2 calibration are about 0.20 m upper, 0.12 m lower block): near points then appear at
+        # other elevations than the beam's, which is what fills every row of KITTI's range images
+        offs = tuple([0.20] * (n // 2) + [0.12] * (n - n // 2)) if n == 64 else tuple([0.0] * n)
         return LidarParams(preset.name, tuple(float(e) for e in preset.beam_elevations_deg), az,
                            float(preset.max_range_m), max(float(preset.min_range_m), 0.9),
-                           float(preset.mount_height_m), float(preset.range_noise_m), ego_boxes_m=ego)
+                           float(preset.mount_height_m), float(preset.range_noise_m), ego_boxes_m=ego,
+                           beam_z_offsets_m=offs)
 
     def randomized(self, rng: np.random.Generator) -> LidarParams:
         """The same sensor with per-session variation: height, noise, dropout (what real rigs vary)."""
@@ -97,6 +105,13 @@ class LidarParams:
         d = np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :],
                       np.broadcast_to(se, (len(el), len(az)))], -1)
         return d.reshape(-1, 3).astype(np.float32)
+
+    def ray_origins(self) -> np.ndarray:
+        """Origin of every ray in the sensor frame, ``(beams * azimuths, 3)`` float32 (beam-major)."""
+        o = np.zeros((self.n_beams, self.azimuth_samples, 3), np.float32)
+        if self.beam_z_offsets_m:
+            o[..., 2] = np.asarray(self.beam_z_offsets_m, np.float32)[:, None]
+        return o.reshape(-1, 3)
 
 
 # --------------------------------------------------------------------------- scenes
@@ -201,14 +216,16 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     """One revolution of the LiDAR at ``T_world_sensor``: ``(N, 4)`` float32 x y z intensity, sensor frame."""
     R = T_world_sensor[:3, :3]
     o = T_world_sensor[:3, 3]
-    d_s = params.directions(phase=float(rng.uniform(0.0, 1.0)))
+    phase = float(rng.uniform(0.0, 1.0))
+    d_s = params.directions(phase=phase)
     d_w = (d_s.astype(np.float64) @ R.T).astype(np.float32)
     n = len(d_s)
     scene = cache.scene_at(o)
     pass_p = PASS_THROUGH.copy()
     if foliage_pass is not None:
         pass_p[MAT["foliage"]] = foliage_pass
-    origins = np.broadcast_to(o, (n, 3))
+    o_s = params.ray_origins()
+    origins = o + o_s.astype(np.float64) @ R.T
     t, prim, ng = _cast(scene, origins, d_w)
     t_acc = np.zeros(n, np.float32)
     lost = np.zeros(n, bool)
@@ -249,21 +266,25 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     t_static = t_acc + t
     mat_hit = np.where(prim >= 0, scene.material[np.maximum(prim, 0)], -1)
     alb = np.where(prim >= 0, scene.albedo[np.maximum(prim, 0)], 0.0).astype(np.float32)
-    # moving agents and the ego vehicle: a small second scene
-    dyn_chunks = []
+    # moving agents: a small second scene, cast only with the rays of the columns they cover
+    t_final = t_static
     if agents is not None and len(agents):
-        dyn_chunks.append(parts_to_mesh(agents))
-    ego = _ego_chunk(params, T_world_sensor)
-    dyn_chunks.append(ego)
-    dyn = MeshChunk.concat(dyn_chunks)
-    dsc = build_scene(dyn, o.copy())
-    td, pd, nd = _cast(dsc, origins, d_w)
-    use_dyn = td < t_static
-    t_final = np.where(use_dyn, td, t_static)
-    on_ego = use_dyn & (pd >= len(dyn.faces) - len(ego.faces))
-    mat_hit = np.where(use_dyn, dsc.material[np.maximum(pd, 0)], mat_hit)
-    alb = np.where(use_dyn, dsc.albedo[np.maximum(pd, 0)], alb)
-    ng = np.where(use_dyn[:, None], nd, ng)
+        dyn = parts_to_mesh(agents)
+        cols = _columns_covering(agents, T_world_sensor, params.azimuth_samples, phase)
+        if len(cols):
+            ray_idx = (np.arange(params.n_beams)[:, None] * params.azimuth_samples + cols[None, :]).ravel()
+            dsc = build_scene(dyn, o.copy())
+            td, pd, nd = _cast(dsc, origins[ray_idx], d_w[ray_idx])
+            closer = td < t_static[ray_idx]
+            ri = ray_idx[closer]
+            pi = pd[closer]
+            t_final = t_static.copy()
+            t_final[ri] = td[closer]
+            mat_hit[ri] = dsc.material[pi]
+            alb[ri] = dsc.albedo[pi]
+            ng[ri] = nd[closer]
+    # the ego vehicle (fixed in the sensor frame): rays that hit it give no point
+    on_ego = _ego_hits(o_s, d_s, params, t_final)
     # returns
     valid = np.isfinite(t_final) & ~lost & ~on_ego
     valid &= (t_final > params.min_range_m) & (t_final < params.max_range_m)
@@ -274,13 +295,67 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     valid &= u >= p_drop
     idx = np.flatnonzero(valid)
     r = t_final[idx] + rng.normal(0.0, params.range_noise_m, len(idx)).astype(np.float32)
-    inten = alb[idx] * (0.45 + 0.55 * cos_inc[idx]) * (1.0 + params.intensity_noise
+    # rays enter foliage before they come back: volumetric scatter inside crowns and bushes
+    leafy = (mat_hit[idx] == MAT["foliage"]) | (mat_hit[idx] == MAT["bush"])
+    r = r + np.where(leafy, np.minimum(rng.exponential(0.35, len(idx)), 1.2), 0.0).astype(np.float32)
+    inten = alb[idx] * (0.6 + 0.4 * cos_inc[idx]) * (1.0 + params.intensity_noise
                                                         * rng.standard_normal(len(idx)).astype(np.float32))
     inten = np.round(np.clip(inten, 0.0, 0.99), 2)
     pts = np.empty((len(idx), 4), np.float32)
-    pts[:, :3] = d_s[idx] * r[:, None]
+    pts[:, :3] = o_s[idx] + d_s[idx] * r[:, None]
     pts[:, 3] = inten
     return pts
+
+
+def _columns_covering(parts: Parts, T_world_sensor: np.ndarray, n_az: int, phase: float) -> np.ndarray:
+    """Azimuth columns whose rays can hit ``parts`` (the azimuth span of each part's bounding box)."""
+    c, s_ = np.cos(parts.yaw), np.sin(parts.yaw)
+    sx, sy, sz = parts.size[:, 0] / 2, parts.size[:, 1] / 2, parts.size[:, 2]
+    ux = np.array([-1, 1, 1, -1] * 2)[None, :] * sx[:, None]
+    uy = np.array([-1, -1, 1, 1] * 2)[None, :] * sy[:, None]
+    uz = np.array([0] * 4 + [1] * 4)[None, :] * sz[:, None]
+    corners = np.stack([parts.center[:, 0:1] + c[:, None] * ux - s_[:, None] * uy,
+                        parts.center[:, 1:2] + s_[:, None] * ux + c[:, None] * uy,
+                        parts.center[:, 2:3] + uz], -1)  # (K, 8, 3)
+    v = (corners - T_world_sensor[:3, 3]) @ T_world_sensor[:3, :3]
+    az = np.arctan2(v[..., 1], v[..., 0])
+    ref = az[:, :1]
+    rel = (az - ref + np.pi) % (2 * np.pi) - np.pi
+    lo = ref[:, 0] + rel.min(1)
+    hi = ref[:, 0] + rel.max(1)
+    step = 2 * np.pi / n_az
+    mask = np.zeros(n_az, bool)
+    for a0, a1 in zip(lo, hi):
+        c0 = int(np.floor((a0 + np.pi) / step - phase)) - 1
+        c1 = int(np.ceil((a1 + np.pi) / step - phase)) + 1
+        mask[np.arange(c0, c1 + 1) % n_az] = True
+    return np.flatnonzero(mask)
+
+
+def _ego_hits(o_s: np.ndarray, d_s: np.ndarray, params: LidarParams, t: np.ndarray) -> np.ndarray:
+    """Rays (sensor frame, from ``o_s``) that hit an ego box before ``t``."""
+    hit = np.zeros(len(d_s), bool)
+    if not params.ego_boxes_m:
+        return hit
+    zmax = max(b[5] for b in params.ego_boxes_m)
+    ext = max(max(abs(b[0]), abs(b[1]), abs(b[2]), abs(b[3])) for b in params.ego_boxes_m)
+    zmax -= float(o_s[:, 2].max())
+    cand = np.flatnonzero(d_s[:, 2] < zmax / np.hypot(ext, zmax) * 0.999 + 1e-6) if zmax < 0 else \
+        np.arange(len(d_s))
+    d = d_s[cand].astype(np.float64)
+    oc = o_s[cand].astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        for x0, x1, y0, y1, z0, z1 in params.ego_boxes_m:
+            lo = np.array([x0, y0, z0])
+            hi = np.array([x1, y1, z1])
+            a = (lo - oc) * inv
+            b = (hi - oc) * inv
+            tmin = np.nanmax(np.minimum(a, b), axis=1)
+            tmax = np.nanmin(np.maximum(a, b), axis=1)
+            h = (tmax >= np.maximum(tmin, 0.0)) & (tmin < t[cand])
+            hit[cand[h]] = True
+    return hit
 
 
 def _ego_chunk(params: LidarParams, T_world_sensor: np.ndarray) -> MeshChunk:

@@ -50,7 +50,7 @@ PASS_THROUGH[MAT["bush"]] = 0.15
 PASS_THROUGH[MAT["fence"]] = 0.55
 
 DISTRICTS: tuple[str, ...] = ("residential", "downtown", "villas", "park", "industrial", "open")
-_DISTRICT_WEIGHTS = np.array([0.36, 0.16, 0.16, 0.10, 0.12, 0.10])
+_DISTRICT_WEIGHTS = np.array([0.46, 0.14, 0.16, 0.08, 0.09, 0.07])
 
 
 # --------------------------------------------------------------------------- templates
@@ -239,9 +239,9 @@ class District:
 def _draw_district(kind: str, rng: np.random.Generator) -> District:
     u = rng.uniform
     if kind == "residential":
-        return District(kind, u(4.5, 6.0), u(1.8, 3.5), (10, 22), u(0.65, 0.9), (1.0, 6.0), (6, 16), (9, 16),
-                        u(0.2, 0.6), u(9, 16) if u() < 0.7 else 0.0, u(0.3, 1.0), u(0.5, 0.85), u(25, 40),
-                        {"hedge": 0.2, "fence": 0.25, "wall": 0.15}, u(0.22, 0.4), 0.5)
+        return District(kind, u(4.6, 6.0), u(1.8, 3.5), (9, 20), u(0.75, 0.95), (0.5, 5.0), (7, 18), (9, 16),
+                        u(0.2, 0.6), u(8, 14) if u() < 0.7 else 0.0, u(0.6, 1.6), u(0.6, 0.95), u(22, 35),
+                        {"hedge": 0.3, "fence": 0.25, "wall": 0.2}, u(0.22, 0.4), 0.6)
     if kind == "downtown":
         return District(kind, u(5.5, 8.0), u(3.0, 5.0), (14, 30), u(0.85, 1.0), (0.0, 1.5), (12, 30), (12, 22),
                         0.0, u(10, 18) if u() < 0.5 else 0.0, 0.1, u(0.5, 0.8), u(20, 30), {"wall": 0.1},
@@ -314,6 +314,7 @@ class World:
         tan /= np.maximum(np.linalg.norm(tan, axis=1, keepdims=True), 1e-9)
         self.route_tangent = tan
         self._build(rng)
+        self._occ = self._occ_kerb = None  # only needed while building
         log.info("world seed %d: %d static parts, %d parking slots, %d trees, %d bushes, %d sites",
                  self.seed, len(self.static), len(self.parking), len(self.trees), len(self.bushes),
                  len(self.sites))
@@ -458,7 +459,7 @@ class World:
                     cursors["park"] = s_acc + rng.uniform(5.2, 7.0)
                     if hw >= 4.3 and dist.park_prob > 0.05:
                         c = p + nrm * (hw - 1.05)
-                        if self._try_place(c, yaw, 4.8, 2.0, hw - 2.05):
+                        if self._try_place(c, yaw, 4.8, 2.0, hw - 2.3):
                             parking.append((c[0], c[1], yaw + (np.pi if rng.uniform() < 0.15 else 0.0),
                                             min(1.0, dist.park_prob * dens)))
                 # poles: lamps and signs
@@ -495,11 +496,35 @@ class World:
                     lot = rng.uniform(*dist.lot_m)
                     cursors["lot"] = s_acc + lot
                     self._lot(st, trees, bushes, tree_at, gz, rng, p, t, nrm, yaw, hw, sw, lot, dist)
+        self._background(st, tree_at, rng)
         self.static = st.build()
         self.parking = np.array(parking, float).reshape(-1, 4)
         self.trees = np.array(trees, float).reshape(-1, 7)
         self.bushes = np.array(bushes, float).reshape(-1, 7)
         self.sites = np.array(sites, float).reshape(-1, 4)
+
+    def _background(self, st: PartsBuilder, tree_at, rng: np.random.Generator) -> None:
+        """Blocks and trees behind the street front, so that the horizon is closed as in a town."""
+        cfg = self.config
+        lo, hi = self.bbox
+        n = int(np.prod(hi - lo) / 300.0 * cfg.density)
+        pts = rng.uniform(lo, hi, (n, 2))
+        d, i = self.tree.query(pts)
+        front = self.half_width[i] + self.sidewalk[i]
+        ok = (d > front + 10.0) & (d < cfg.extent_m - 5.0)
+        _, di = self._dtree.query(pts)
+        for k in np.flatnonzero(ok):
+            dist = self.districts[di[k]]
+            t = self.route_tangent[i[k]]
+            yaw = float(np.arctan2(t[1], t[0])) + (np.pi / 2 if rng.uniform() < 0.3 else 0.0) + rng.normal(0, 0.1)
+            r = rng.uniform()
+            if r < dist.build_prob * 0.55:
+                W, D = rng.uniform(8, 28), rng.uniform(*dist.depth_m)
+                H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
+                self._building(st, rng, pts[k], yaw, W, D, H, front[k] + 6.0, dist)
+            elif r < dist.build_prob * 0.55 + 0.35 + 0.1 * dist.garden_trees:
+                if self._try_place(pts[k], 0.0, 2.0, 2.0, front[k] + 2.0):
+                    tree_at(pts[k][0], pts[k][1], big=rng.uniform(1.0, 1.9))
 
     def _lot(self, st, trees, bushes, tree_at, gz, rng, p, t, nrm, yaw, hw, sw, lot, dist: District) -> None:
         front = hw + sw
@@ -615,9 +640,16 @@ class World:
             g = grow * jitter
             b.add("cyl", (x, y, z - 0.1), (2 * tr, 2 * tr, th + 0.1 + ch * 0.3), 0.0, "trunk",
                   ALBEDO_MEAN[MAT["trunk"]] + r0.uniform(-0.05, 0.05))
+            alb = ALBEDO_MEAN[MAT["foliage"]] + r0.uniform(-0.08, 0.08)
             b.add("ellip", (x, y, z + th - 0.3 * ch * (g - 1)), (cd * g, cd * g * r0.uniform(0.8, 1.0), ch * g),
-                  r0.uniform(0, np.pi), "foliage", ALBEDO_MEAN[MAT["foliage"]] + r0.uniform(-0.08, 0.08),
-                  lumpy=r0.uniform(0.2, 0.45))
+                  r0.uniform(0, np.pi), "foliage", alb, lumpy=r0.uniform(0.2, 0.45))
+            for _ in range(int(r0.integers(0, 3))):  # side lobes: irregular crowns
+                a = r0.uniform(0, 2 * np.pi)
+                off = r0.uniform(0.2, 0.4) * cd * g
+                f = r0.uniform(0.45, 0.7)
+                b.add("ellip", (x + off * np.cos(a), y + off * np.sin(a), z + th + r0.uniform(0.0, 0.4) * ch * g),
+                      (cd * g * f, cd * g * f, ch * g * f), r0.uniform(0, np.pi), "foliage", alb,
+                      lumpy=r0.uniform(0.2, 0.45))
         for k, (x, y, z, sx, sy, sz, yaw) in enumerate(self.bushes):
             r0 = np.random.default_rng([self.seed, 206, k])
             g = grow if session else 1.0

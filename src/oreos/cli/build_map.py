@@ -1,0 +1,46 @@
+"""``oreos build-map``: describe a dataset's scans into a place map folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from oreos.cli.common import console, handle_errors, progress
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("build-map")
+    @handle_errors
+    def build_map_cmd(
+        data: Path = typer.Argument(..., help="Dataset with poses: a KITTI sequence folder (real or simulated), an NCLT session, a folder of scans."),
+        out: Path = typer.Option(..., "--out", "-o", help="Map folder to write (replaced atomically if it exists)."),
+        frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000, 0-1000:5, 720,1500 (default: all)."),
+        every_m: float = typer.Option(1.0, "--every-m", help="Keep a frame only if it is this far from every kept place (0: keep all)."),
+        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file (.safetensors with its .json); default: the shipped model."),
+        arch: str = typer.Option(None, "--arch", help="Shipped model to use when no --weights: oreos-eq (default) or oreos."),
+        sensor: str = typer.Option(None, "--sensor", "-s", help="Sensor preset (default: the dataset's)."),
+        voxel_m: float = typer.Option(0.75, "--voxel-m", help="Voxel size of the clouds kept for ICP."),
+    ) -> None:
+        """Build a place map: pose, descriptors and a downsampled cloud of each place."""
+        from oreos.datasets.factory import open_dataset
+        from oreos.localize import load_model
+        from oreos.mapping import PlaceMap
+
+        model = load_model(weights, arch)
+        dataset = open_dataset(data, sensor=sensor)
+        with progress() as bar:
+            task = bar.add_task("describing", total=None, info="")
+
+            def on_progress(done: int, total: int) -> None:
+                bar.update(task, completed=done, total=total, info=f"{done}/{total} places")
+
+            pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
+                                cloud_voxel_m=voxel_m, on_progress=on_progress)
+        pm.save(out)
+        size = sum(p.stat().st_size for p in out.iterdir())
+        console.print(
+            f"wrote [bold]{out}[/]: {len(pm)} places from {dataset.name} ({pm.model['arch']}, sensor {pm.sensor.name}), "
+            f"{size / 1e6:.1f} MB on disk, {pm.info['scans_per_s']} scans/s",
+            highlight=False,
+        )

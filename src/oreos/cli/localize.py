@@ -1,0 +1,63 @@
+"""``oreos localize``: the pose of scan files in a place map."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from oreos.cli.common import console, err_console, handle_errors
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("localize")
+    @handle_errors
+    def localize_cmd(
+        map_dir: Path = typer.Argument(..., help="Map folder made by `oreos build-map`."),
+        scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy)."),
+        k: int = typer.Option(3, "--k", "-k", min=1, help="Candidate places verified by ICP."),
+        as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
+        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
+    ) -> None:
+        """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
+
+        A scan that cannot be read or localized is reported and the run goes on;
+        the exit code is 1 if any file could not be read.
+        """
+        from rich.table import Table
+
+        from oreos.localize import STAGES, Localizer, LocalizerConfig
+
+        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k), weights=weights)
+        table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']})")
+        for col in ("scan", "x [m]", "y [m]", "yaw [deg]", "place", "yaw est.", "fitness", "ok", "ms", "reason"):
+            table.add_column(col, justify="left" if col in ("scan", "reason") else "right")
+        unreadable = 0
+        n_ok = 0
+        for path in scans:
+            res = loc.localize_file(path)
+            if res.reason.startswith("cannot read scan"):
+                unreadable += 1
+            n_ok += res.success
+            if as_json:
+                line = res.to_json_dict(str(path))
+                line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in STAGES}
+                typer.echo(json.dumps(line))
+                continue
+
+            def f(x: float, nd: int = 2) -> str:
+                return "-" if x != x else f"{x:.{nd}f}"
+
+            table.add_row(
+                str(path), f(res.x_m), f(res.y_m), f(res.yaw_deg, 1),
+                str(res.candidate) if res.candidate >= 0 else "-", f(res.yaw_estimate_deg, 1), f(res.fitness),
+                "[green]yes[/]" if res.success else "[red]no[/]", f"{res.timings_ms.get('total', 0.0):.1f}",
+                "" if res.success else res.reason,
+            )
+        if not as_json:
+            console.print(table)
+        err_console.print(f"{n_ok} of {len(scans)} scans localized"
+                          + (f"; {unreadable} could not be read" if unreadable else ""), highlight=False)
+        if unreadable:
+            raise typer.Exit(code=1)
