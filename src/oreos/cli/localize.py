@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
                 return "-" if x != x else f"{x:.{nd}f}"
 
             table.add_row(
-                str(path), f(res.x_m), f(res.y_m), f(res.yaw_deg, 1),
+                path.name, f(res.x_m), f(res.y_m), f(res.yaw_deg, 1),
                 str(res.candidate) if res.candidate >= 0 else "-", f(res.yaw_estimate_deg, 1), f(res.fitness),
                 "[green]yes[/]" if res.success else "[red]no[/]", f"{res.timings_ms.get('total', 0.0):.1f}",
                 "" if res.success else res.reason,

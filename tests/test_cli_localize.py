@@ -1,0 +1,133 @@
+"""`oreos build-map` and `oreos localize`: a KITTI-layout street on disk, a tiny oreos-eq, bad files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from localize_helpers import StreetDataset, street_world
+from typer.testing import CliRunner
+
+from oreos.cli.main import app
+from oreos.datasets.kitti import write_kitti_poses_text
+from oreos.geometry import rotate_points_yaw, wrap_deg, yaw_deg_of
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    """A 4-place street in KITTI layout and an untrained (but exactly yaw-equivariant) tiny oreos-eq."""
+    import torch
+
+    from oreos.models.base import ModelConfig
+    from oreos.models.registry import build_model
+    from oreos.models.weights import save_weights
+
+    root = tmp_path_factory.mktemp("cli")
+    world = street_world()
+    ds = StreetDataset(world, n=4, step_m=15.0)
+    seq = root / "kitti" / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    for i in range(len(ds)):
+        ds.read_points(i).astype(np.float32).tofile(seq / "velodyne" / f"{i:06d}.bin")
+    (seq / "calib.txt").write_text("Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    (seq / "times.txt").write_text("".join(f"{t:.6e}\n" for t in ds.times_s))
+    (root / "kitti" / "poses").mkdir()
+    (root / "kitti" / "poses" / "00.txt").write_text(write_kitti_poses_text(ds.poses, np.eye(4)))
+    torch.manual_seed(0)
+    cfg = ModelConfig(arch="oreos-eq", place_dim=32, orient_dim=8,
+                      extra={"trunk_channels": [4, 8, 8, 8, 8], "place_hidden": 32, "orient_hidden": 8})
+    weights, _ = save_weights(build_model(cfg), root / "tiny_eq")
+    # queries: map scan 2 turned by 90 deg (exactly 225 columns), a broken file, a missing one
+    good = root / "good.bin"
+    rotate_points_yaw(ds.read_points(2), 90.0).astype(np.float32).tofile(good)
+    broken = root / "broken.bin"
+    broken.write_bytes(b"\x01\x02\x03")
+    return {"root": root, "seq": seq, "weights": weights, "ds": ds, "good": good, "broken": broken}
+
+
+@pytest.fixture(scope="module")
+def map_dir(setup):
+    out = setup["root"] / "map"
+    r = runner.invoke(app, ["build-map", str(setup["seq"]), "--every-m", "0", "--weights", str(setup["weights"]),
+                            "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "4 places" in r.output and str(out) in r.output
+    return out
+
+
+def test_build_map_writes_a_loadable_map(map_dir):
+    manifest = json.loads((map_dir / "manifest.json").read_text())
+    assert manifest["num_places"] == 4 and manifest["model"]["arch"] == "oreos-eq"
+    assert manifest["model"]["weights_source"].endswith("tiny_eq.safetensors")
+
+
+def test_build_map_frames_option(setup):
+    out = setup["root"] / "map_frames"
+    r = runner.invoke(app, ["build-map", str(setup["seq"]), "--frames", "1-2", "--every-m", "0",
+                            "--weights", str(setup["weights"]), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "manifest.json").read_text())["num_places"] == 2
+
+
+def test_localize_json_lines_and_bad_files_go_on(setup, map_dir):
+    missing = setup["root"] / "missing.bin"
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), str(setup["broken"]), str(missing),
+                            str(setup["good"]), "--json", "--k", "4"])
+    # untrained weights: v barely separates the places, so verifying all 4 by ICP is what finds place 2
+    assert r.exit_code == 1, r.output  # some files could not be read; all were processed
+    lines = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    assert [d["scan"] for d in lines] == [str(setup["good"]), str(setup["broken"]), str(missing), str(setup["good"])]
+    for d in lines:
+        for key in ("scan", "x", "y", "yaw_deg", "candidate", "yaw_estimate_deg", "fitness", "success", "timings_ms"):
+            assert key in d
+    good = lines[0]
+    T = setup["ds"].poses[2]
+    assert good["success"] is True and good["candidate"] == 2, good
+    assert abs(good["x"] - T[0, 3]) < 0.1 and abs(good["y"] - T[1, 3]) < 0.1
+    assert abs(wrap_deg(good["yaw_deg"] - (yaw_deg_of(T) - 90.0))) < 0.5  # world frame: the scan was turned by +90
+    assert set(good["timings_ms"]) == {"project", "describe", "search", "yaw", "icp", "total"}
+    assert lines[1]["success"] is False and "broken.bin" in lines[1]["reason"] and lines[1]["x"] is None
+    assert lines[2]["success"] is False and "no such scan file" in lines[2]["reason"]
+    assert lines[3] == {**lines[0], "timings_ms": lines[3]["timings_ms"]}
+
+
+def test_localize_table(setup, map_dir):
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), "--k", "4"])
+    assert r.exit_code == 0, r.output
+    assert "good.bin" in r.output and "1 of 1 scans localized" in r.output
+
+
+def test_localize_unreadable_map_is_one_line_error(setup, tmp_path):
+    r = runner.invoke(app, ["localize", str(tmp_path / "nomap"), str(setup["good"])])
+    assert r.exit_code == 1
+    assert "error:" in r.output and "no such map folder" in r.output
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "manifest.json").write_text("[]")
+    r = runner.invoke(app, ["localize", str(tmp_path / "m"), str(setup["good"])])
+    assert r.exit_code == 1 and "not an oreos place map" in r.output
+
+
+def test_localize_with_other_weights_is_refused(setup, map_dir, tmp_path):
+    import torch
+
+    from oreos.models.base import ModelConfig
+    from oreos.models.registry import build_model
+    from oreos.models.weights import save_weights
+
+    torch.manual_seed(1)
+    cfg = ModelConfig(arch="oreos-eq", place_dim=32, orient_dim=8,
+                      extra={"trunk_channels": [4, 8, 8, 8, 8], "place_hidden": 32, "orient_hidden": 8})
+    other, _ = save_weights(build_model(cfg), tmp_path / "other")
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), "--weights", str(other)])
+    assert r.exit_code == 1 and "built with other weights" in r.output
+
+
+def test_build_map_without_poses_is_an_error(setup, tmp_path):
+    seq = tmp_path / "sequences" / "07"
+    (seq / "velodyne").mkdir(parents=True)
+    setup["ds"].read_points(0).astype(np.float32).tofile(seq / "velodyne" / "000000.bin")
+    r = runner.invoke(app, ["build-map", str(seq), "--weights", str(setup["weights"]), "--out", str(tmp_path / "m")])
+    assert r.exit_code == 1 and "has no poses" in r.output
