@@ -31,8 +31,10 @@ def register(app: typer.Typer) -> None:
 
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k), weights=weights)
         table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']})")
-        for col in ("scan", "x [m]", "y [m]", "yaw [deg]", "place", "yaw est.", "fitness", "ok", "ms", "reason"):
-            table.add_column(col, justify="left" if col in ("scan", "reason") else "right")
+        table.add_column("scan", no_wrap=True)
+        for col in ("x [m]", "y [m]", "yaw [deg]", "place", "yaw est.", "fitness", "ok", "ms"):
+            table.add_column(col, justify="right")
+        failures: list[str] = []
         unreadable = 0
         n_ok = 0
         for path in scans:
@@ -53,10 +55,13 @@ def register(app: typer.Typer) -> None:
                 path.name, f(res.x_m), f(res.y_m), f(res.yaw_deg, 1),
                 str(res.candidate) if res.candidate >= 0 else "-", f(res.yaw_estimate_deg, 1), f(res.fitness),
                 "[green]yes[/]" if res.success else "[red]no[/]", f"{res.timings_ms.get('total', 0.0):.1f}",
-                "" if res.success else res.reason,
             )
+            if not res.success:
+                failures.append(f"{path}: {res.reason}")
         if not as_json:
             console.print(table)
+            for line in failures:
+                err_console.print(f"[yellow]not localized:[/] {line}", highlight=False, soft_wrap=True)
         err_console.print(f"{n_ok} of {len(scans)} scans localized"
                           + (f"; {unreadable} could not be read" if unreadable else ""), highlight=False)
         if unreadable:
