@@ -27,6 +27,7 @@ _COMMANDS: tuple[str, ...] = (
     "build_map",
     "localize",
     "demo",
+    "simulate",
 )
 
 

@@ -298,7 +298,7 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     # rays enter foliage before they come back: volumetric scatter inside crowns and bushes
     leafy = (mat_hit[idx] == MAT["foliage"]) | (mat_hit[idx] == MAT["bush"])
     r = r + np.where(leafy, np.minimum(rng.exponential(0.35, len(idx)), 1.2), 0.0).astype(np.float32)
-    inten = alb[idx] * (0.6 + 0.4 * cos_inc[idx]) * (1.0 + params.intensity_noise
+    inten = alb[idx] * (0.9 + 0.5 * cos_inc[idx]) * (1.0 + params.intensity_noise
                                                         * rng.standard_normal(len(idx)).astype(np.float32))
     inten = np.round(np.clip(inten, 0.0, 0.99), 2)
     pts = np.empty((len(idx), 4), np.float32)

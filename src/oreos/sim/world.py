@@ -239,7 +239,7 @@ class District:
 def _draw_district(kind: str, rng: np.random.Generator) -> District:
     u = rng.uniform
     if kind == "residential":
-        return District(kind, u(4.6, 6.0), u(1.8, 3.5), (9, 20), u(0.75, 0.95), (0.5, 5.0), (7, 18), (9, 16),
+        return District(kind, u(4.6, 6.0), u(1.8, 3.5), (9, 20), u(0.8, 0.97), (0.3, 3.5), (7, 18), (9, 16),
                         u(0.2, 0.6), u(8, 14) if u() < 0.7 else 0.0, u(0.6, 1.6), u(0.6, 0.95), u(22, 35),
                         {"hedge": 0.3, "fence": 0.25, "wall": 0.2}, u(0.22, 0.4), 0.6)
     if kind == "downtown":
@@ -507,7 +507,7 @@ class World:
         """Blocks and trees behind the street front, so that the horizon is closed as in a town."""
         cfg = self.config
         lo, hi = self.bbox
-        n = int(np.prod(hi - lo) / 300.0 * cfg.density)
+        n = int(np.prod(hi - lo) / 120.0 * cfg.density)
         pts = rng.uniform(lo, hi, (n, 2))
         d, i = self.tree.query(pts)
         front = self.half_width[i] + self.sidewalk[i]
@@ -555,7 +555,7 @@ class World:
             D = rng.uniform(*dist.depth_m)
             setback = rng.uniform(*dist.setback_m)
             H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
-            c = center_along + nrm * (front + 0.8 + setback + D / 2)
+            c = center_along + nrm * (front + 1.2 + setback + D / 2)
             byaw = yaw + rng.normal(0, 0.04)
             self._building(st, rng, c, byaw, W, D, H, front + 0.6, dist)
             if rng.uniform() < dist.back_row_prob:
@@ -576,9 +576,11 @@ class World:
             if self._try_place(c, yaw, sx, sy, front + 0.3):
                 bushes.append((c[0], c[1], gz(*c) - 0.15, sx, sy, rng.uniform(0.5, 1.8), yaw + rng.normal(0, 0.5)))
 
-    def _building(self, st, rng, c, yaw, W, D, H, clear, dist: District) -> None:
+    def _building(self, st, rng, c, yaw, W, D, H, clear, dist: District) -> bool:
         if not self._try_place(c, yaw, W, D, clear):
-            return
+            if W * D < 60:
+                return False
+            return self._building(st, rng, c, yaw, W * 0.7, D * 0.7, H, clear, dist)
         corners = self._rect_points(c, yaw, W, D, step=max(W, D))
         z = float(self.ground_height(corners).min()) - 0.3
         alb = float(np.clip(dist.facade_albedo + rng.normal(0, 0.06), 0.08, 0.7))
@@ -603,6 +605,7 @@ class World:
             if self._try_place(c2, yaw, W * 0.4, D * 0.6, clear + 2):
                 st.add("box", (c2[0], c2[1], z), (W * 0.4, D * 0.6, H * rng.uniform(0.5, 1.0) + 0.3), yaw,
                        "building", alb, window=window)
+        return True
 
     # ------------------------------------------------------------------ per session
     def session_parts(self, session: int, change: float) -> Parts:
