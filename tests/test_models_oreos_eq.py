@@ -281,3 +281,34 @@ def test_confidence_is_high_for_a_match_and_low_for_noise(model: OreosEq, image:
     _, conf_noise = model.estimate_yaw(noise, w0)
     assert float(conf_match[0]) > float(conf_noise[0])
     assert math.isfinite(float(conf_noise[0]))
+
+
+def _shipped_eq():
+    from oreos.models.weights import default_weights_path, load_default
+
+    if not default_weights_path("oreos-eq").is_file():
+        pytest.skip("no shipped oreos-eq weights in src/oreos/weights/")
+    return load_default("oreos-eq")
+
+
+def test_shipped_weights_load_and_stay_equivariant(image: torch.Tensor) -> None:
+    m = _shipped_eq()
+    assert isinstance(m, OreosEq) and m.weights_info["arch"] == "oreos-eq"
+    assert m.weights_info["training_data"], "the sidecar must say what the model was trained on"
+    v0, w0 = describe(m, image)
+    v1, w1 = describe(m, torch.roll(image, 450, dims=-1))
+    torch.testing.assert_close(v1, v0, atol=1e-5, rtol=0)
+    delta, _ = m.estimate_yaw(w1, w0)
+    assert ang_err(float(delta[0]), 180.0) < 1e-3
+
+
+def test_shipped_weights_on_the_real_kitti_08_reverse_loop(shared_data) -> None:
+    """Frames 720 and 1500 of KITTI 08, driven in opposite directions 2.9 m apart: -148.5 deg."""
+    from oreos.io.readers import read_scan
+
+    m = _shipped_eq()
+    seq = shared_data / "kitti/sequences/08/velodyne"
+    imgs = [normalize_range(project(read_scan(seq / f"{f}.bin"), "hdl64"), 80.0) for f in ("000720", "001500")]
+    _, w = describe(m, torch.from_numpy(np.stack(imgs))[:, None])
+    est, _ = m.estimate_yaw(w[1:], w[:1])  # query 1500 against map 720
+    assert ang_err(float(est[0]), -148.5) < 5.0
