@@ -18,6 +18,7 @@ and intensity from material albedo and incidence angle, quantised like KITTI's.
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, replace
 
@@ -32,6 +33,8 @@ from oreos.sim.world import MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to
 log = logging.getLogger(__name__)
 
 SIM_SENSORS: tuple[str, ...] = ("hdl64", "hdl32")
+BLOCK_TILES = 2
+"""The scene is rebuilt when the sensor enters another block of BLOCK_TILES x BLOCK_TILES tiles."""
 
 
 @dataclass(frozen=True)
@@ -127,14 +130,25 @@ class _Scene:
     n_triangles: int
 
 
+SKY = len(PASS_THROUGH)
+"""Material id of a miss: the per-triangle arrays of a scene carry it at index -1 (primID -1)."""
+
+
 def build_scene(chunk: MeshChunk, origin: np.ndarray) -> _Scene:
-    """An Embree scene of ``chunk`` with coordinates relative to ``origin`` (float32 precision)."""
+    """An Embree scene of ``chunk`` with coordinates relative to ``origin`` (float32 precision).
+
+    The per-triangle arrays get one more entry at the end (the sky) so that
+    indexing them with Embree's primID -1 of a miss is valid.
+    """
+    material = np.append(chunk.material, np.int16(SKY))
+    albedo = np.append(chunk.albedo, np.float32(0.0))
+    facade = np.concatenate([chunk.facade, np.zeros((1, 4), np.float32)])
     if not len(chunk.faces):
-        return _Scene(None, origin, chunk.material, chunk.albedo, chunk.facade, 0)
+        return _Scene(None, origin, material, albedo, facade, 0)
     sc = rtcore_scene.EmbreeScene()
     TriangleMesh(scene=sc, vertices=(chunk.vertices - origin).astype(np.float32),
                  indices=chunk.faces.astype(np.int32))
-    return _Scene(sc, origin, chunk.material, chunk.albedo, chunk.facade, len(chunk.faces))
+    return _Scene(sc, origin, material, albedo, facade, len(chunk.faces))
 
 
 class SceneCache:
@@ -180,17 +194,21 @@ class SceneCache:
         return m
 
     def scene_at(self, xy: np.ndarray) -> _Scene:
-        key = tuple(int(v) for v in self.world.tile_of(np.asarray(xy)[:2]))
+        """The scene for a sensor at ``xy``: a function of the sensor's block only (deterministic)."""
+        tile = self.world.tile_of(np.asarray(xy)[:2])
+        key = (int(tile[0] // BLOCK_TILES), int(tile[1] // BLOCK_TILES))
         if key != self._key or self._scene is None:
-            keys = [(key[0] + int(i), key[1] + int(j)) for i, j in self._offsets]
+            base = (key[0] * BLOCK_TILES, key[1] * BLOCK_TILES)
+            keys = sorted({(base[0] + a + int(i), base[1] + b + int(j)) for i, j in self._offsets
+                           for a in range(BLOCK_TILES) for b in range(BLOCK_TILES)})
             chunk = MeshChunk.concat([self.tile_mesh(k) for k in keys])
             t = self.world.config.tile_m
-            origin = np.array([key[0] * t, key[1] * t, 0.0])
+            origin = np.array([base[0] * t, base[1] * t, 0.0])
             self._scene = build_scene(chunk, origin)
             self._key = key
             self.rebuilds += 1
             # forget tile meshes far away (bounded memory on long drives)
-            if len(self._tile_mesh) > 4 * len(keys):
+            if len(self._tile_mesh) > 3 * len(keys):
                 keep = set(keys)
                 self._tile_mesh = {k: v for k, v in self._tile_mesh.items() if k in keep}
         return self._scene
@@ -221,51 +239,51 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     d_w = (d_s.astype(np.float64) @ R.T).astype(np.float32)
     n = len(d_s)
     scene = cache.scene_at(o)
-    pass_p = PASS_THROUGH.copy()
+    pass_p = np.append(PASS_THROUGH, np.float32(0.0))  # index SKY: a miss passes nothing
     if foliage_pass is not None:
         pass_p[MAT["foliage"]] = foliage_pass
     o_s = params.ray_origins()
-    origins = o + o_s.astype(np.float64) @ R.T
+    origins = (o + o_s @ R.T.astype(np.float32)).astype(np.float32)
     t, prim, ng = _cast(scene, origins, d_w)
     t_acc = np.zeros(n, np.float32)
     lost = np.zeros(n, bool)
     u_pass = rng.random((max_passes, n), dtype=np.float32)
+    active = np.arange(n)  # rays whose current hit has not been looked at yet
     for k in range(max_passes):
-        hit = prim >= 0
-        mat = np.where(hit, scene.material[np.maximum(prim, 0)], -1)
-        p = np.where(hit, pass_p[np.maximum(mat, 0)], 0.0)
+        mat = scene.material[prim[active]]
+        p = pass_p[mat]
         # windows: part of a facade is glass, which swallows most rays and lets some through
-        bmask = hit & (mat == MAT["building"])
-        if bmask.any():
-            bi = np.flatnonzero(bmask)
+        bsel = np.flatnonzero(mat == MAT["building"])
+        if len(bsel):
+            bi = active[bsel]
             fac = scene.facade[prim[bi]]
             pts = o + d_w[bi] * (t_acc[bi] + t[bi])[:, None]
-            nz = np.abs(ng[bi, 2]) / np.maximum(np.linalg.norm(ng[bi], axis=1), 1e-9)
-            along = pts[:, 0] * np.cos(fac[:, 0]) + pts[:, 1] * np.sin(fac[:, 0])
-            across = -pts[:, 0] * np.sin(fac[:, 0]) + pts[:, 1] * np.cos(fac[:, 0])
-            # pick the horizontal coordinate that runs along the wall that was hit
-            nx = np.abs(ng[bi, 0] * np.cos(fac[:, 0]) + ng[bi, 1] * np.sin(fac[:, 0]))
-            ny = np.abs(-ng[bi, 0] * np.sin(fac[:, 0]) + ng[bi, 1] * np.cos(fac[:, 0]))
-            h = np.where(nx > ny, across, along)
+            g = ng[bi]
+            nz = np.abs(g[:, 2]) / np.maximum(np.sqrt((g * g).sum(1)), 1e-9)
+            cf, sf = np.cos(fac[:, 0]), np.sin(fac[:, 0])
+            along = pts[:, 0] * cf + pts[:, 1] * sf
+            across = -pts[:, 0] * sf + pts[:, 1] * cf
+            # the horizontal coordinate that runs along the wall that was hit
+            h = np.where(np.abs(g[:, 0] * cf + g[:, 1] * sf) > np.abs(-g[:, 0] * sf + g[:, 1] * cf), across, along)
             spacing = np.maximum(fac[:, 2], 1e-3)
             zrel = pts[:, 2] - fac[:, 1]
-            win = ((fac[:, 3] > 0) & (nz < 0.5) & (zrel > 1.5)
-                   & (np.mod(zrel, 3.0) > 0.9) & (np.mod(zrel, 3.0) < 2.3)
+            zm = np.mod(zrel, 3.0)
+            win = ((fac[:, 3] > 0) & (nz < 0.5) & (zrel > 1.5) & (zm > 0.9) & (zm < 2.3)
                    & (np.mod(h, spacing) < fac[:, 3] * spacing))
             wi = bi[win]
             lost[wi] |= u_pass[k, wi] < 0.45
-            p[wi] = np.where(lost[wi], 0.0, 0.5)
-        through = hit & ~lost & (u_pass[k] < p)
-        if not through.any() or k == max_passes - 1:
+            p[bsel[win]] = np.where(lost[wi], 0.0, 0.5)
+        through = ~lost[active] & (u_pass[k, active] < p)
+        if k == max_passes - 1 or not through.any():
             break
-        idx = np.flatnonzero(through)
-        step = t[idx] + 0.05
-        t_acc[idx] += step
+        idx = active[through]
+        t_acc[idx] += t[idx] + 0.05
         t2, p2, n2 = _cast(scene, origins[idx] + d_w[idx] * t_acc[idx, None], d_w[idx])
         t[idx], prim[idx], ng[idx] = t2, p2, n2
+        active = idx
     t_static = t_acc + t
-    mat_hit = np.where(prim >= 0, scene.material[np.maximum(prim, 0)], -1)
-    alb = np.where(prim >= 0, scene.albedo[np.maximum(prim, 0)], 0.0).astype(np.float32)
+    mat_hit = scene.material[prim]
+    alb = scene.albedo[prim]
     # moving agents: a small second scene, cast only with the rays of the columns they cover
     t_final = t_static
     if agents is not None and len(agents):
@@ -284,7 +302,7 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
             alb[ri] = dsc.albedo[pi]
             ng[ri] = nd[closer]
     # the ego vehicle (fixed in the sensor frame): rays that hit it give no point
-    on_ego = _ego_hits(o_s, d_s, params, t_final)
+    on_ego = _ego_mask(params)
     # returns
     valid = np.isfinite(t_final) & ~lost & ~on_ego
     valid &= (t_final > params.min_range_m) & (t_final < params.max_range_m)
@@ -330,6 +348,15 @@ def _columns_covering(parts: Parts, T_world_sensor: np.ndarray, n_az: int, phase
         c1 = int(np.ceil((a1 + np.pi) / step - phase)) + 1
         mask[np.arange(c0, c1 + 1) % n_az] = True
     return np.flatnonzero(mask)
+
+
+@functools.lru_cache(maxsize=8)
+def _ego_mask(params: LidarParams) -> np.ndarray:
+    """Rays that hit the ego vehicle (fixed in the sensor frame; the azimuth phase, < 1 column, is ignored)."""
+    m = _ego_hits(params.ray_origins(), params.directions(0.5), params, np.full(
+        params.n_beams * params.azimuth_samples, np.inf, np.float32))
+    m.setflags(write=False)
+    return m
 
 
 def _ego_hits(o_s: np.ndarray, d_s: np.ndarray, params: LidarParams, t: np.ndarray) -> np.ndarray:

@@ -191,9 +191,13 @@ def loop(spec: LoopSpec | None = None, seed: int = 0, session: int = 0) -> Traje
     p = p + normal_left * offset[:, None]
     yaw = np.arctan2(heading[:, 1], heading[:, 0])
     z = _gentle_height(p, seed) + MOUNT_HEIGHT_M
+    # the car pitches and rolls with the road
+    slope_fwd = (_gentle_height(p + heading, seed) - _gentle_height(p - heading, seed)) / 2.0
+    slope_left = (_gentle_height(p + normal_left, seed) - _gentle_height(p - normal_left, seed)) / 2.0
+    pitch, roll = np.arctan(slope_fwd), np.arctan(slope_left)
     T = np.tile(np.eye(4), (n, 1, 1))
-    c, s = np.cos(yaw), np.sin(yaw)
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    for i in range(n):
+        T[i, :3, :3] = _rz(yaw[i]) @ _ry(-pitch[i]) @ _rx(roll[i])
     T[:, 0, 3], T[:, 1, 3], T[:, 2, 3] = p[:, 0], p[:, 1], z
     speed_mps = 10.0
     times = s_drive / speed_mps
@@ -203,14 +207,29 @@ def loop(spec: LoopSpec | None = None, seed: int = 0, session: int = 0) -> Traje
                        "start_m": float(start)}, route_xyz=route)
 
 
+def _rz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
 def _gentle_height(xy: np.ndarray, seed: int) -> np.ndarray:
     """A smooth hilly height profile (a few metres over hundreds of metres), a function of position."""
     rng = np.random.default_rng([seed, 7003])
     z = np.zeros(len(xy))
     for _ in range(3):
         k = rng.normal(size=2)
-        k *= 2 * np.pi / rng.uniform(150, 400) / np.linalg.norm(k)
-        z += rng.uniform(0.5, 2.0) * np.sin(xy @ k + rng.uniform(0, 2 * np.pi))
+        k *= 2 * np.pi / rng.uniform(200, 500) / np.linalg.norm(k)
+        z += rng.uniform(0.3, 1.2) * np.sin(xy @ k + rng.uniform(0, 2 * np.pi))
     return z
 
 

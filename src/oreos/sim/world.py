@@ -354,9 +354,13 @@ class World:
         d_c, _ = self.tree.query([x0 + t / 2, y0 + t / 2])
         if d_c > cfg.extent_m + t * 0.75:
             return MeshChunk.concat([])
-        n = int(round(t / cfg.ground_res_m))
-        xs = x0 + np.arange(n + 1) * cfg.ground_res_m
-        ys = y0 + np.arange(n + 1) * cfg.ground_res_m
+        res = cfg.ground_res_m
+        if d_c > t * 0.7072 + 15.0:  # no road in this tile: a coarser lattice
+            res = max(res, 2.5)
+        n = max(int(round(t / res)), 1)
+        res = t / n
+        xs = x0 + np.arange(n + 1) * res
+        ys = y0 + np.arange(n + 1) * res
         X, Y = np.meshgrid(xs, ys, indexing="ij")
         xy = np.stack([X.ravel(), Y.ravel()], 1)
         z = self.ground_height(xy)
@@ -639,7 +643,8 @@ class World:
         grow, _ = self.vegetation(session, change)
         for k, (x, y, z, th, tr, cd, ch) in enumerate(self.trees):
             r0 = np.random.default_rng([self.seed, 205, k])
-            jitter = 1.0 + (r0.uniform(-0.15, 0.15) * change * ses_rng.uniform() if session else 0.0)
+            jit = r0.uniform(-0.15, 0.15)  # drawn in every session: r0's stream stays aligned
+            jitter = 1.0 + (jit * change * ses_rng.uniform() if session else 0.0)
             g = grow * jitter
             b.add("cyl", (x, y, z - 0.1), (2 * tr, 2 * tr, th + 0.1 + ch * 0.3), 0.0, "trunk",
                   ALBEDO_MEAN[MAT["trunk"]] + r0.uniform(-0.05, 0.05))

@@ -1,0 +1,87 @@
+"""The simulated LiDAR: beam pattern, no sky returns, ego removed, noise and intensity in range."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oreos.errors import SensorError
+from oreos.sensors import get_sensor
+from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.trajectory import LoopSpec, loop
+from oreos.sim.world import Parts, World, WorldConfig
+
+AZ = 400  # fewer azimuth samples keep the tests fast
+
+
+@pytest.fixture(scope="module")
+def drive():
+    traj = loop(LoopSpec(length_m=240, laps=1, n_poses=30), seed=2)
+    world = World(traj.route_xyz, WorldConfig(seed=3))
+    return traj, world
+
+
+def _scan(world, T, sensor="hdl64", parts=None, seed=0):
+    p = LidarParams.from_sensor(sensor, AZ)
+    parts = world.static if parts is None else parts
+    cache = SceneCache(world, parts, p.max_range_m)
+    return cast_scan(cache, T, p, np.random.default_rng(seed)), p
+
+
+def _elevations_from_origins(points, params):
+    """Elevation of every point seen from its laser's origin (two candidate blocks)."""
+    offs = np.unique(np.asarray(params.beam_z_offsets_m))
+    best = np.full(len(points), np.inf)
+    beams = np.asarray(params.elevations_deg)
+    for off in offs:
+        q = points[:, :3] - [0, 0, off]
+        el = np.degrees(np.arcsin(q[:, 2] / np.linalg.norm(q, axis=1)))
+        cand = beams[np.isclose(np.asarray(params.beam_z_offsets_m), off)]
+        best = np.minimum(best, np.abs(el[:, None] - cand[None, :]).min(1))
+    return best
+
+
+@pytest.mark.parametrize("sensor", ["hdl64", "hdl32"])
+def test_returns_lie_on_the_beams(drive, sensor):
+    traj, world = drive
+    pts, p = _scan(world, traj.poses[3], sensor)
+    assert len(pts) > 0.5 * p.n_beams * AZ
+    # range noise and foliage scatter act along the ray: directions stay exactly on the beams
+    assert np.all(_elevations_from_origins(pts, p) < 0.01)
+    assert np.allclose(np.asarray(p.elevations_deg), get_sensor(sensor).beam_elevations(), atol=1e-5)
+    assert pts.dtype == np.float32 and pts.shape[1] == 4
+
+
+def test_no_sky_and_no_ego_points(drive):
+    traj, world = drive
+    pts, p = _scan(world, traj.poses[5], parts=Parts.empty())  # bare ground: nothing above the horizon
+    el = np.degrees(np.arcsin(pts[:, 2] / np.linalg.norm(pts[:, :3], axis=1)))
+    assert np.all(el < 0.5)
+    assert len(pts) > 0
+    for x0, x1, y0, y1, z0, z1 in p.ego_boxes_m:
+        inside = ((pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
+                  & (pts[:, 2] > z0) & (pts[:, 2] < z1))
+        assert not inside.any()
+    r = np.linalg.norm(pts[:, :3], axis=1)
+    assert r.min() > p.min_range_m - 0.3 and r.max() < p.max_range_m + 0.5
+    assert np.all((pts[:, 3] >= 0) & (pts[:, 3] < 1))
+    # ground under the sensor at the mount height
+    near = np.hypot(pts[:, 0], pts[:, 1]) < 4.5  # the road around the car
+    assert near.sum() > 50
+    assert abs(np.median(pts[near, 2]) + p.mount_height_m) < 0.1
+
+
+def test_same_rng_same_scan_other_rng_other_noise(drive):
+    traj, world = drive
+    a, _ = _scan(world, traj.poses[1], seed=4)
+    b, _ = _scan(world, traj.poses[1], seed=4)
+    c, _ = _scan(world, traj.poses[1], seed=5)
+    assert a.tobytes() == b.tobytes()
+    assert a.tobytes() != c.tobytes()
+
+
+def test_sensor_errors():
+    with pytest.raises(SensorError, match="azimuth_samples"):
+        LidarParams.from_sensor("hdl64", 3)
+    with pytest.raises(SensorError, match="unknown sensor"):
+        LidarParams.from_sensor("nope")
