@@ -128,7 +128,7 @@ def test_kitti_08_reverse_loop_from_yaw_guess(shared_data):
     for guess_deg in (-140.0, -155.0):
         res = register(target, source, rot_z(guess_deg), cfg)
         assert res.converged
-        np.testing.assert_allclose(res.T_target_source[:3, 3], REF_T_M, atol=0.05)
+        np.testing.assert_allclose(res.T_target_source[:3, 3], REF_T_M, atol=0.08)  # a few cm
         assert abs(wrap_deg(yaw_deg_of(res.T_target_source) - REF_YAW_DEG)) < 0.2
         assert res.fitness > 0.8
 

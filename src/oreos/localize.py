@@ -133,6 +133,10 @@ class LocalizationResult:
     candidates: list[Candidate] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
+    """Wall time per stage (:data:`STAGES`) in milliseconds."""
+    cpu_ms: dict[str, float] = field(default_factory=dict)
+    """CPU time of the process per stage (all threads summed): with one thread, the wall time the
+    stage would take on an otherwise idle core (the benchmarks report it on a shared machine)."""
 
     def to_json_dict(self, scan: str | None = None) -> dict[str, Any]:
         """The JSON line of ``oreos localize --json`` (NaN -> null)."""
@@ -154,18 +158,23 @@ class LocalizationResult:
 
 
 class _Timer:
+    """Wall time per stage (``ms``) and the process's CPU time per stage (``cpu_ms``, all threads)."""
+
     def __init__(self) -> None:
-        self.t0 = time.perf_counter()
-        self.last = self.t0
+        self.t0 = self.last = time.perf_counter()
+        self.c0 = self.clast = time.process_time()
         self.ms: dict[str, float] = {s: 0.0 for s in STAGES}
+        self.cpu_ms: dict[str, float] = {s: 0.0 for s in STAGES}
 
     def lap(self, stage: str) -> None:
-        now = time.perf_counter()
+        now, cnow = time.perf_counter(), time.process_time()
         self.ms[stage] += 1e3 * (now - self.last)
-        self.last = now
+        self.cpu_ms[stage] += 1e3 * (cnow - self.clast)
+        self.last, self.clast = now, cnow
 
     def done(self) -> dict[str, float]:
         self.ms["total"] = 1e3 * (time.perf_counter() - self.t0)
+        self.cpu_ms["total"] = 1e3 * (time.process_time() - self.c0)
         return self.ms
 
 
@@ -189,15 +198,20 @@ def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig
             return None, f"no valid points: all {len(pts)} points are NaN or inf", notes
         notes.append(f"dropped {n_bad} of {len(pts)} points with NaN or inf coordinates")
         pts = pts[finite]
-    xyz = pts[:, :3].astype(np.float32, copy=False)
-    r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
-    in_range = (r > max(sensor.min_range_m, 0.5)) & (r < sensor.max_range_m)
-    n_valid = int(in_range.sum())
+    # the statistics are computed on every 4th point: exact enough, 4x cheaper
+    step = 4 if len(pts) >= 40 * config.min_points else 1
+    xyz = np.ascontiguousarray(pts[::step, :3], dtype=np.float32)
+    r2 = np.einsum("ij,ij->i", xyz, xyz)
+    in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
+    n_valid = int(in_range.sum()) * step
     if n_valid < config.min_points:
         return None, (f"tiny scan: {n_valid} points within {sensor.max_range_m:g} m, "
                       f"fewer than the minimum of {config.min_points}"), notes
-    elev = np.degrees(np.arcsin(np.clip(xyz[in_range, 2] / r[in_range], -1.0, 1.0)))
-    outside = float(((elev > sensor.fov_up_deg + 3.0) | (elev < sensor.fov_down_deg - 3.0)).mean())
+    # elevation outside [fov_down - 3, fov_up + 3] deg  <=>  z / r outside [sin(lo), sin(hi)]
+    z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
+    lo = math.sin(math.radians(max(sensor.fov_down_deg - 3.0, -90.0)))
+    hi = math.sin(math.radians(min(sensor.fov_up_deg + 3.0, 90.0)))
+    outside = float(((z > hi * r) | (z < lo * r)).mean())
     if outside > config.max_outside_fov:
         return None, (f"scan does not fit the map's sensor {sensor.name!r}: {100 * outside:.0f}% of its points lie "
                       f"outside the vertical field of view {sensor.fov_down_deg:g}..{sensor.fov_up_deg:g} deg "
@@ -271,7 +285,7 @@ class Localizer:
         pts, reason, notes = check_scan(points, sensor, cfg)
         if pts is None:
             timer.lap("project")
-            return LocalizationResult(False, reason, notes=notes, timings_ms=timer.done())
+            return LocalizationResult(False, reason, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
         share = _row_share(image)
         if share < cfg.min_row_share:
@@ -279,7 +293,7 @@ class Localizer:
             return LocalizationResult(
                 False, f"scan does not fit the map's sensor {sensor.name!r}: it fills only "
                        f"{round(share * sensor.rows)} of the {sensor.rows} image rows (a scan of another LiDAR?)",
-                notes=notes, timings_ms=timer.done())
+                notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         timer.lap("project")
 
         v, w = describe_images(self.model, image[None])
@@ -337,7 +351,7 @@ class Localizer:
             yaw_estimate_deg=float(wrap_deg(yaw_deg_of(T_place) + cand.yaw_delta_deg)),
             yaw_delta_deg=cand.yaw_delta_deg, yaw_confidence=cand.yaw_confidence, yaw_hypothesis_deg=yaw0,
             fitness=res.fitness, rmse_m=res.rmse_m, icp_iterations=res.iterations, icp_converged=res.converged,
-            icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(),
+            icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms,
         )
 
     def localize_file(self, path: str | Path, k: int | None = None) -> LocalizationResult:

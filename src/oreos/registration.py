@@ -54,7 +54,7 @@ class RegistrationConfig:
     """Voxel size of a map place's cloud (applied by :func:`prepare_target` on raw points)."""
     query_voxel_m: float = 1.0
     """Voxel size of the query cloud."""
-    query_raw_points: int = 32_000
+    query_raw_points: int = 16_000
     """The query is strided down to about this many raw points before the voxel grid."""
     max_query_points: int = 2_000
     """At most this many query points after the voxel grid (a seeded random subset)."""
@@ -75,7 +75,10 @@ class RegistrationConfig:
     """Points less than this above the estimated ground height count as ground."""
     max_range_m: float = 80.0
     """Points farther than this from the sensor are ignored (both sides)."""
-    num_threads: int = 2
+    num_threads: int = 1
+    """Threads of small_gicp. 1 by default: on this shared 2-core machine its OpenMP threads spin
+    against other processes (measured: VGICP median 424 ms with 2 threads vs 10 ms with 1 under
+    load 12; about 2.4 vs 3 ms idle)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -227,10 +230,9 @@ def prepare_source(points: np.ndarray, config: RegistrationConfig | None = None)
     Deterministic for a given scan and ``config.seed``.
     """
     cfg = config or RegistrationConfig()
-    xyz = _finite_xyz(points, cfg.max_range_m)
-    stride = max(1, len(xyz) // cfg.query_raw_points)
-    if stride > 1:
-        xyz = np.ascontiguousarray(xyz[::stride])
+    pts_in = np.asarray(points)
+    stride = max(1, len(pts_in) // cfg.query_raw_points)
+    xyz = _finite_xyz(pts_in[::stride] if stride > 1 else pts_in, cfg.max_range_m)
     if len(xyz) == 0:
         return PreparedSource(points=np.zeros((0, 3)), cloud=small_gicp.PointCloud(np.zeros((0, 3))))
     cloud = small_gicp.voxelgrid_sampling(xyz, cfg.query_voxel_m, num_threads=1)

@@ -104,13 +104,13 @@ def _plots(out: Path, map_xy: np.ndarray, rows: list[dict[str, Any]]) -> tuple[P
     ax.plot(centers, rec_place, "o-", label=f"place recall@1 (within {PLACE_RADIUS_M:g} m)")
     ax.plot(centers, rec_loc, "s-", label=f"localized within {POSE_TOL_M:g} m / {POSE_TOL_DEG:g} deg")
     for c, n in zip(centers, counts):
-        ax.annotate(f"n={n}", (c, 2), ha="center", fontsize=7, color="0.4")
+        ax.annotate(f"n={n}", (c, 3), ha="center", fontsize=7, color="0.4")
     ax.set_xticks(bins)
     ax.set_ylim(0, 105)
     ax.set_xlabel("query heading relative to its recorded heading [deg]")
     ax.set_ylabel("recall [%]")
     ax.set_title("recall against query heading")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 0.08), fontsize=8)
     ax.grid(alpha=0.3)
     rec = save(fig, out / "recall_vs_heading.png")
     return traj, rec
