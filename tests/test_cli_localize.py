@@ -131,3 +131,12 @@ def test_build_map_without_poses_is_an_error(setup, tmp_path):
     setup["ds"].read_points(0).astype(np.float32).tofile(seq / "velodyne" / "000000.bin")
     r = runner.invoke(app, ["build-map", str(seq), "--weights", str(setup["weights"]), "--out", str(tmp_path / "m")])
     assert r.exit_code == 1 and "has no poses" in r.output
+
+
+def test_localize_scan_of_another_sensor(setup, map_dir, shared_data):
+    """A real NCLT HDL-32E scan against an HDL-64E map: reported, not localized."""
+    nclt = shared_data / "nclt" / "2012-01-15" / "velodyne_sync" / "1326652795280148.bin"
+    r = runner.invoke(app, ["localize", str(map_dir), str(nclt), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout.splitlines()[0])
+    assert d["success"] is False and "does not fit the map's sensor 'hdl64'" in d["reason"] and d["x"] is None

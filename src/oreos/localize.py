@@ -72,9 +72,9 @@ class LocalizerConfig:
     """More than this share of points outside the sensor's vertical field of view (+-3 deg): another sensor."""
     min_row_share: float = 0.5
     """The scan must fill at least this share of the image rows (2% of a row's pixels): else another sensor."""
-    preload: int = 2000
-    """Map places prepared for registration at load (the rest on first use)."""
-    cache_size: int = 4096
+    preload: int = 1000
+    """Map places prepared for registration at load (the rest on first use, a few ms each)."""
+    cache_size: int = 2000
     """Prepared places kept in memory (least recently used dropped)."""
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
 

@@ -22,12 +22,14 @@ leaves the old map or none). :meth:`PlaceMap.load` checks the format,
 version, every checksum and, given a model, that it is the one the map was
 built with; anything else is a :class:`~oreos.errors.MapError` naming the file.
 
-Search over ``v`` (:class:`DescriptorIndex`): exact brute force in numpy
-(measured faster at batch 1 than a faiss flat index here: 0.04 ms vs 0.04 ms
-at 5,000 x 64, 0.8 ms vs 2.6 ms at 100,000 x 64), or an approximate faiss
-HNSW index for large maps (``index="hnsw"``, automatic from
-:data:`AUTO_APPROX_MIN_PLACES` places); see ``benchmarks/bench_localize.py``
-for its recall against exact search.
+Search over ``v`` (:class:`DescriptorIndex`): exact brute force in numpy,
+chosen by measurement over a faiss flat index (batch 1, 2 cores, median:
+5,000 x 64: 0.044 vs 0.036 ms; 5,000 x 256: 0.12 vs 0.22 ms; 20,000 x 64:
+0.16 vs 0.36 ms; 100,000 x 64: 0.77 vs 2.6 ms; 100,000 x 256: 8.2 vs 12.9 ms),
+or an approximate faiss HNSW / IVF index for large maps (``index="hnsw"``,
+automatic from :data:`AUTO_APPROX_MIN_PLACES` places); see
+``benchmarks/bench_localize.py`` for their speed and recall against exact
+search at 1,000,000 places.
 """
 
 from __future__ import annotations

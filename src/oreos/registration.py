@@ -196,6 +196,8 @@ def prepare_target(
         if cfg.method == "vgicp":
             voxelmap = small_gicp.GaussianVoxelMap(cfg.vgicp_voxel_m)
             voxelmap.insert(cloud)
+            # VGICP needs only the voxel map; the fitness a kd-tree over bare points (no covariances kept)
+            tree = small_gicp.KdTree(xyz, num_threads=cfg.num_threads)
     return PreparedTarget(
         points=xyz.astype(np.float32),
         method=cfg.method,
