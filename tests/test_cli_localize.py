@@ -140,3 +140,22 @@ def test_localize_scan_of_another_sensor(setup, map_dir, shared_data):
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout.splitlines()[0])
     assert d["success"] is False and "does not fit the map's sensor 'hdl64'" in d["reason"] and d["x"] is None
+
+
+def test_localize_with_approximate_index(setup, map_dir):
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), "--json", "--k", "4", "--index", "hnsw"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout.splitlines()[0])["candidate"] == 2
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), "--index", "kdtree"])
+    assert r.exit_code == 1 and "index kind 'kdtree' unknown" in r.output
+
+
+def test_demo_figures(tmp_path):
+    from oreos.cli.demo import _plots
+
+    map_xy = np.c_[np.cos(np.linspace(0, 6, 20)), np.sin(np.linspace(0, 6, 20))] * 30
+    rows = [{"gt_x": float(x), "gt_y": float(y), "candidate": i, "heading_deg": 18.0 * i, "place_ok": i % 3 > 0,
+             "outcome": ("correct", "wrong", "failed")[i % 3]} for i, (x, y) in enumerate(map_xy)]
+    traj, rec = _plots(tmp_path, map_xy, rows)
+    for p in (traj, rec):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

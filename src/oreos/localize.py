@@ -76,6 +76,9 @@ class LocalizerConfig:
     """Map places prepared for registration at load (the rest on first use, a few ms each)."""
     cache_size: int = 2000
     """Prepared places kept in memory (least recently used dropped)."""
+    index: str = "auto"
+    """kNN index over ``v``: ``exact`` (numpy), ``hnsw`` / ``ivf`` (faiss, approximate, for maps of
+    hundreds of thousands of places), ``auto`` (exact below 200,000 places)."""
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
 
     def __post_init__(self) -> None:
@@ -244,9 +247,8 @@ class Localizer:
                 f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
             )
         check_model_sensor(model, place_map.sensor)
-        self._w = torch.from_numpy(place_map.w.astype(np.float32))
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
-        self._index = place_map.index()
+        self._index = place_map.index(self.config.index)
         t0 = time.perf_counter()
         for i in range(min(len(place_map), self.config.preload, self.config.cache_size)):
             self._target(i)
@@ -304,7 +306,8 @@ class Localizer:
 
         with torch.inference_mode():
             w_q = torch.from_numpy(w).expand(len(idx), *w.shape[1:])
-            delta_t, conf_t = self.model.estimate_yaw(w_q, self._w[torch.from_numpy(idx)])
+            w_m = torch.from_numpy(self.map.w[idx].astype(np.float32))  # float16 in the map
+            delta_t, conf_t = self.model.estimate_yaw(w_q, w_m)
         deltas = delta_t.float().numpy().astype(np.float64)
         confs = conf_t.float().numpy().astype(np.float64)
         cands = [Candidate(int(i), int(self.map.frame_ids[i]), float(d), float(wrap_deg(float(dl))), float(c))

@@ -19,6 +19,7 @@ def register(app: typer.Typer) -> None:
         k: int = typer.Option(3, "--k", "-k", min=1, help="Candidate places verified by ICP."),
         as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
+        index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf (approximate, for huge maps)."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
@@ -29,7 +30,7 @@ def register(app: typer.Typer) -> None:
 
         from oreos.localize import STAGES, Localizer, LocalizerConfig
 
-        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k), weights=weights)
+        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
         table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']})")
         table.add_column("scan", no_wrap=True)
         for col in ("x [m]", "y [m]", "yaw [deg]", "place", "yaw est.", "fitness", "ok", "ms"):
