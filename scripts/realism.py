@@ -68,11 +68,15 @@ def real_scans(root: Path) -> list[tuple[str, np.ndarray]]:
 
 
 def simulated_scans(n: int, seed: int = 0, start: int = 0, every: int = 5, sensor: str = "hdl64",
-                    azimuth_samples: int | None = None) -> list[np.ndarray]:
+                    azimuth_samples: int | None = None, first_poses: int | None = None) -> list[np.ndarray]:
+    """``n`` scans spread over the KITTI 00 drive (or its first ``first_poses`` poses: a smaller world)."""
     from oreos.sim.sessions import SessionRenderer, build_world, make_trajectory, session_specs
-    from oreos.sim.trajectory import route_of
+    from oreos.sim.trajectory import Trajectory, route_of
 
     traj = make_trajectory("kitti00")
+    if first_poses is not None:
+        k = first_poses
+        traj = Trajectory(traj.name, traj.poses[:k], traj.times_s[:k], traj.source_frames[:k], traj.Tr, traj.info)
     world = build_world(route_of(traj), seed)
     sub = traj.subsample(every)
     specs = session_specs(world, [sub], sensor, 0.0, seed, azimuth_samples)

@@ -28,7 +28,7 @@ from embreex.mesh_construction import TriangleMesh
 
 from oreos.errors import SensorError
 from oreos.sensors import SensorPreset, get_sensor
-from oreos.sim.world import MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to_mesh
+from oreos.sim.world import LOSS, MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to_mesh
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +132,7 @@ class _Scene:
 
 SKY = len(PASS_THROUGH)
 """Material id of a miss: the per-triangle arrays of a scene carry it at index -1 (primID -1)."""
+LOSS_EXT = np.append(LOSS, np.float32(0.0))
 
 
 def build_scene(chunk: MeshChunk, origin: np.ndarray) -> _Scene:
@@ -248,6 +249,7 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     t_acc = np.zeros(n, np.float32)
     lost = np.zeros(n, bool)
     u_pass = rng.random((max_passes, n), dtype=np.float32)
+    u_loss = rng.random((max_passes, n), dtype=np.float32)
     active = np.arange(n)  # rays whose current hit has not been looked at yet
     for k in range(max_passes):
         mat = scene.material[prim[active]]
@@ -273,6 +275,10 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
             wi = bi[win]
             lost[wi] |= u_pass[k, wi] < 0.45
             p[bsel[win]] = np.where(lost[wi], 0.0, 0.5)
+        # glass: most rays are lost, some go through
+        gsel = active[LOSS_EXT[mat] > 0]
+        if len(gsel):
+            lost[gsel] |= u_loss[k, gsel] < LOSS_EXT[scene.material[prim[gsel]]]
         through = ~lost[active] & (u_pass[k, active] < p)
         if k == max_passes - 1 or not through.any():
             break
@@ -299,6 +305,7 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
             t_final = t_static.copy()
             t_final[ri] = td[closer]
             mat_hit[ri] = dsc.material[pi]
+            lost[ri] = u_loss[-1, ri] < LOSS_EXT[dsc.material[pi]]
             alb[ri] = dsc.albedo[pi]
             ng[ri] = nd[closer]
     # the ego vehicle (fixed in the sensor frame): rays that hit it give no point

@@ -35,19 +35,23 @@ log = logging.getLogger(__name__)
 
 MATERIALS: tuple[str, ...] = (
     "road", "sidewalk", "terrain", "building", "wall", "fence", "trunk", "foliage", "bush",
-    "pole", "sign", "car", "kerb", "construction", "pedestrian", "roof",
+    "pole", "sign", "car", "kerb", "construction", "pedestrian", "roof", "glass",
 )
 MAT = {name: i for i, name in enumerate(MATERIALS)}
 # mean albedo (KITTI-like reflectance scale) and spread per material
 ALBEDO_MEAN = np.array([0.22, 0.30, 0.36, 0.30, 0.28, 0.25, 0.30, 0.42, 0.40,
-                        0.30, 0.85, 0.18, 0.30, 0.60, 0.25, 0.22], np.float32)
+                        0.30, 0.85, 0.18, 0.30, 0.60, 0.25, 0.22, 0.10], np.float32)
 ALBEDO_SPREAD = np.array([0.04, 0.06, 0.08, 0.12, 0.08, 0.08, 0.06, 0.08, 0.08,
-                          0.10, 0.10, 0.15, 0.05, 0.25, 0.10, 0.08], np.float32)
+                          0.10, 0.10, 0.15, 0.05, 0.25, 0.10, 0.08, 0.05], np.float32)
 # probability that a ray hitting the material goes on through it (foliage, fences)
 PASS_THROUGH = np.zeros(len(MATERIALS), np.float32)
 PASS_THROUGH[MAT["foliage"]] = 0.40
 PASS_THROUGH[MAT["bush"]] = 0.15
 PASS_THROUGH[MAT["fence"]] = 0.55
+PASS_THROUGH[MAT["glass"]] = 0.30
+# probability that a ray hitting the material gives no return at all (glass: specular)
+LOSS = np.zeros(len(MATERIALS), np.float32)
+LOSS[MAT["glass"]] = 0.60
 
 DISTRICTS: tuple[str, ...] = ("residential", "downtown", "villas", "park", "industrial", "open")
 _DISTRICT_WEIGHTS = np.array([0.46, 0.14, 0.16, 0.08, 0.09, 0.07])
@@ -239,11 +243,11 @@ class District:
 def _draw_district(kind: str, rng: np.random.Generator) -> District:
     u = rng.uniform
     if kind == "residential":
-        return District(kind, u(4.6, 6.0), u(1.8, 3.5), (9, 20), u(0.8, 0.97), (0.3, 3.5), (7, 18), (9, 16),
+        return District(kind, u(5.4, 7.2), u(1.8, 3.5), (9, 20), u(0.8, 0.97), (0.3, 3.5), (7, 18), (9, 16),
                         u(0.2, 0.6), u(8, 14) if u() < 0.7 else 0.0, u(0.6, 1.6), u(0.6, 0.95), u(22, 35),
                         {"hedge": 0.3, "fence": 0.25, "wall": 0.2}, u(0.22, 0.4), 0.6)
     if kind == "downtown":
-        return District(kind, u(5.5, 8.0), u(3.0, 5.0), (14, 30), u(0.85, 1.0), (0.0, 1.5), (12, 30), (12, 22),
+        return District(kind, u(6.0, 8.5), u(3.0, 5.0), (14, 30), u(0.85, 1.0), (0.0, 1.5), (12, 30), (12, 22),
                         0.0, u(10, 18) if u() < 0.5 else 0.0, 0.1, u(0.5, 0.8), u(20, 30), {"wall": 0.1},
                         u(0.2, 0.45), 0.7)
     if kind == "villas":
@@ -462,7 +466,7 @@ class World:
                 if s_acc >= cursors["park"]:
                     cursors["park"] = s_acc + rng.uniform(5.2, 7.0)
                     if hw >= 4.3 and dist.park_prob > 0.05:
-                        c = p + nrm * (hw - 1.05)
+                        c = p + nrm * (hw - 1.15)
                         if self._try_place(c, yaw, 4.8, 2.0, hw - 2.3):
                             parking.append((c[0], c[1], yaw + (np.pi if rng.uniform() < 0.15 else 0.0),
                                             min(1.0, dist.park_prob * dens)))
@@ -692,8 +696,8 @@ class World:
         z = float(self.ground_height(np.array(c).reshape(1, 2))[0])
         b.add("box", (c[0], c[1], z + 0.25), (L, W, Hb), yaw, "car", alb)
         off = np.array([np.cos(yaw), np.sin(yaw)]) * (-0.1 * L)
-        b.add("box", (c[0] + off[0], c[1] + off[1], z + 0.25 + Hb), (L * 0.55, W * 0.9, 0.55), yaw, "car",
-              alb * 0.6)
+        b.add("box", (c[0] + off[0], c[1] + off[1], z + 0.25 + Hb), (L * 0.55, W * 0.9, 0.55), yaw, "glass",
+              0.1)
 
     def _construction(self, b: PartsBuilder, rs: np.random.Generator, c, yaw) -> None:
         z = float(self.ground_height(c.reshape(1, 2))[0])
