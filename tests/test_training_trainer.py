@@ -261,3 +261,36 @@ def test_cli_train_end_to_end_and_resume(tmp_path):
     # errors are one line, exit 1
     res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "nope"), "--out", str(run)])
     assert res.exit_code == 1 and "no such data folder" in res.output
+
+
+def test_kill_between_tensor_and_json_write_still_resumes(tmp_path, monkeypatch):
+    """A crash after the new tensors are written but before the JSON leaves a consistent pair."""
+    torch.set_num_threads(1)
+    import oreos.training.trainer as tr
+
+    run_to_end(tmp_path / "k", stop=2)
+    before = json.loads((tmp_path / "k" / "checkpoint.json").read_text())
+    t = Trainer(tiny_config(), tiny_set(), tmp_path / "k")
+
+    def crash(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "atomic_write_json", crash)
+    with pytest.raises(KeyboardInterrupt):
+        t.run(stop_after_steps=3)
+    monkeypatch.undo()
+    assert json.loads((tmp_path / "k" / "checkpoint.json").read_text())["global_step"] == before["global_step"]
+    again = Trainer(tiny_config(), tiny_set(), tmp_path / "k")
+    assert again.resumed and again.global_step == 2
+
+
+def test_corrupt_checkpoint_is_named(tmp_path):
+    torch.set_num_threads(1)
+    run_to_end(tmp_path / "c", stop=2)
+    meta = json.loads((tmp_path / "c" / "checkpoint.json").read_text())
+    st = tmp_path / "c" / meta["tensors_file"]
+    st.write_bytes(st.read_bytes()[:100])
+    from oreos.errors import WeightsError
+
+    with pytest.raises(WeightsError, match="corrupt or truncated"):
+        Trainer(tiny_config(), tiny_set(), tmp_path / "c")

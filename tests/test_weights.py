@@ -130,3 +130,20 @@ def test_weight_paths():
 def test_load_default_unknown_arch():
     with pytest.raises(WeightsError, match="no shipped weights for architecture 'nope'"):
         load_default("nope")
+
+
+def test_shipped_default_weights():
+    from oreos.models.weights import default_weights_path
+
+    path = default_weights_path("oreos")
+    if not path.is_file():
+        pytest.skip(f"no shipped oreos weights at {path}")
+    assert path.stat().st_size <= 20 * 1024 * 1024
+    m = load_default("oreos")
+    info = m.weights_info
+    assert info["arch"] == "oreos" and info["image_size"] == [64, 900] and info["sensor"]["name"] == "hdl64"
+    assert info["training_data"]["train_worlds"], "the shipped weights must say what they were trained on"
+    v, w = m(torch.rand(2, 1, 64, 900))
+    assert v.shape == (2, 64) and torch.allclose(v.norm(dim=1), torch.ones(2), atol=1e-5)
+    delta, conf = m.estimate_yaw(w, w.flip(0))
+    assert ((delta >= -180) & (delta < 180)).all()

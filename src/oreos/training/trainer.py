@@ -2,8 +2,8 @@
 
 The run folder ``RUN`` holds
 
-* ``checkpoint.safetensors`` + ``checkpoint.json``: model, optimizer and
-  progress (epoch, step, history), written atomically every
+* ``checkpoint.json`` + the ``checkpoint-<step>.safetensors`` it names:
+  model, optimizer and progress (epoch, step, history), written atomically every
   ``checkpoint_every_steps`` and at the end of each epoch; a new
   :class:`Trainer` on the same folder continues from it. No pickle.
 * ``log.csv``: one row per epoch (losses, validation recall@1, yaw error).
@@ -321,7 +321,13 @@ def validate(
 
 def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
                     state: dict[str, Any]) -> None:
-    """Model + optimizer tensors in safetensors, progress in JSON (written tensors first)."""
+    """Model + optimizer tensors in safetensors, progress in JSON.
+
+    The tensors go to a new ``checkpoint-<step>.safetensors`` first, then the
+    JSON that names them (with their SHA-256) replaces the old one, then older
+    tensor files are removed: a kill at any moment leaves a JSON whose tensors
+    exist and match.
+    """
     import hashlib
 
     from safetensors.torch import save
@@ -334,26 +340,31 @@ def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
                 value = torch.tensor(value)
             tensors[f"opt.{pid}.{name}"] = value.detach().cpu().contiguous()
     data = save(tensors, metadata={"format": CHECKPOINT_FORMAT, "format_version": str(FORMAT_VERSION)})
+    tensors_file = f"checkpoint-{int(state.get('global_step', 0)):08d}.safetensors"
     meta = dict(state)
     meta.update({
         "format": CHECKPOINT_FORMAT, "format_version": FORMAT_VERSION,
         "param_groups": opt_state["param_groups"],
+        "tensors_file": tensors_file,
         "tensors_sha256": hashlib.sha256(data).hexdigest(),
     })
-    atomic_write_bytes(run_dir / "checkpoint.safetensors", data)
+    atomic_write_bytes(run_dir / tensors_file, data)
     atomic_write_json(run_dir / "checkpoint.json", meta)
+    for old in list(run_dir.glob("checkpoint*.safetensors")):
+        if old.name != tensors_file:
+            old.unlink(missing_ok=True)
 
 
 def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
     """Restore model and optimizer from ``run_dir``; returns the progress dict."""
     json_path = run_dir / "checkpoint.json"
-    st_path = run_dir / "checkpoint.safetensors"
     try:
         meta = json.loads(json_path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise WeightsError(f"checkpoint {json_path} is unreadable: {exc}") from None
     if meta.get("format") != CHECKPOINT_FORMAT:
         raise WeightsError(f"{json_path} is not an oreos checkpoint")
+    st_path = run_dir / str(meta.get("tensors_file", "checkpoint.safetensors"))
     tensors, _ = read_tensors(st_path, meta.get("tensors_sha256"))
     model_t = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
     load_state(model, model_t, st_path)
