@@ -21,11 +21,15 @@ def drive():
     return traj, world
 
 
+_CACHES: dict = {}
+
+
 def _scan(world, T, sensor="hdl64", parts=None, seed=0):
     p = LidarParams.from_sensor(sensor, AZ)
-    parts = world.static if parts is None else parts
-    cache = SceneCache(world, parts, p.max_range_m)
-    return cast_scan(cache, T, p, np.random.default_rng(seed)), p
+    key = (id(world), parts is None)
+    if key not in _CACHES:  # tile meshes are the slow part: share them between tests
+        _CACHES[key] = SceneCache(world, world.static if parts is None else parts, 80.0)
+    return cast_scan(_CACHES[key], T, p, np.random.default_rng(seed)), p
 
 
 def _elevations_from_origins(points, params):

@@ -236,24 +236,26 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     R = T_world_sensor[:3, :3]
     o = T_world_sensor[:3, 3]
     phase = float(rng.uniform(0.0, 1.0))
-    d_s = params.directions(phase=phase)
-    d_w = (d_s.astype(np.float64) @ R.T).astype(np.float32)
+    dirs0, o_s, zoff_beam = _base_rays(params)
+    a = phase * 2 * np.pi / params.azimuth_samples  # the azimuth phase is a rotation about z
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    d_s = _rotate(dirs0, Rz)
+    d_w = _rotate(dirs0, R @ Rz)
     n = len(d_s)
     scene = cache.scene_at(o)
     pass_p = np.append(PASS_THROUGH, np.float32(0.0))  # index SKY: a miss passes nothing
     if foliage_pass is not None:
         pass_p[MAT["foliage"]] = foliage_pass
-    o_s = params.ray_origins()
-    origins = (o + o_s @ R.T.astype(np.float32)).astype(np.float32)
+    origins = np.repeat((o + zoff_beam[:, None] * R[:, 2]).astype(np.float32), params.azimuth_samples, axis=0)
     t, prim, ng = _cast(scene, origins, d_w)
     t_acc = np.zeros(n, np.float32)
     lost = np.zeros(n, bool)
-    u_pass = rng.random((max_passes, n), dtype=np.float32)
-    u_loss = rng.random((max_passes, n), dtype=np.float32)
     active = np.arange(n)  # rays whose current hit has not been looked at yet
     for k in range(max_passes):
         mat = scene.material[prim[active]]
         p = pass_p[mat]
+        u_pass = rng.random(len(active), dtype=np.float32)
+        u_loss = rng.random(len(active), dtype=np.float32)
         # windows: part of a facade is glass, which swallows most rays and lets some through
         bsel = np.flatnonzero(mat == MAT["building"])
         if len(bsel):
@@ -273,13 +275,13 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
             win = ((fac[:, 3] > 0) & (nz < 0.5) & (zrel > 1.5) & (zm > 0.9) & (zm < 2.3)
                    & (np.mod(h, spacing) < fac[:, 3] * spacing))
             wi = bi[win]
-            lost[wi] |= u_pass[k, wi] < 0.45
+            lost[wi] |= u_loss[bsel[win]] < 0.45
             p[bsel[win]] = np.where(lost[wi], 0.0, 0.5)
         # glass: most rays are lost, some go through
-        gsel = active[LOSS_EXT[mat] > 0]
-        if len(gsel):
-            lost[gsel] |= u_loss[k, gsel] < LOSS_EXT[scene.material[prim[gsel]]]
-        through = ~lost[active] & (u_pass[k, active] < p)
+        gl = np.flatnonzero(LOSS_EXT[mat] > 0)
+        if len(gl):
+            lost[active[gl]] |= u_loss[gl] < LOSS_EXT[mat[gl]]
+        through = ~lost[active] & (u_pass < p)
         if k == max_passes - 1 or not through.any():
             break
         idx = active[through]
@@ -305,7 +307,7 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
             t_final = t_static.copy()
             t_final[ri] = td[closer]
             mat_hit[ri] = dsc.material[pi]
-            lost[ri] = u_loss[-1, ri] < LOSS_EXT[dsc.material[pi]]
+            lost[ri] = rng.random(len(ri), dtype=np.float32) < LOSS_EXT[dsc.material[pi]]
             alb[ri] = dsc.albedo[pi]
             ng[ri] = nd[closer]
     # the ego vehicle (fixed in the sensor frame): rays that hit it give no point
@@ -314,17 +316,20 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     valid = np.isfinite(t_final) & ~lost & ~on_ego
     valid &= (t_final > params.min_range_m) & (t_final < params.max_range_m)
     cos_inc = np.abs((ng * d_w).sum(1)) / np.maximum(np.linalg.norm(ng, axis=1), 1e-9)
-    u = rng.random(n, dtype=np.float32)
-    p_drop = params.dropout + params.grazing_dropout * np.clip((0.12 - cos_inc) / 0.12, 0.0, 1.0)
-    p_drop = p_drop + 0.5 * (t_final / params.max_range_m) ** 2 * (alb < 0.12)
-    valid &= u >= p_drop
     idx = np.flatnonzero(valid)
-    r = t_final[idx] + rng.normal(0.0, params.range_noise_m, len(idx)).astype(np.float32)
+    ci = cos_inc[idx]
+    p_drop = params.dropout + params.grazing_dropout * np.clip((0.12 - ci) / 0.12, 0.0, 1.0)
+    p_drop = p_drop + 0.5 * (t_final[idx] / params.max_range_m) ** 2 * (alb[idx] < 0.12)
+    idx = idx[rng.random(len(idx), dtype=np.float32) >= p_drop]
+    m = len(idx)
+    r = t_final[idx] + np.float32(params.range_noise_m) * rng.standard_normal(m, dtype=np.float32)
     # rays enter foliage before they come back: volumetric scatter inside crowns and bushes
-    leafy = (mat_hit[idx] == MAT["foliage"]) | (mat_hit[idx] == MAT["bush"])
-    r = r + np.where(leafy, np.minimum(rng.exponential(0.35, len(idx)), 1.2), 0.0).astype(np.float32)
-    inten = alb[idx] * (0.9 + 0.5 * cos_inc[idx]) * (1.0 + params.intensity_noise
-                                                        * rng.standard_normal(len(idx)).astype(np.float32))
+    mh = mat_hit[idx]
+    leafy = np.flatnonzero((mh == MAT["foliage"]) | (mh == MAT["bush"]))
+    r[leafy] += np.minimum(rng.standard_exponential(len(leafy), dtype=np.float32) * np.float32(0.35),
+                           np.float32(1.2))
+    inten = alb[idx] * (0.9 + 0.5 * cos_inc[idx]) * (
+        1.0 + np.float32(params.intensity_noise) * rng.standard_normal(m, dtype=np.float32))
     inten = np.round(np.clip(inten, 0.0, 0.99), 2)
     pts = np.empty((len(idx), 4), np.float32)
     pts[:, :3] = o_s[idx] + d_s[idx] * r[:, None]
@@ -355,6 +360,26 @@ def _columns_covering(parts: Parts, T_world_sensor: np.ndarray, n_az: int, phase
         c1 = int(np.ceil((a1 + np.pi) / step - phase)) + 1
         mask[np.arange(c0, c1 + 1) % n_az] = True
     return np.flatnonzero(mask)
+
+
+def _rotate(v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``v @ M.T`` for many float32 vectors, without BLAS (whose threads stall on a busy machine)."""
+    M = M.astype(np.float32)
+    out = v[:, 0:1] * M[:, 0]
+    out += v[:, 1:2] * M[:, 1]
+    out += v[:, 2:3] * M[:, 2]
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _base_rays(params: LidarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Directions at phase 0, ray origins (sensor frame) and each beam's origin height, cached per sensor."""
+    d = params.directions(0.0)
+    o = params.ray_origins()
+    z = np.asarray(params.beam_z_offsets_m or [0.0] * params.n_beams, np.float64)
+    for arr in (d, o):
+        arr.setflags(write=False)
+    return d, o, z
 
 
 @functools.lru_cache(maxsize=8)
