@@ -197,3 +197,5 @@ def test_kitti_08_reverse_loop_with_shipped_model(shared_data, tmp_path):
     assert abs(wrap_deg(res.yaw_deg - yaw_deg_of(T_1500))) < 2.5
     assert np.hypot(res.x_m - ref_xy[0], res.y_m - ref_xy[1]) < 0.1
     assert abs(wrap_deg(res.yaw_deg - ref_yaw)) < 0.3
+    # the model's own yaw, before ICP, put ICP into its basin (about +-15 deg here; issue 7 wants 5 deg for oreos-eq)
+    assert abs(wrap_deg(res.yaw_estimate_deg - ref_yaw)) < 15.0, res.yaw_estimate_deg - ref_yaw
