@@ -142,7 +142,8 @@ def test_scancontext_end_to_end_localizes_every_rotation(two_sessions, tmp_path)
     assert {"feature_extraction", "nn_search", "yaw", "icp"} <= set(table["scancontext"])
     summary = summarize(split, {"scancontext": res}, cfg)
     md = markdown(summary)
-    assert "| scancontext | 100.0 | 100.0 | 100.0 | 100.0 |" in md.replace("100.0 | 100.0 | 100.0 | 100.0 | 100.0", "100.0 | 100.0 | 100.0 | 100.0")
+    assert "| scancontext | 100.0 | 100.0 | 100.0 | 100.0 | 0.0 |" in md  # 0, 90, 180 deg, mean, max - min
+    assert summary["methods"]["scancontext"]["descriptor_bytes_per_place"] == 20 * 60 * 4 + 20 * 4
     files = write_outputs(tmp_path, [summary], [{"scancontext": res}], "oreos evaluate test")
     data = json.loads(files["json"].read_text())
     assert data["datasets"][0]["methods"]["scancontext"]["localization_recall_mean"] == 1.0

@@ -130,6 +130,10 @@ class Method(ABC):
         yaw = self.estimate_yaw(query, map_index)
         return None if yaw is None else rot_z(yaw)
 
+    def descriptor_bytes(self, descriptor: Any) -> int | None:
+        """Bytes one map place's descriptor takes in memory (None: not meaningful)."""
+        return None
+
     def describe_map(self, points: np.ndarray) -> Any:
         """Descriptor of a map scan; the same as :meth:`describe` unless a method differs."""
         return self.describe(points)

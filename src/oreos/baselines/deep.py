@@ -56,6 +56,9 @@ class DeepMethod(Method):
             v, w = self.model(x)
         return DeepDescriptor(v=v[0].float().numpy().copy(), w=w[0].clone())
 
+    def descriptor_bytes(self, descriptor: DeepDescriptor) -> int:
+        return int(descriptor.v.nbytes + descriptor.w.numel() * descriptor.w.element_size())
+
     def build_map(self, descriptors: Sequence[DeepDescriptor], load_points: Callable[[int], np.ndarray]) -> None:
         if not descriptors:
             raise ConfigError("the map holds no places")

@@ -127,6 +127,10 @@ class FpfhRansacMethod(Method):
     def describe_map(self, points: np.ndarray) -> Any:
         return self.place_method.describe_map(points)
 
+    def descriptor_bytes(self, descriptor: Any) -> int | None:
+        """The place method's descriptor; the FPFH features of a place (33 floats per downsampled point) come on top."""
+        return self.place_method.descriptor_bytes(descriptor)
+
     def build_map(self, descriptors: Sequence[Any], load_points: Callable[[int], np.ndarray]) -> None:
         places = [d.place if isinstance(d, FpfhDescriptor) else d for d in descriptors]
         self.place_method.build_map(places, load_points)

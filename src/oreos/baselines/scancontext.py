@@ -132,6 +132,9 @@ class ScanContextMethod(Method):
             key = ring_key(sc)
         return ScanContextDescriptor(sc, key)
 
+    def descriptor_bytes(self, descriptor: ScanContextDescriptor) -> int:
+        return int(descriptor.context.nbytes + descriptor.ring_key.nbytes)
+
     def build_map(self, descriptors: Sequence[ScanContextDescriptor], load_points: Callable[[int], np.ndarray]) -> None:
         if not descriptors:
             raise ConfigError("the map holds no places")

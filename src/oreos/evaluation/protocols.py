@@ -195,6 +195,8 @@ class MethodResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
     """Median ms per stage (queries only)."""
     map_size: int = 0
+    descriptor_bytes: int | None = None
+    """In-memory bytes of one map place's descriptor (as this evaluation stores it)."""
 
 
 def _empty_result(method: Method, R: int, Q: int, K: int, rotations: np.ndarray, map_size: int) -> MethodResult:
@@ -255,13 +257,14 @@ def run_evaluation(
             descs[m.name].append(m.describe_map(pts))
         if on_map_place:
             on_map_place()
+    map_xy = split.map_poses[:, :2, 3]
+    results = {m.name: _empty_result(m, R, Q, K, rotations, M) for m in methods}
     for m in methods:
         m.build_map(descs[m.name], lambda i, _s=split: _s.read(_s.map_refs[i]))
         m.timer.reset()
+        results[m.name].descriptor_bytes = m.descriptor_bytes(descs[m.name][0])
     del descs
 
-    map_xy = split.map_poses[:, :2, 3]
-    results = {m.name: _empty_result(m, R, Q, K, rotations, M) for m in methods}
     for qi, ref in enumerate(split.query_refs):
         points = split.read(ref)
         T_wq = split.query_poses[qi]

@@ -62,6 +62,7 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
         rec = localization_recall(res)
         methods[name] = {
             "has_yaw": res.has_yaw,
+            "descriptor_bytes_per_place": res.descriptor_bytes,
             "evaluated_pairs": int(res.evaluated.sum()),
             "evaluated_queries": int(res.evaluated.any(axis=0).sum()),
             "evaluated_rotations_deg": _fl(res.rotations_deg[res.evaluated.any(axis=1)]),
@@ -141,11 +142,14 @@ def markdown(summary: dict[str, Any]) -> str:
     # Fig. 4 as a table (every 30 deg) + mean.
     show = [i for i, a in enumerate(rots) if round(a) % 30 == 0]
     lines += ["**Metric global localization** (k = 1; place within 1.5 m and yaw after ICP within 2.5 deg), recall %:", ""]
-    lines.append("| method | " + " | ".join(f"{rots[i]:.0f} deg" for i in show) + " | mean |")
-    lines.append("|---" * (len(show) + 2) + "|")
+    lines.append("| method | " + " | ".join(f"{rots[i]:.0f} deg" for i in show) + " | mean | max - min |")
+    lines.append("|---" * (len(show) + 3) + "|")
     for n, m in ms.items():
         r = m["localization_recall_vs_rotation"]
-        lines.append(f"| {n} | " + " | ".join(_pct(r[i]) for i in show) + f" | {_pct(m['localization_recall_mean'])} |")
+        vals = [v for v in r if v is not None]
+        spread = (max(vals) - min(vals)) if vals else None
+        lines.append(f"| {n} | " + " | ".join(_pct(r[i]) for i in show)
+                     + f" | {_pct(m['localization_recall_mean'])} | {_pct(spread)} |")
     lines += ["", "**Place recognition** recall@k %, mean +- std over the rotated copies:", ""]
     ks = [k for k in (1, 5, 10, 25) if k <= len(next(iter(ms.values()))["recall_at_k_mean"])]
     lines.append("| method | " + " | ".join(f"@{k}" for k in ks) + " |")
@@ -172,12 +176,13 @@ def markdown(summary: dict[str, Any]) -> str:
                      f"{_num(mo['f1_max'], 3)} | {_num(mo['auc'], 3)} |")
     stages = [s for s in STAGES if any(s in m["runtime_ms"] for m in ms.values())]
     lines += ["", "**Runtime** per query, median ms per stage on this machine (same run):", "",
-              "| method | " + " | ".join(stages) + " | total | x OREOS |",
-              "|---" * (len(stages) + 3) + "|"]
+              "| method | " + " | ".join(stages) + " | total | x OREOS | descriptor bytes / place |",
+              "|---" * (len(stages) + 4) + "|"]
     for n, m in ms.items():
         rt = m["runtime_ms"]
+        nb = m["descriptor_bytes_per_place"]
         lines.append(f"| {n} | " + " | ".join(_num(rt.get(s)) for s in stages)
-                     + f" | {_num(rt.get('total'))} | {_num(rt.get('ratio_to_oreos'))} |")
+                     + f" | {_num(rt.get('total'))} | {_num(rt.get('ratio_to_oreos'))} | {'-' if nb is None else nb} |")
     lines.append("")
     return "\n".join(lines)
 
