@@ -32,7 +32,7 @@ def test_full_size_shapes_and_normalisation():
     assert delta.shape == (2,) and conf.shape == (2,)
     assert ((delta >= -180) & (delta < 180)).all() and ((conf >= 0) & (conf <= 1)).all()
     # Stored config is complete (defaults filled in), so weights rebuild the same layers.
-    assert m.config.extra["channels"] == [16, 32, 64]
+    assert m.config.extra["channels"] == [8, 32, 64]
 
 
 def test_wrong_input_shape_is_named():

@@ -37,7 +37,7 @@ from oreos.models.yaw import YawNet, orientation_loss, yaw_from_output
 log = logging.getLogger(__name__)
 
 DEFAULTS: dict[str, Any] = {
-    "channels": [16, 32, 64],
+    "channels": [8, 32, 64],
     "pools": [[2, 4], [2, 5], [2, 3]],
     "fc_hidden": 256,
     "yaw_hidden": 256,

@@ -266,6 +266,10 @@ def validate(
     """
     was_training = model.training
     model.eval()
+    if hasattr(model, "fused_copy"):
+        infer = model.fused_copy()  # same outputs, about 2x faster (tested in test_models_oreos)
+    else:
+        infer = model
     rng = np.random.default_rng([config.seed, 7919])
     hits: list[bool] = []
     yaw_err: list[float] = []
@@ -294,8 +298,8 @@ def validate(
                 cols = q_seq.images_u16.shape[-1]
                 shifts = rng.integers(0, cols, size=len(keep))
                 q_imgs = roll_images(np.asarray(q_seq.images_u16[q_idx[keep]]), shifts)
-                v_m, w_m = describe(model, np.asarray(map_seq.images_u16[m_idx]), device)
-                v_q, w_q = describe(model, q_imgs, device)
+                v_m, w_m = describe(infer, np.asarray(map_seq.images_u16[m_idx]), device)
+                v_q, w_q = describe(infer, q_imgs, device)
                 nn_idx = torch.cdist(v_q, v_m).argmin(dim=1).numpy()
                 d = np.linalg.norm(m_xy[nn_idx] - q_xy_all[keep], axis=1)
                 hits.extend((d <= config.val_radius_m).tolist())
@@ -304,7 +308,7 @@ def validate(
                     delta = relative_yaw_batch_deg(map_seq.poses[m_idx[true_m]], q_seq.poses[q_idx[keep]])
                     target = augmented_yaw_deg(delta, shifts, 0, cols)
                     with torch.inference_mode():
-                        est, _ = model.estimate_yaw(w_q.to(device), w_m[true_m].to(device))
+                        est, _ = infer.estimate_yaw(w_q.to(device), w_m[true_m].to(device))
                     err = np.abs(wrap_deg(est.float().cpu().numpy().astype(np.float64) - target))
                     yaw_err.extend(err.tolist())
     finally:
@@ -440,7 +444,8 @@ class Trainer:
         return {"loss": 0.0, "loss_place": 0.0, "loss_yaw": 0.0, "hard_fraction": 0.0, "n": 0.0, "time_s": 0.0}
 
     def _config_for_compare(self, d: dict[str, Any]) -> dict[str, Any]:
-        skip = {"epochs", "device", "threads", "checkpoint_every_steps"}
+        # may change between an interruption and the resume (the log records the stages run)
+        skip = {"epochs", "stage2_start_epoch", "device", "threads", "checkpoint_every_steps"}
         return {k: v for k, v in d.items() if k not in skip}
 
     def _resume(self) -> None:
