@@ -64,8 +64,9 @@ class LocalizerConfig:
     reaches at most 0.27, a right one 0.57-0.91 (median 0.72); KITTI 08 720/1500: 0.81 right, <= 0.20 wrong."""
     accept_fitness: float = 0.55
     """A try reaching this fitness ends the search early."""
-    max_correction_m: float = 10.0
-    """ICP moving the query farther than this from the candidate place: ``success=False``."""
+    max_correction_m: float = 20.0
+    """ICP moving the query farther than this from the candidate place: ``success=False``. (In the
+    demo, a correct alignment 10.3 m from its candidate, fitness 0.77, 4 mm error, was rejected at 10 m.)"""
     min_points: int = 1000
     """Fewer valid points than this: a tiny scan, ``success=False``."""
     max_outside_fov: float = 0.10
