@@ -45,9 +45,14 @@ REF_T_M = np.array([-1.785, -1.713])
 REF_YAW_DEG = -148.62
 
 
+WEIGHTS: str | None = None
+
+
 def get_model(arch: str):
     from oreos.errors import WeightsError
 
+    if WEIGHTS:
+        return load_model(WEIGHTS), f"weights {Path(WEIGHTS).name}"
     try:
         return load_model(arch=arch), "shipped weights"
     except WeightsError:
@@ -132,18 +137,19 @@ def bench_stages(arch: str, places: int, repeats: int, k: int) -> None:
     wall2, _, err = run(2)
     _, cpu1, _ = run(1)
     torch.set_num_threads(2)
-    rows = [[s, statistics.median(wall2[s]), float(np.percentile(wall2[s], 90)), statistics.median(cpu1[s])]
-            for s in STAGES]
+    rows = [[s, statistics.median(wall2[s]), float(np.percentile(wall2[s], 90)), min(wall2[s]),
+             statistics.median(cpu1[s])] for s in STAGES]
     print_table(
         f"Localization per stage, {arch} ({note}); map of {len(pm)} places; query KITTI 08 frame 1500 "
         f"({len(query)} points) at {repeats} random headings; k={k}",
-        ["stage", "wall median, 2 threads [ms]", "wall p90, 2 threads [ms]", "CPU median, 1 thread [ms]"], rows)
+        ["stage", "wall median, 2 threads [ms]", "wall p90 [ms]", "wall min [ms]", "CPU median, 1 thread [ms]"], rows)
 
     def med(x: list[float]) -> float:
         return statistics.median(x) if x else float("nan")
 
-    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times are inflated "
-          "by other processes; the 1-thread CPU time is what one idle core would take).")
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: on a shared machine the "
+          "wall times are inflated by other processes; the minimum is the closest to an idle machine, and the "
+          "1-thread CPU time excludes waiting (not cache and memory contention).")
     print(f"paper (Table I, GTX 980 Ti): 39-41 ms total. success {int(sum(err['ok']))}/{repeats}; pose error vs the "
           f"GICP reference: median {med(err['pos']):.3f} m, {med(err['yaw']):.3f} deg; model yaw error before ICP: "
           f"median {med(err['yaw_model']):.2f} deg\n")
@@ -257,7 +263,10 @@ def main() -> None:
     ap.add_argument("--big", type=int, default=1_000_000, help="places of the big search test (0: skip)")
     ap.add_argument("--big-index", default="ivf,hnsw")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: stages,build,big")
+    ap.add_argument("--weights", default=None, help="weights file instead of the shipped model of --arch")
     args = ap.parse_args()
+    global WEIGHTS
+    WEIGHTS = args.weights
     torch.set_num_threads(2)
     skip = set(filter(None, args.skip.split(",")))
     print(machine_line(), f"| affinity: {len(os.sched_getaffinity(0))} cores | load: {os.getloadavg()[0]:.1f}\n")
