@@ -94,8 +94,14 @@ def test_kitti00_replay_matches_the_real_poses(shared_data, tmp_path):
     for s in seqs:
         ds = KittiSequence(s)
         np.testing.assert_allclose(ds.poses[:, :2, 3], truth[:3, :2, 3], atol=1e-6)
-        np.testing.assert_allclose(ds.poses[:, :3, :3], truth[:3, :3, :3], atol=1e-6)
-        assert np.all(np.abs(ds.poses[:, 2, 3] - truth[:3, 2, 3]) < 1.0)  # height re-seated on the road
+        yaw_sim = [yaw_deg_of(T) for T in ds.poses]
+        yaw_real = [yaw_deg_of(T) for T in truth[:3]]
+        np.testing.assert_allclose(yaw_sim, yaw_real, atol=1e-6)
+        # height, pitch and roll are re-seated on the simulated road, close to the real ones
+        assert np.all(np.abs(ds.poses[:, 2, 3] - truth[:3, 2, 3]) < 1.0)
+        up = np.einsum("nij,nj->ni", ds.poses[:, :3, :3], np.tile([0, 0, 1.0], (3, 1)))
+        up_real = np.einsum("nij,nj->ni", truth[:3, :3, :3], np.tile([0, 0, 1.0], (3, 1)))
+        assert np.all(np.degrees(np.arccos(np.clip((up * up_real).sum(1), -1, 1))) < 3.0)
     # the full replay has KITTI 00's loop closures: revisits far apart in time
     t = kitti00(real).subsample(5)
     d = np.linalg.norm(t.xy[:, None] - t.xy[None], axis=2)

@@ -120,12 +120,37 @@ def session_specs(world: World, trajectories: list[Trajectory], sensor: str, cha
     specs = []
     for s, traj in enumerate(trajectories):
         params = base.randomized(np.random.default_rng([seed, 401, s]))
-        poses = traj.poses.copy()
-        # the sensor sits mount_height above the simulated road (KITTI's ground-truth heights
-        # disagree between passes by up to ~1 m; the world has one ground)
-        poses[:, 2, 3] = world.ground_height(poses[:, :2, 3]) + params.mount_height_m
+        poses = seat_on_road(world, traj.poses, params.mount_height_m)
         specs.append(SessionSpec(s, traj, params, poses, change, seed, traffic, peds))
     return specs
+
+
+def seat_on_road(world: World, poses: np.ndarray, mount_height_m: float) -> np.ndarray:
+    """Poses with x, y and yaw kept, height, pitch and roll taken from the simulated road.
+
+    The sensor sits ``mount_height_m`` above the road and the car pitches and
+    rolls with it (KITTI's ground-truth heights disagree between passes by up
+    to ~1 m and the world has one ground, so its own attitude would tilt the
+    scan against the simulated road).
+    """
+    out = poses.copy()
+    xy = poses[:, :2, 3]
+    yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
+    fwd = np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    left = np.stack([-np.sin(yaw), np.cos(yaw)], 1)
+    h = 1.5
+    gz = world.ground_height
+    pitch = np.arctan((gz(xy + h * fwd) - gz(xy - h * fwd)) / (2 * h))
+    roll = np.arctan((gz(xy + h * left) - gz(xy - h * left)) / (2 * h))
+    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    # R = Rz(yaw) Ry(-pitch) Rx(roll): nose up on an uphill road, left side up on a left-high slope
+    R = np.zeros((len(poses), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cy * cp, -sy * cr - cy * sp * sr, sy * sr - cy * sp * cr
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sy * cp, cy * cr - sy * sp * sr, -cy * sr - sy * sp * cr
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = sp, cp * sr, cp * cr
+    out[:, :3, :3] = R
+    out[:, 2, 3] = gz(xy) + mount_height_m
+    return out
 
 
 class SessionRenderer:

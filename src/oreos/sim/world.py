@@ -280,6 +280,11 @@ class World:
         self.route = route_xyz.copy()
         self.route[:, 2] -= cfg.mount_height_m
         self.tree = cKDTree(self.route[:, :2])
+        # one road height where passes overlap: ground-truth heights of revisits disagree
+        # (KITTI 00: 0.35 m median, 1 m at worst), average them within 6 m
+        nb = self.tree.query_ball_point(self.route[:, :2], r=6.0)
+        z = self.route[:, 2].copy()
+        self.route[:, 2] = [z[ix].mean() for ix in nb]
         rng = np.random.default_rng([self.seed, 101])
         lo = self.route[:, :2].min(0) - cfg.extent_m - 60
         hi = self.route[:, :2].max(0) + cfg.extent_m + 60
