@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
         table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']})")
         table.add_column("scan", no_wrap=True)
-        for col in ("x [m]", "y [m]", "yaw [deg]", "place", "yaw est.", "fitness", "ok", "ms"):
+        for col in ("x [m]", "y [m]", "yaw [deg]", "place", "yaw0 [deg]", "fit", "ok", "ms"):
             table.add_column(col, justify="right")
         failures: list[str] = []
         unreadable = 0
