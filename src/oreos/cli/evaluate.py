@@ -62,6 +62,7 @@ def register(app: typer.Typer) -> None:
         fpfh_place: str = typer.Option("locnet++", "--fpfh-place", help="Place method that FPFH+RANSAC refines."),
         fpfh_iterations: int = typer.Option(100_000, "--fpfh-iterations", help="RANSAC iterations at most."),
         sensor: str = typer.Option(None, "--sensor", help="Sensor preset of the datasets (default: the loader's)."),
+        threads: int = typer.Option(1, "--threads", help="Torch CPU threads (1: measured fastest on a shared machine)."),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON of every number instead of the tables."),
     ) -> None:
         """Metric global localization vs rotation, recall@k, yaw error, runtime and PR metrics."""
@@ -70,6 +71,11 @@ def register(app: typer.Typer) -> None:
         from oreos.evaluation.protocols import ProtocolConfig, make_split, run_evaluation
         from oreos.evaluation.report import markdown, summarize, write_outputs
 
+        import torch
+
+        if threads < 1:
+            raise ConfigError(f"--threads must be >= 1, got {threads}")
+        torch.set_num_threads(threads)
         names = parse_methods(methods)
         wmap = parse_weights(weights)
         if rotation_step <= 0 or rotation_step > 180:
