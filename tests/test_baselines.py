@@ -167,3 +167,17 @@ def test_top_k_and_timer():
     with pytest.raises(ConfigError, match="unknown timing stage"):
         with t("bogus"):
             pass
+
+
+def test_deep_methods_share_one_projection_but_each_is_charged(scan):
+    a = DeepMethod("locnet", build_model(ModelConfig(arch="locnet")))
+    b = DeepMethod("locnet++", build_model(ModelConfig(arch="locnet")))
+    a.describe(scan)
+    b.describe(scan)
+    ta, tb = a.timer.samples_ms["preprocessing"], b.timer.samples_ms["preprocessing"]
+    assert len(ta) == len(tb) == 1 and ta[0] == tb[0] > 0
+    other = scan.copy()  # another array object is projected again
+    d1 = b.describe(other)
+    d0 = a.describe(scan)
+    np.testing.assert_array_equal(d0.v, a.describe(scan).v)
+    assert d1.v.shape == d0.v.shape

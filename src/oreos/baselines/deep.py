@@ -9,6 +9,7 @@ Stages: ``preprocessing`` (spherical projection + normalisation), ``cnn``
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,35 @@ class DeepDescriptor:
     """(Dv,) float32 place descriptor."""
     w: torch.Tensor
     """The orientation descriptor, as the model returns it, without the batch axis."""
+
+
+class _ProjectionCache:
+    """The last scan's normalised range image, shared by every DeepMethod of a run.
+
+    The evaluation hands the same rotated query to several range-image methods;
+    projecting it once saves CPU. A hit still charges each method the measured
+    projection time, so the per-method runtime table stays what a method
+    running alone would cost.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._points: np.ndarray | None = None
+        self._image: np.ndarray | None = None
+        self._ms = 0.0
+
+    def get(self, points: np.ndarray, sensor, max_range_m: float) -> tuple[np.ndarray, float, bool]:
+        key = (sensor.name, sensor.rows, sensor.cols, float(max_range_m), points.shape)
+        if self._key == key and self._points is points:
+            return self._image, self._ms, True  # type: ignore[return-value]
+        t0 = time.perf_counter()
+        image = normalize_range(project(points, sensor), max_range_m)
+        ms = (time.perf_counter() - t0) * 1000.0
+        self._key, self._points, self._image, self._ms = key, points, image, ms
+        return image, ms, False
+
+
+_PROJECTIONS = _ProjectionCache()
 
 
 class DeepMethod(Method):
@@ -49,9 +79,9 @@ class DeepMethod(Method):
         self._w: list[torch.Tensor] = []
 
     def describe(self, points: np.ndarray) -> DeepDescriptor:
-        with self.timer("preprocessing"):
-            image = normalize_range(project(points, self.sensor), self.max_range_m)
-            x = torch.from_numpy(image)[None, None]
+        image, ms, _hit = _PROJECTIONS.get(points, self.sensor, self.max_range_m)
+        self.timer.add("preprocessing", ms)
+        x = torch.from_numpy(image)[None, None]
         with self.timer("cnn"), torch.inference_mode():
             v, w = self.model(x)
         return DeepDescriptor(v=v[0].float().numpy().copy(), w=w[0].clone())
