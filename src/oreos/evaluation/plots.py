@@ -44,12 +44,13 @@ def plot_recall_vs_rotation(
     """Fig. 4: localization recall (k = 1, 1.5 m / 2.5 deg) against the query's yaw rotation."""
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
     for name, rec in recalls.items():
-        ax.plot(rotations_deg, 100.0 * np.asarray(rec), label=(labels or {}).get(name, name), **_style(name))
+        ax.plot(rotations_deg, 100.0 * np.asarray(rec), label=(labels or {}).get(name, name), clip_on=False,
+                **_style(name))
     ax.set_xlabel("rotation of the query [deg]")
     ax.set_ylabel("localization recall [%]")
     ax.set_xlim(min(rotations_deg), max(rotations_deg))
     ax.set_ylim(0, 100)
-    ax.set_xticks(np.asarray(rotations_deg)[:: max(1, len(rotations_deg) // 10)])
+    ax.set_xticks(np.arange(0.0, max(rotations_deg) + 1e-9, 30.0 if max(rotations_deg) >= 60 else 10.0))
     ax.grid(alpha=0.3)
     ax.set_title(title)
     ax.legend(fontsize=8, loc="best")
