@@ -294,3 +294,24 @@ def test_corrupt_checkpoint_is_named(tmp_path):
 
     with pytest.raises(WeightsError, match="corrupt or truncated"):
         Trainer(tiny_config(), tiny_set(), tmp_path / "c")
+
+
+def test_validation_fixed_rotation_oracle():
+    cfg = tiny_config()
+    seqs = world_sessions(4)
+
+    class Oracle(torch.nn.Module):
+        has_yaw = True
+
+        def forward(self, x):
+            return torch.nn.functional.normalize(x.flatten(1).sort(dim=1).values, dim=1), x[:, 0]
+
+        def estimate_yaw(self, w_q, w_m):
+            cols = w_q.shape[-1]
+            scores = torch.stack([(torch.roll(w_m, k, dims=-1) - w_q).abs().sum(dim=(1, 2)) for k in range(cols)], 1)
+            deg = scores.argmin(dim=1).float() * 360.0 / cols
+            return torch.remainder(deg + 180, 360) - 180, torch.ones_like(deg)
+
+    for rot in (0.0, 45.0, 180.0):
+        out = validate(Oracle(), [(s, 0) for s in seqs], cfg, query_rotation_deg=rot)
+        assert out["val_recall_at_1"] == 1.0 and out["val_mean_yaw_error_deg"] == pytest.approx(0.0, abs=1e-4)

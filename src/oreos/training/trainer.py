@@ -41,7 +41,7 @@ from oreos.geometry import wrap_deg
 from oreos.models.base import DescriptorModel, ModelConfig
 from oreos.models.registry import build_model, has_yaw
 from oreos.models.weights import load_state, read_tensors, save_weights, state_tensors
-from oreos.projection import from_uint16
+from oreos.projection import from_uint16, yaw_to_shift
 from oreos.sensors import get_sensor
 from oreos.training.cache import CachedSequence
 from oreos.training.losses import contrastive_loss, triplet_loss
@@ -253,14 +253,14 @@ def split_map_queries(seqs: list[CachedSequence]) -> list[tuple[CachedSequence, 
 
 def validate(
     model: DescriptorModel, val: list[tuple[CachedSequence, int]], config: TrainConfig,
-    device: torch.device | str = "cpu",
+    device: torch.device | str = "cpu", query_rotation_deg: float | None = None,
 ) -> dict[str, float]:
     """Recall@1 and yaw error on held-out sequences; queries at random headings.
 
     Per world (group): map = first session, queries = the other sessions'
     scans at least ``val_query_spacing_m`` apart that have a map scan within
     ``val_radius_m``; each query is rolled by a random number of columns
-    (seeded). Recall@1: the nearest map descriptor lies within
+    (seeded), or by ``query_rotation_deg`` when given. Recall@1: the nearest map descriptor lies within
     ``val_radius_m``. Yaw error: between the query and its true nearest map
     scan, against the ground truth including the roll.
     """
@@ -297,6 +297,8 @@ def validate(
                     continue
                 cols = q_seq.images_u16.shape[-1]
                 shifts = rng.integers(0, cols, size=len(keep))
+                if query_rotation_deg is not None:
+                    shifts[:] = int(round(yaw_to_shift(query_rotation_deg, cols)))
                 q_imgs = roll_images(np.asarray(q_seq.images_u16[q_idx[keep]]), shifts)
                 v_m, w_m = describe(infer, np.asarray(map_seq.images_u16[m_idx]), device)
                 v_q, w_q = describe(infer, q_imgs, device)
