@@ -74,9 +74,10 @@ class LidarParams:
             ego = ((-0.6, 0.5, -0.4, 0.4, -h - 0.2, -0.3),)
         n = len(preset.beam_elevations_deg)
         # the HDL-64E's lasers sit in two blocks above the frame origin (vertical offset corrections of
-        # the S2 calibration are about 0.20 m upper, 0.12 m lower block): near points then appear at
+        # the S2 calibration: about 0.12-0.2 m; 0.14 m upper, 0.12 m lower block here, which
+        # matches the ring spacing of the real frames at the block border): near points then appear at
         # other elevations than the beam's, which is what fills every row of KITTI's range images
-        offs = tuple([0.20] * (n // 2) + [0.12] * (n - n // 2)) if n == 64 else tuple([0.0] * n)
+        offs = tuple([0.14] * (n // 2) + [0.12] * (n - n // 2)) if n == 64 else tuple([0.0] * n)
         return LidarParams(preset.name, tuple(float(e) for e in preset.beam_elevations_deg), az,
                            float(preset.max_range_m), max(float(preset.min_range_m), 0.9),
                            float(preset.mount_height_m), float(preset.range_noise_m), ego_boxes_m=ego,

@@ -54,7 +54,7 @@ LOSS = np.zeros(len(MATERIALS), np.float32)
 LOSS[MAT["glass"]] = 0.60
 
 DISTRICTS: tuple[str, ...] = ("residential", "downtown", "villas", "park", "industrial", "open")
-_DISTRICT_WEIGHTS = np.array([0.46, 0.14, 0.16, 0.08, 0.09, 0.07])
+_DISTRICT_WEIGHTS = np.array([0.52, 0.17, 0.12, 0.07, 0.08, 0.04])
 
 
 # --------------------------------------------------------------------------- templates
@@ -243,8 +243,8 @@ class District:
 def _draw_district(kind: str, rng: np.random.Generator) -> District:
     u = rng.uniform
     if kind == "residential":
-        return District(kind, u(5.4, 7.2), u(1.8, 3.5), (9, 20), u(0.8, 0.97), (0.3, 3.5), (7, 18), (9, 16),
-                        u(0.2, 0.6), u(8, 14) if u() < 0.7 else 0.0, u(0.6, 1.6), u(0.6, 0.95), u(22, 35),
+        return District(kind, u(5.4, 7.2), u(1.5, 3.0), (9, 20), u(0.8, 0.97), (0.0, 3.0), (7, 18), (9, 16),
+                        u(0.2, 0.6), u(8, 14) if u() < 0.7 else 0.0, u(0.6, 1.6), u(0.75, 0.98), u(22, 35),
                         {"hedge": 0.3, "fence": 0.25, "wall": 0.2}, u(0.22, 0.4), 0.6)
     if kind == "downtown":
         return District(kind, u(6.0, 8.5), u(3.0, 5.0), (14, 30), u(0.85, 1.0), (0.0, 1.5), (12, 30), (12, 22),
@@ -469,7 +469,7 @@ class World:
                                ALBEDO_MEAN[MAT["kerb"]] + rng.uniform(-0.03, 0.03))
                 # parking slots along the kerb
                 if s_acc >= cursors["park"]:
-                    cursors["park"] = s_acc + rng.uniform(5.2, 7.0)
+                    cursors["park"] = s_acc + rng.uniform(5.0, 6.2)
                     if hw >= 4.3 and dist.park_prob > 0.05:
                         c = p + nrm * (hw - 1.15)
                         if self._try_place(c, yaw, 4.8, 2.0, hw - 2.3):
@@ -520,7 +520,7 @@ class World:
         """Blocks and trees behind the street front, so that the horizon is closed as in a town."""
         cfg = self.config
         lo, hi = self.bbox
-        n = int(np.prod(hi - lo) / 120.0 * cfg.density)
+        n = int(np.prod(hi - lo) / 70.0 * cfg.density)
         pts = rng.uniform(lo, hi, (n, 2))
         d, i = self.tree.query(pts)
         front = self.half_width[i] + self.sidewalk[i]
@@ -535,7 +535,7 @@ class World:
                 W, D = rng.uniform(8, 28), rng.uniform(*dist.depth_m)
                 H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
                 self._building(st, rng, pts[k], yaw, W, D, H, front[k] + 6.0, dist)
-            elif r < dist.build_prob * 0.55 + 0.35 + 0.1 * dist.garden_trees:
+            elif r < dist.build_prob * 0.55 + 0.45 + 0.1 * dist.garden_trees:
                 if self._try_place(pts[k], 0.0, 2.0, 2.0, front[k] + 2.0):
                     tree_at(pts[k][0], pts[k][1], big=rng.uniform(1.0, 1.9))
 
@@ -564,7 +564,7 @@ class World:
                 break
         # building
         if rng.uniform() < dist.build_prob:
-            W = lot * rng.uniform(0.55, 0.95)
+            W = lot * (rng.uniform(0.7, 0.98) if dist.kind in ("residential", "downtown") else rng.uniform(0.5, 0.9))
             D = rng.uniform(*dist.depth_m)
             setback = rng.uniform(*dist.setback_m)
             H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
