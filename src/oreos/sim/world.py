@@ -289,6 +289,7 @@ class World:
         lo = self.route[:, :2].min(0) - cfg.extent_m - 60
         hi = self.route[:, :2].max(0) + cfg.extent_m + 60
         self.bbox = (lo, hi)
+        self._build_height_field()
         # districts on a jittered grid
         gx = np.arange(lo[0], hi[0] + cfg.district_m, cfg.district_m)
         gy = np.arange(lo[1], hi[1] + cfg.district_m, cfg.district_m)
@@ -308,10 +309,10 @@ class World:
         # terrain undulation: plane waves
         self._waves_k = []
         self._waves = []
-        amp_total = rng.uniform(0.3, 1.2)
+        amp_total = rng.uniform(0.2, 0.8)
         for _ in range(4):
             kv = rng.normal(size=2)
-            kv *= 2 * np.pi / rng.uniform(15, 90) / np.linalg.norm(kv)
+            kv *= 2 * np.pi / rng.uniform(30, 120) / np.linalg.norm(kv)
             self._waves_k.append(kv)
             self._waves.append((amp_total * rng.uniform(0.15, 0.35), rng.uniform(0, 2 * np.pi)))
         # occupancy grid (0.5 m) of everything placed
@@ -336,15 +337,14 @@ class World:
 
     def ground_height(self, xy: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
-        k = min(6, len(self.route))
-        d, idx = self.tree.query(xy, k=k)
-        d = d.reshape(len(xy), k)
-        idx = idx.reshape(len(xy), k)
-        w = 1.0 / (d + 2.0) ** 3
-        zr = (w * self.route[idx, 2]).sum(1) / w.sum(1)
+        d, idx = self.tree.query(xy, k=1)
+        d = d.reshape(len(xy), 1)
+        idx = idx.reshape(len(xy), 1)
         dist = d[:, 0]
         hw = self.half_width[idx[:, 0]]
         sw = self.sidewalk[idx[:, 0]]
+        # a smooth field of the roads' heights (no step half-way between two roads at different heights)
+        zr = self._height_field(xy)
         z = zr - 0.015 * np.minimum(dist, hw)  # road crown
         z = z + np.where(dist > hw, 0.12, 0.0)  # sidewalk / kerb level
         bump = np.zeros(len(xy))
@@ -352,8 +352,33 @@ class World:
             bump += a * np.sin(xy @ kv + ph)
         ramp = np.clip((dist - hw - sw) / 12.0, 0.0, 1.0)
         ramp = ramp * ramp * (3 - 2 * ramp)
-        rough = 0.03 * np.sin(xy[:, 0] * 3.1 + np.sin(xy[:, 1] * 2.3)) * np.cos(xy[:, 1] * 2.7 + 1.3)
+        rough = 0.015 * np.sin(xy[:, 0] * 3.1 + np.sin(xy[:, 1] * 2.3)) * np.cos(xy[:, 1] * 2.7 + 1.3)
         return z + ramp * (bump + rough)
+
+    def _height_field(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of the smooth road-height grid."""
+        g = self._zgrid
+        f = (xy - self.bbox[0]) / self._zres
+        i = np.clip(np.floor(f).astype(int), 0, np.array(g.shape) - 2)
+        u = np.clip(f - i, 0.0, 1.0)
+        a, b = i[:, 0], i[:, 1]
+        return ((1 - u[:, 0]) * (1 - u[:, 1]) * g[a, b] + u[:, 0] * (1 - u[:, 1]) * g[a + 1, b]
+                + (1 - u[:, 0]) * u[:, 1] * g[a, b + 1] + u[:, 0] * u[:, 1] * g[a + 1, b + 1])
+
+    def _build_height_field(self, res_m: float = 4.0, sigma_m: float = 8.0) -> None:
+        """Road heights smoothed into a field on a ``res_m`` grid: Gaussian near roads, a long tail far away."""
+        lo, hi = self.bbox
+        nx, ny = (np.ceil((hi - lo) / res_m).astype(int) + 2)
+        X, Y = np.meshgrid(lo[0] + np.arange(nx) * res_m, lo[1] + np.arange(ny) * res_m, indexing="ij")
+        nodes = np.stack([X.ravel(), Y.ravel()], 1)
+        pts = self.route[::2]
+        z = np.empty(len(nodes))
+        for a in range(0, len(nodes), 2048):
+            d2 = ((nodes[a:a + 2048, None, :] - pts[None, :, :2]) ** 2).sum(-1)
+            w = np.exp(-d2 / (2 * sigma_m**2)) + 1e-4 * np.exp(-np.sqrt(d2) / 40.0)
+            z[a:a + 2048] = (w * pts[None, :, 2]).sum(1) / w.sum(1)
+        self._zres = res_m
+        self._zgrid = z.reshape(nx, ny)
 
     def ground_tile(self, tx: int, ty: int) -> MeshChunk:
         """Height-field triangles of tile ``(tx, ty)``, or none when the tile is beyond the world's extent."""
