@@ -15,7 +15,7 @@ augment_yaw: true          # histograms are yaw-invariant; harmless
 batch_size: 16
 lr: 0.001
 seed: 0
-epochs: 3
+epochs: 8
 steps_per_epoch: 50
 checkpoint_every_steps: 25
 threads: 1
