@@ -89,7 +89,7 @@ class LidarParams:
             self,
             mount_height_m=self.mount_height_m + float(rng.uniform(-0.04, 0.04)),
             range_noise_m=float(self.range_noise_m * rng.uniform(0.6, 1.5)),
-            dropout=float(rng.uniform(0.005, 0.04)),
+            dropout=float(rng.uniform(0.002, 0.02)),
             grazing_dropout=float(rng.uniform(0.4, 0.8)),
             intensity_noise=float(rng.uniform(0.05, 0.12)),
         )

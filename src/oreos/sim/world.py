@@ -243,7 +243,7 @@ class District:
 def _draw_district(kind: str, rng: np.random.Generator) -> District:
     u = rng.uniform
     if kind == "residential":
-        return District(kind, u(5.4, 7.2), u(1.5, 3.0), (9, 20), u(0.8, 0.97), (0.0, 3.0), (7, 18), (9, 16),
+        return District(kind, u(5.4, 7.2), u(1.5, 3.0), (9, 20), u(0.88, 0.99), (0.0, 3.0), (7, 18), (9, 16),
                         u(0.2, 0.6), u(8, 14) if u() < 0.7 else 0.0, u(0.6, 1.6), u(0.75, 0.98), u(22, 35),
                         {"hedge": 0.3, "fence": 0.25, "wall": 0.2}, u(0.22, 0.4), 0.6)
     if kind == "downtown":
@@ -251,7 +251,7 @@ def _draw_district(kind: str, rng: np.random.Generator) -> District:
                         0.0, u(10, 18) if u() < 0.5 else 0.0, 0.1, u(0.5, 0.8), u(20, 30), {"wall": 0.1},
                         u(0.2, 0.45), 0.7)
     if kind == "villas":
-        return District(kind, u(3.8, 5.0), u(1.5, 2.5), (18, 30), u(0.5, 0.75), (5.0, 12.0), (4, 9), (9, 14),
+        return District(kind, u(3.8, 5.0), u(1.5, 2.5), (18, 30), u(0.55, 0.8), (3.0, 9.0), (4, 9), (9, 14),
                         u(0.5, 0.9), 0.0, u(1.0, 2.5), u(0.2, 0.5), u(35, 50),
                         {"hedge": 0.45, "fence": 0.3, "wall": 0.15}, u(0.28, 0.45), 0.3)
     if kind == "park":
