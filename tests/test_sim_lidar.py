@@ -58,9 +58,16 @@ def test_returns_lie_on_the_beams(drive, sensor):
 
 def test_no_sky_and_no_ego_points(drive):
     traj, world = drive
-    pts, p = _scan(world, traj.poses[5], parts=Parts.empty())  # bare ground: nothing above the horizon
-    el = np.degrees(np.arcsin(pts[:, 2] / np.linalg.norm(pts[:, :3], axis=1)))
-    assert np.all(el < 0.5)
+    # bare ground, sensor pitched up 30 deg: the rays that rise more than 5 deg all go to the sky
+    T = traj.poses[5].copy()
+    c, s_ = np.cos(np.radians(30)), np.sin(np.radians(30))
+    T[:3, :3] = T[:3, :3] @ np.array([[c, 0, -s_], [0, 1, 0], [s_, 0, c]])
+    up, p = _scan(world, T, parts=Parts.empty())
+    d_world = (up[:, :3] - [0, 0, 0.13]) @ T[:3, :3].T
+    el_world = np.degrees(np.arcsin(d_world[:, 2] / np.linalg.norm(d_world, axis=1)))
+    assert len(up) > 1000 and np.all(el_world < 5.0)
+    assert len(up) < 0.75 * p.n_beams * AZ  # many rays found no return
+    pts, p = _scan(world, traj.poses[5], parts=Parts.empty())
     assert len(pts) > 0
     for x0, x1, y0, y1, z0, z1 in p.ego_boxes_m:
         inside = ((pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
