@@ -26,7 +26,7 @@ Search over ``v`` (:class:`DescriptorIndex`): exact brute force in numpy,
 chosen by measurement over a faiss flat index (batch 1, 2 cores, median:
 5,000 x 64: 0.044 vs 0.036 ms; 5,000 x 256: 0.12 vs 0.22 ms; 20,000 x 64:
 0.16 vs 0.36 ms; 100,000 x 64: 0.77 vs 2.6 ms; 100,000 x 256: 8.2 vs 12.9 ms),
-or an approximate faiss HNSW / IVF index for large maps (``index="hnsw"``,
+or an approximate faiss IVF / HNSW index for large maps (``index="ivf"``,
 automatic from :data:`AUTO_APPROX_MIN_PLACES` places); see
 ``benchmarks/bench_localize.py`` for their speed and recall against exact
 search at 1,000,000 places.
@@ -62,7 +62,7 @@ MANIFEST = "manifest.json"
 CLOUD_SCALE_M = 0.01
 """Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
 AUTO_APPROX_MIN_PLACES = 200_000
-"""From this many places ``index="auto"`` uses the approximate HNSW index."""
+"""From this many places ``index="auto"`` uses the approximate IVF index."""
 ARRAYS: tuple[str, ...] = ("poses", "frame_ids", "v", "w", "cloud_offsets", "cloud_cm")
 
 
@@ -171,16 +171,18 @@ class DescriptorIndex:
     ``kind``: ``"exact"`` (numpy brute force: ``|v|^2 - 2 v.q``, argpartition),
     ``"hnsw"`` (faiss ``IndexHNSWFlat``, approximate), ``"ivf"`` (faiss
     ``IndexIVFFlat``, approximate), or ``"auto"`` (exact below
-    :data:`AUTO_APPROX_MIN_PLACES` places, else HNSW).
+    :data:`AUTO_APPROX_MIN_PLACES` places, else IVF: at 1,000,000 random 128-d
+    descriptors IVF (nlist 1024, nprobe 32) kept recall@1 0.99 for revisit-like
+    queries where HNSW (M 16) reached 0.32; see ``benchmarks/bench_localize.py``).
     """
 
     def __init__(self, v: np.ndarray, kind: str = "auto", *, hnsw_m: int = 32, ef_search: int = 64,
-                 ef_construction: int = 80, nlist: int | None = None, nprobe: int = 16, num_threads: int = 2) -> None:
+                 ef_construction: int = 80, nlist: int | None = None, nprobe: int = 32, num_threads: int = 2) -> None:
         v = np.ascontiguousarray(v, dtype=np.float32)
         if v.ndim != 2:
             raise ConfigError(f"descriptors must be (N, D), got shape {v.shape}")
         if kind == "auto":
-            kind = "hnsw" if len(v) >= AUTO_APPROX_MIN_PLACES else "exact"
+            kind = "ivf" if len(v) >= AUTO_APPROX_MIN_PLACES else "exact"
         if kind not in ("exact", "hnsw", "ivf"):
             raise ConfigError(f"index kind {kind!r} unknown; choose exact, hnsw, ivf or auto")
         self.kind = kind
@@ -198,7 +200,7 @@ class DescriptorIndex:
                 index.add(v)
                 index.hnsw.efSearch = ef_search
             else:
-                nlist = nlist or max(1, int(4 * np.sqrt(len(v))))
+                nlist = nlist or max(1, min(1024, int(4 * np.sqrt(len(v)))))
                 quantizer = faiss.IndexFlatL2(self.dim)
                 index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
                 train = v if len(v) <= 50 * nlist else v[np.random.default_rng(0).choice(len(v), 50 * nlist, replace=False)]
@@ -221,7 +223,9 @@ class DescriptorIndex:
         if len(self.v) == 0:
             idx, dist = np.zeros((len(q), 0), np.int64), np.zeros((len(q), 0), np.float32)
         elif self._faiss is None:
-            d2 = self._sq[None, :] - 2.0 * (q @ self.v.T) + np.einsum("ij,ij->i", q, q)[:, None]
+            # einsum, not BLAS: OpenBLAS's thread pool fights torch's OpenMP threads (measured in the
+            # localizer: q @ v.T median 20 ms, min 0.1 ms at 5,000 x 128; einsum 0.15 ms, steady)
+            d2 = self._sq[None, :] - 2.0 * np.einsum("bd,nd->bn", q, self.v) + np.einsum("ij,ij->i", q, q)[:, None]
             if k < d2.shape[1]:
                 part = np.argpartition(d2, k - 1, axis=1)[:, :k]
             else:
