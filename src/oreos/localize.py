@@ -195,8 +195,9 @@ def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig
         raise LocalizationError(f"a scan must be an (N, 3) or (N, 4) array of points, got shape {pts.shape}")
     if len(pts) == 0:
         return None, "empty scan: no points", notes
-    finite = np.isfinite(pts[:, :3]).all(axis=1)
-    n_bad = int((~finite).sum())
+    # a NaN or inf coordinate makes the row sum non-finite (cheaper than isfinite(...).all(axis=1))
+    finite = np.isfinite(pts[:, 0] + pts[:, 1] + pts[:, 2])
+    n_bad = len(pts) - int(np.count_nonzero(finite))
     if n_bad:
         if n_bad == len(pts):
             return None, f"no valid points: all {len(pts)} points are NaN or inf", notes
