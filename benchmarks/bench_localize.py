@@ -1,8 +1,9 @@
 """Localization speed per stage (a Table-I-like table), map build throughput, map size, 1M-place search.
 
-Run: ``.venv/bin/python benchmarks/bench_localize.py`` (about 5-10 minutes on 2
-cores; ``--big 0`` skips the 1,000,000-place search, ``--big-index ivf`` skips
-the slow HNSW build).
+Run: ``.venv/bin/python benchmarks/bench_localize.py`` (about 5 minutes on 2
+cores; ``--big 0`` skips the 1,000,000-place search, ``--big-index ivf,hnsw``
+adds the slow HNSW build, measured: build 619 s, recall@1 0.15-0.32 at 1M
+random 128-d descriptors with M 16, efSearch 32-96, against IVF's 0.83-0.99).
 
 * **Per stage**: the real KITTI 08 reverse loop from ``../shared/data``: the map
   holds frame 720 plus 4,999 filler places (random unit descriptors, copies of
@@ -201,7 +202,7 @@ def bench_build_and_size(arch: str) -> None:
     print()
 
 
-def bench_big_search(dim: int, n: int, kinds: list[str], n_queries: int = 200) -> None:
+def bench_big_search(dim: int, n: int, kinds: list[str], n_queries: int = 100) -> None:
     import faiss
 
     faiss.omp_set_num_threads(2)
@@ -224,15 +225,18 @@ def bench_big_search(dim: int, n: int, kinds: list[str], n_queries: int = 200) -
             out.append(i[0])
         return statistics.median(ts), np.asarray(out)
 
-    t_exact, _ = per_query(exact, near_q[:50])
-    gt_near_all = np.asarray([exact.search(q, 1)[0][0] for q in near_q])
-    gt_rand = np.asarray([exact.search(q, 1)[0][0] for q in rand_q])
+    t_exact, _ = per_query(exact, near_q[:30])
+
+    def batched(qs: np.ndarray) -> np.ndarray:  # the same exact answer, faster than one by one
+        return np.concatenate([exact.search(qs[i:i + 20], 1)[0][:, 0] for i in range(0, len(qs), 20)])
+
+    gt_near_all, gt_rand = batched(near_q), batched(rand_q)
     rows = [["exact (numpy brute force)", "-", t_exact, 1.0, 1.0]]
     settings = []
     if "ivf" in kinds:
-        settings += [("ivf", dict(nlist=4096, nprobe=p), f"IVF-Flat nlist 4096 nprobe {p}") for p in (16, 64)]
+        settings += [("ivf", dict(nlist=1024, nprobe=p), f"IVF-Flat nlist 1024 nprobe {p}") for p in (8, 16, 32)]
     if "hnsw" in kinds:
-        settings += [("hnsw", dict(hnsw_m=32, ef_search=e, ef_construction=64), f"HNSW M 32 efSearch {e}") for e in (64, 128)]
+        settings += [("hnsw", dict(hnsw_m=16, ef_search=e, ef_construction=40), f"HNSW M 16 efSearch {e}") for e in (32, 96)]
     built: dict[tuple, DescriptorIndex] = {}
     for kind, kw, label in settings:
         key = (kind, kw.get("nlist"), kw.get("hnsw_m"))
@@ -261,7 +265,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--k", type=int, default=3)
     ap.add_argument("--big", type=int, default=1_000_000, help="places of the big search test (0: skip)")
-    ap.add_argument("--big-index", default="ivf,hnsw")
+    ap.add_argument("--big-index", default="ivf", help="ivf and/or hnsw (HNSW takes ~10 min to build at 1M here)")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: stages,build,big")
     ap.add_argument("--weights", default=None, help="weights file instead of the shipped model of --arch")
     args = ap.parse_args()
