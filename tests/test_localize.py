@@ -199,3 +199,30 @@ def test_kitti_08_reverse_loop_with_shipped_model(shared_data, tmp_path):
     assert abs(wrap_deg(res.yaw_deg - ref_yaw)) < 0.3
     # the model's own yaw, before ICP, put ICP into its basin (about +-15 deg here; issue 7 wants 5 deg for oreos-eq)
     assert abs(wrap_deg(res.yaw_estimate_deg - ref_yaw)) < 15.0, res.yaw_estimate_deg - ref_yaw
+
+
+# ------------------------------------------------------------------ ray-cast simulated scans
+@pytest.fixture(scope="module")
+def sim_drive(tmp_path_factory):
+    """Five ray-cast HDL-64E scans 2 m apart on a simulated loop (fewer azimuth samples: seconds)."""
+    from oreos.datasets.factory import open_dataset
+    from oreos.sim.sessions import simulate
+    from oreos.sim.trajectory import LoopSpec
+
+    out = simulate(tmp_path_factory.mktemp("sim"), trajectory="loop", sessions=1, sensor="hdl64", every=2, seed=7,
+                   change=0.0, workers=1, loop_spec=LoopSpec(length_m=120, laps=1), max_frames=5,
+                   azimuth_samples=1024)
+    return open_dataset(out[0])
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 77.0, 180.0, -100.0])
+def test_simulated_scan_between_map_places_at_any_heading(sim_drive, heading_deg):
+    """Map from frames 0, 2, 4; queries 1 and 3 sit 2 m from the nearest place, turned by the heading."""
+    model = ProfileModel()
+    loc = Localizer(PlaceMap.build(sim_drive, model, every_m=None, frames="0,2,4"), model)
+    for qi in (1, 3):
+        T = sim_drive.poses[qi]
+        res = loc.localize(rotate_points_yaw(sim_drive.read_points(qi), heading_deg))
+        assert res.success, res.reason
+        assert np.hypot(res.x_m - T[0, 3], res.y_m - T[1, 3]) < 0.05
+        assert abs(wrap_deg(res.yaw_deg - (yaw_deg_of(T) - heading_deg))) < 0.2
