@@ -215,11 +215,16 @@ def sim_drive(tmp_path_factory):
     return open_dataset(out[0])
 
 
-@pytest.mark.parametrize("heading_deg", [0.0, 77.0, 180.0, -100.0])
-def test_simulated_scan_between_map_places_at_any_heading(sim_drive, heading_deg):
-    """Map from frames 0, 2, 4; queries 1 and 3 sit 2 m from the nearest place, turned by the heading."""
+@pytest.fixture(scope="module")
+def sim_localizer(sim_drive):
     model = ProfileModel()
-    loc = Localizer(PlaceMap.build(sim_drive, model, every_m=None, frames="0,2,4"), model)
+    return Localizer(PlaceMap.build(sim_drive, model, every_m=None, frames="0,2,4"), model)
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 77.0, 180.0, -100.0])
+def test_simulated_scan_between_map_places_at_any_heading(sim_drive, sim_localizer, heading_deg):
+    """Map from frames 0, 2, 4; queries 1 and 3 sit 2 m from the nearest place, turned by the heading."""
+    loc = sim_localizer
     for qi in (1, 3):
         T = sim_drive.poses[qi]
         res = loc.localize(rotate_points_yaw(sim_drive.read_points(qi), heading_deg))
