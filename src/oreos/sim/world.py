@@ -365,18 +365,46 @@ class World:
         return ((1 - u[:, 0]) * (1 - u[:, 1]) * g[a, b] + u[:, 0] * (1 - u[:, 1]) * g[a + 1, b]
                 + (1 - u[:, 0]) * u[:, 1] * g[a, b + 1] + u[:, 0] * u[:, 1] * g[a + 1, b + 1])
 
-    def _build_height_field(self, res_m: float = 4.0, sigma_m: float = 8.0) -> None:
-        """Road heights smoothed into a field on a ``res_m`` grid: Gaussian near roads, a long tail far away."""
+    def _build_height_field(self, res_m: float = 4.0) -> None:
+        """Road heights spread into a smooth field on a ``res_m`` grid (Laplace interpolation).
+
+        Grid nodes on the road take the road's height; every other node is
+        the harmonic interpolation between them (a membrane stretched over
+        the roads): no steps, no bands, slopes only where roads differ in height.
+        """
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.linalg import spsolve
+
         lo, hi = self.bbox
         nx, ny = (np.ceil((hi - lo) / res_m).astype(int) + 2)
-        X, Y = np.meshgrid(lo[0] + np.arange(nx) * res_m, lo[1] + np.arange(ny) * res_m, indexing="ij")
-        nodes = np.stack([X.ravel(), Y.ravel()], 1)
-        pts = self.route[::2]
-        z = np.empty(len(nodes))
-        for a in range(0, len(nodes), 2048):
-            d2 = ((nodes[a:a + 2048, None, :] - pts[None, :, :2]) ** 2).sum(-1)
-            w = np.exp(-d2 / (2 * sigma_m**2)) + 1e-4 * np.exp(-np.sqrt(d2) / 40.0)
-            z[a:a + 2048] = (w * pts[None, :, 2]).sum(1) / w.sum(1)
+        ij = np.clip(np.round((self.route[:, :2] - lo) / res_m).astype(int), 0, [nx - 1, ny - 1])
+        flat = ij[:, 0] * ny + ij[:, 1]
+        n = nx * ny
+        cnt = np.bincount(flat, minlength=n)
+        fixed = cnt > 0
+        zfix = np.bincount(flat, self.route[:, 2], minlength=n) / np.maximum(cnt, 1)
+        free = np.flatnonzero(~fixed)
+        pos = -np.ones(n, np.int64)
+        pos[free] = np.arange(len(free))
+        gi, gj = np.divmod(free, ny)
+        rows, cols, vals = [], [], []
+        b = np.zeros(len(free))
+        deg = np.zeros(len(free))
+        for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            ni, nj = gi + di, gj + dj
+            ok = (ni >= 0) & (ni < nx) & (nj >= 0) & (nj < ny)
+            nb = ni[ok] * ny + nj[ok]
+            deg[ok] += 1
+            f = fixed[nb]
+            b[np.flatnonzero(ok)[f]] += zfix[nb[f]]
+            rows.append(np.flatnonzero(ok)[~f])
+            cols.append(pos[nb[~f]])
+        rows = np.concatenate(rows + [np.arange(len(free))])
+        cols = np.concatenate(cols + [np.arange(len(free))])
+        vals = np.concatenate([-np.ones(len(rows) - len(free)), deg])
+        A = coo_matrix((vals, (rows, cols)), shape=(len(free), len(free))).tocsc()
+        z = zfix.copy()
+        z[free] = spsolve(A, b)
         self._zres = res_m
         self._zgrid = z.reshape(nx, ny)
 
