@@ -83,6 +83,7 @@ def test_loop_revisits_same_and_opposite_direction():
         dyaw = np.abs((yaw[a] - yaw[b[j]] + 180) % 360 - 180)
         assert np.median(np.abs(dyaw - expect)) < 10
     assert len(loop(LoopSpec(length_m=200, laps=2, n_poses=150), seed=1)) == 150
+    assert len(loop(LoopSpec.demo())) == 150 and len(loop(LoopSpec.training())) == 480
 
 
 def test_kitti00_replay_matches_the_real_poses(shared_data, tmp_path):

@@ -117,6 +117,16 @@ class LoopSpec:
     wiggle: float = 0.35
     """Shape irregularity of the loop (0 = circle)."""
 
+    @staticmethod
+    def demo() -> LoopSpec:
+        """A tiny demo town: a 300 m loop driven once each way, 150 poses in all."""
+        return LoopSpec(length_m=300.0, laps=2, n_poses=150)
+
+    @staticmethod
+    def training() -> LoopSpec:
+        """A small training drive: an 800 m loop, three passes (both directions), a pose every 5 m (480)."""
+        return LoopSpec(length_m=800.0, laps=3, spacing_m=5.0)
+
     def validate(self) -> None:
         if not 60.0 <= self.length_m <= 20000.0:
             raise ConfigError(f"loop length_m must be in [60, 20000] m, got {self.length_m}")
