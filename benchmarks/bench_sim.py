@@ -31,6 +31,7 @@ def main() -> None:
     ap.add_argument("--trajectory", default="kitti00", choices=["kitti00", "loop"])
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--start", type=int, default=0, help="first pose (after --every)")
+    ap.add_argument("--compare-trimesh", action="store_true", help="also time trimesh's Embree ray queries")
     a = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -63,6 +64,21 @@ def main() -> None:
         c0 = time.perf_counter()
         L._cast(scene, o, d)
         casts.append(time.perf_counter() - c0)
+    # the same rays through trimesh's Embree wrapper (what the issue suggests), for the choice
+    tm = []
+    if a.compare_trimesh:
+        import trimesh
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        chunk, _, _ = cache.block_chunk(cache.block_of(T[:3, 3]))
+        mesh = trimesh.Trimesh(chunk.vertices - scene.origin, chunk.faces, process=False)
+        inter = RayMeshIntersector(mesh)
+        od = (o - scene.origin).astype(np.float64)
+        inter.intersects_first(od, d)  # builds its scene
+        for _ in range(max(3, a.repeats // 4)):
+            c0 = time.perf_counter()
+            inter.intersects_first(od, d)
+            tm.append(time.perf_counter() - c0)
     load = os.getloadavg()[0]
     print(f"# bench_sim  sensor={a.sensor} trajectory={a.trajectory} every={a.every} "
           f"cores={os.cpu_count()} load1={load:.1f}")
@@ -72,6 +88,9 @@ def main() -> None:
     print(f"| scan wall time [s] | {statistics.median(wall):.3f} | {min(wall):.3f} | {max(wall):.3f} |")
     print(f"| scan CPU time, all threads [s] | {statistics.median(cpu):.3f} | {min(cpu):.3f} | {max(cpu):.3f} |")
     print(f"| Embree cast of all rays [s] | {statistics.median(casts):.3f} | {min(casts):.3f} | {max(casts):.3f} |")
+    if tm:
+        print(f"| trimesh RayMeshIntersector.intersects_first, same rays [s] | {statistics.median(tm):.3f} | "
+              f"{min(tm):.3f} | {max(tm):.3f} |")
     print(f"| returns per scan | {int(statistics.median(npts))} | {min(npts)} | {max(npts)} |")
     print(f"rays per scan: {len(d)}, triangles in the scene: {scene.n_triangles}, "
           f"scene rebuilds: {cache.rebuilds} over {len(idx)} scans")

@@ -195,17 +195,23 @@ class SceneCache:
             self._tile_mesh[key] = m
         return m
 
+    def block_of(self, xy: np.ndarray) -> tuple[int, int]:
+        tile = self.world.tile_of(np.asarray(xy)[:2])
+        return int(tile[0] // BLOCK_TILES), int(tile[1] // BLOCK_TILES)
+
+    def block_chunk(self, key: tuple[int, int]) -> tuple[MeshChunk, np.ndarray, list[tuple[int, int]]]:
+        """The triangles within reach of block ``key``, the scene origin and the tiles used."""
+        base = (key[0] * BLOCK_TILES, key[1] * BLOCK_TILES)
+        keys = sorted({(base[0] + a + int(i), base[1] + b + int(j)) for i, j in self._offsets
+                       for a in range(BLOCK_TILES) for b in range(BLOCK_TILES)})
+        t = self.world.config.tile_m
+        return MeshChunk.concat([self.tile_mesh(k) for k in keys]), np.array([base[0] * t, base[1] * t, 0.0]), keys
+
     def scene_at(self, xy: np.ndarray) -> _Scene:
         """The scene for a sensor at ``xy``: a function of the sensor's block only (deterministic)."""
-        tile = self.world.tile_of(np.asarray(xy)[:2])
-        key = (int(tile[0] // BLOCK_TILES), int(tile[1] // BLOCK_TILES))
+        key = self.block_of(xy)
         if key != self._key or self._scene is None:
-            base = (key[0] * BLOCK_TILES, key[1] * BLOCK_TILES)
-            keys = sorted({(base[0] + a + int(i), base[1] + b + int(j)) for i, j in self._offsets
-                           for a in range(BLOCK_TILES) for b in range(BLOCK_TILES)})
-            chunk = MeshChunk.concat([self.tile_mesh(k) for k in keys])
-            t = self.world.config.tile_m
-            origin = np.array([base[0] * t, base[1] * t, 0.0])
+            chunk, origin, keys = self.block_chunk(key)
             self._scene = build_scene(chunk, origin)
             self._key = key
             self.rebuilds += 1
