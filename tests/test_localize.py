@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 from localize_helpers import ProfileModel, StreetDataset, scan_at, street_world
 
 from oreos.errors import LocalizationError, MapError
@@ -231,3 +232,21 @@ def test_simulated_scan_between_map_places_at_any_heading(sim_drive, sim_localiz
         assert res.success, res.reason
         assert np.hypot(res.x_m - T[0, 3], res.y_m - T[1, 3]) < 0.05
         assert abs(wrap_deg(res.yaw_deg - (yaw_deg_of(T) - heading_deg))) < 0.2
+
+
+def test_model_without_yaw_tries_guesses_around_the_circle(sim_drive):
+    """A model that gives no yaw (NaN, like LocNet): 30-deg-spaced guesses, still localized."""
+
+    class NoYaw(ProfileModel):
+        def estimate_yaw(self, w_query, w_map):
+            d, c = super().estimate_yaw(w_query, w_map)
+            return torch.full_like(d, float("nan")), torch.zeros_like(c)
+
+    model = NoYaw()
+    loc = Localizer(PlaceMap.build(sim_drive, model, every_m=None, frames="0,2,4"), model)
+    T = sim_drive.poses[1]
+    res = loc.localize(rotate_points_yaw(sim_drive.read_points(1), 130.0))  # 2 m from places 0 and 2
+    assert res.success, res.reason
+    assert abs(wrap_deg(res.yaw_deg - (yaw_deg_of(T) - 130.0))) < 0.2
+    assert np.hypot(res.x_m - T[0, 3], res.y_m - T[1, 3]) < 0.05
+    assert math.isnan(res.yaw_estimate_deg) and res.to_json_dict()["yaw_estimate_deg"] is None

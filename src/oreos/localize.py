@@ -319,11 +319,13 @@ class Localizer:
         source = prepare_source(pts, cfg.registration)
         best: tuple[Any, Candidate, float] | None = None
         tries = 0
-        offsets = (0.0, *cfg.yaw_offsets_deg)
+        hyps = [self._hypotheses(c.yaw_delta_deg) for c in cands]
         done = False
-        for off in offsets:
-            for cand in cands:
-                yaw0 = float(wrap_deg(cand.yaw_delta_deg + off))
+        for h in range(max(len(x) for x in hyps)):
+            for cand, cand_hyps in zip(cands, hyps):
+                if h >= len(cand_hyps):
+                    continue
+                yaw0 = cand_hyps[h]
                 res = register(self._target(cand.index), source, rot_z(yaw0), cfg.registration)
                 tries += 1
                 if not math.isfinite(cand.fitness) or res.fitness > cand.fitness:
@@ -358,6 +360,15 @@ class Localizer:
             fitness=res.fitness, rmse_m=res.rmse_m, icp_iterations=res.iterations, icp_converged=res.converged,
             icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms,
         )
+
+    def _hypotheses(self, delta_deg: float) -> list[float]:
+        """Initial yaws to try on one candidate, in order: the estimate, then the offsets.
+
+        A model without a yaw estimate (NaN, e.g. LocNet) gets 12 guesses 30 deg apart.
+        """
+        if not math.isfinite(delta_deg):
+            return [float(wrap_deg(30.0 * i)) for i in range(12)]
+        return [float(wrap_deg(delta_deg + off)) for off in (0.0, *self.config.yaw_offsets_deg)]
 
     def localize_file(self, path: str | Path, k: int | None = None) -> LocalizationResult:
         """Read a scan file and localize it; an unreadable file is a failed result, not an exception."""
