@@ -21,13 +21,14 @@ app = typer.Typer(
 )
 
 _COMMANDS: tuple[str, ...] = (
-    "train",
+    # in the order of the pipeline
+    "demo",
     "project",
-    "evaluate",
+    "simulate",
+    "train",
     "build_map",
     "localize",
-    "demo",
-    "simulate",
+    "evaluate",
 )
 
 
