@@ -116,7 +116,7 @@ def session_specs(world: World, trajectories: list[Trajectory], sensor: str, cha
                   azimuth_samples: int | None = None) -> list[SessionSpec]:
     base = LidarParams.from_sensor(sensor, azimuth_samples)
     r = np.random.default_rng([seed, 501])
-    traffic, peds = float(r.uniform(0.3, 1.2)), float(r.uniform(0.2, 1.5))
+    traffic, peds = float(r.uniform(0.5, 1.5)), float(r.uniform(0.5, 2.0))
     specs = []
     for s, traj in enumerate(trajectories):
         params = base.randomized(np.random.default_rng([seed, 401, s]))

@@ -502,7 +502,7 @@ class World:
 
         for side in (+1.0, -1.0):
             cursors = {"kerb": 0.0, "park": 0.0, "pole": rng.uniform(0, 20), "stree": rng.uniform(0, 8),
-                       "lot": 0.0, "site": rng.uniform(0, 150)}
+                       "lot": 0.0, "site": rng.uniform(0, 150), "furn": rng.uniform(0, 10)}
             s_acc = 0.0
             for i in range(M):
                 if i > 0:
@@ -552,6 +552,15 @@ class World:
                     c = p + nrm * (hw + sw * 0.6)
                     if self._try_place(c, yaw, 1.2, 1.2, hw + 0.4):
                         tree_at(c[0], c[1])
+                # street furniture on the sidewalk: bins, bollards, benches, bike stands, boxes
+                if sw >= 1.2 and s_acc >= cursors["furn"]:
+                    cursors["furn"] = s_acc + rng.uniform(4.0, 16.0) / max(dens, 0.2)
+                    kind = rng.integers(0, 5)
+                    size = [(0.6, 0.6, 1.1), (0.2, 0.2, 0.9), (1.8, 0.6, 0.8), (2.0, 0.5, 1.0), (0.9, 0.6, 1.4)][kind]
+                    c = p + nrm * (hw + rng.uniform(0.5, max(sw - 0.4, 0.6)))
+                    if self._try_place(c, yaw, size[0], size[1], hw + 0.2):
+                        st.add("box" if kind != 1 else "cyl", (c[0], c[1], gz(*c)), size, yaw + rng.normal(0, 0.1),
+                               "pole" if kind in (1, 3) else "wall", rng.uniform(0.15, 0.5))
                 # construction site candidates
                 if s_acc >= cursors["site"]:
                     cursors["site"] = s_acc + rng.uniform(80, 200)
