@@ -171,13 +171,15 @@ class DescriptorIndex:
     ``kind``: ``"exact"`` (numpy brute force: ``|v|^2 - 2 v.q``, argpartition),
     ``"hnsw"`` (faiss ``IndexHNSWFlat``, approximate), ``"ivf"`` (faiss
     ``IndexIVFFlat``, approximate), or ``"auto"`` (exact below
-    :data:`AUTO_APPROX_MIN_PLACES` places, else IVF: at 1,000,000 random 128-d
-    descriptors IVF (nlist 1024, nprobe 32) kept recall@1 0.99 for revisit-like
-    queries where HNSW (M 16) reached 0.32; see ``benchmarks/bench_localize.py``).
+    :data:`AUTO_APPROX_MIN_PLACES` places, else IVF). Measured at 1,000,000
+    random 128-d descriptors on the loaded 2-core machine: exact 250 ms; IVF
+    nlist 1024 nprobe 16 (the default) 1.1 ms, recall@1 0.92 against exact for
+    revisit-like queries; nprobe 32: 6 ms, 0.99; HNSW M 16 efSearch 96: 0.5 ms
+    but 0.32 (``benchmarks/bench_localize.py``).
     """
 
     def __init__(self, v: np.ndarray, kind: str = "auto", *, hnsw_m: int = 32, ef_search: int = 64,
-                 ef_construction: int = 80, nlist: int | None = None, nprobe: int = 32, num_threads: int = 2) -> None:
+                 ef_construction: int = 80, nlist: int | None = None, nprobe: int = 16, num_threads: int = 2) -> None:
         v = np.ascontiguousarray(v, dtype=np.float32)
         if v.ndim != 2:
             raise ConfigError(f"descriptors must be (N, D), got shape {v.shape}")
@@ -223,9 +225,11 @@ class DescriptorIndex:
         if len(self.v) == 0:
             idx, dist = np.zeros((len(q), 0), np.int64), np.zeros((len(q), 0), np.float32)
         elif self._faiss is None:
-            # einsum, not BLAS: OpenBLAS's thread pool fights torch's OpenMP threads (measured in the
-            # localizer: q @ v.T median 20 ms, min 0.1 ms at 5,000 x 128; einsum 0.15 ms, steady)
-            d2 = self._sq[None, :] - 2.0 * np.einsum("bd,nd->bn", q, self.v) + np.einsum("ij,ij->i", q, q)[:, None]
+            # einsum, not BLAS, for maps up to 50,000 places: OpenBLAS's thread pool fights torch's
+            # OpenMP threads (measured in the localizer: q @ v.T median 20 ms, min 0.1 ms at
+            # 5,000 x 128; einsum 0.35 ms, steady); BLAS above, where its threads pay off
+            dots = np.einsum("bd,nd->bn", q, self.v) if len(self.v) <= 50_000 else q @ self.v.T
+            d2 = self._sq[None, :] - 2.0 * dots + np.einsum("ij,ij->i", q, q)[:, None]
             if k < d2.shape[1]:
                 part = np.argpartition(d2, k - 1, axis=1)[:, :k]
             else:
