@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
         change: float = typer.Option(0.3, "--change", help="Long-term change between sessions, 0..1."),
         workers: int = typer.Option(2, "--workers", "-j", help="Processes rendering scans."),
         route_seed: int = typer.Option(None, "--route-seed", help="Shape of the loop (default: --seed)."),
-        loop_length: float = typer.Option(500.0, "--loop-length", help="Loop: length of the road loop [m]."),
+        loop_length: float = typer.Option(500.0, "--loop-length", help="Loop: length of the road loop in metres."),
         loop_laps: int = typer.Option(2, "--loop-laps", help="Loop: passes per session (alternating direction)."),
         loop_poses: int = typer.Option(None, "--loop-poses", help="Loop: poses per session before --every."),
         poses: Path = typer.Option(None, "--poses", help="kitti00: the poses file (default ../shared/data/kitti/poses/00.txt)."),
