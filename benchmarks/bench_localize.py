@@ -135,15 +135,16 @@ def bench_stages(arch: str, places: int, repeats: int, k: int) -> None:
                 err["yaw_model"].append(abs(float(wrap_deg(res.yaw_estimate_deg - ref_yaw))))
         return wall, cpu, err
 
-    wall2, _, err = run(2)
-    _, cpu1, _ = run(1)
-    torch.set_num_threads(2)
-    rows = [[s, statistics.median(wall2[s]), float(np.percentile(wall2[s], 90)), min(wall2[s]),
-             statistics.median(cpu1[s])] for s in STAGES]
+    wall1, cpu1, err = run(1)
+    wall2, _, _ = run(2)
+    torch.set_num_threads(1)
+    rows = [[s, statistics.median(wall1[s]), float(np.percentile(wall1[s], 90)), min(wall1[s]),
+             statistics.median(cpu1[s]), statistics.median(wall2[s])] for s in STAGES]
     print_table(
         f"Localization per stage, {arch} ({note}); map of {len(pm)} places; query KITTI 08 frame 1500 "
         f"({len(query)} points) at {repeats} random headings; k={k}",
-        ["stage", "wall median, 2 threads [ms]", "wall p90 [ms]", "wall min [ms]", "CPU median, 1 thread [ms]"], rows)
+        ["stage", "wall median, 1 thread [ms]", "wall p90 [ms]", "wall min [ms]", "CPU median [ms]",
+         "wall median, 2 threads [ms]"], rows)
 
     def med(x: list[float]) -> float:
         return statistics.median(x) if x else float("nan")

@@ -135,7 +135,7 @@ def register(app: typer.Typer) -> None:
         from oreos.mapping import PlaceMap
 
         t_start = time.perf_counter()
-        torch.set_num_threads(2)
+        torch.set_num_threads(1)  # measured faster than 2 on this shared 2-core machine (describe 5 vs 12-20 ms)
         out.mkdir(parents=True, exist_ok=True)
         model = load_model(weights, arch)
         model_arch = model.config.arch
@@ -217,7 +217,7 @@ def register(app: typer.Typer) -> None:
         if len(yaw_post):
             console.print(f"  after ICP (correct ones): mean {np.mean(yaw_post):.3f} deg, {np.mean(pos_post):.3f} m",
                           highlight=False)
-        table = Table(title="latency per query [ms] (this machine, 2 threads)")
+        table = Table(title="latency per query [ms] (this machine, 1 thread)")
         table.add_column("stage")
         table.add_column("median", justify="right")
         table.add_column("p90", justify="right")

@@ -20,6 +20,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
         index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf (approximate, for huge maps)."),
+        threads: int = typer.Option(1, "--threads", min=1, help="CPU threads of the network (1 measured fastest on a shared 2-core machine)."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
@@ -28,7 +29,11 @@ def register(app: typer.Typer) -> None:
         """
         from rich.table import Table
 
+        import torch
+
         from oreos.localize import STAGES, Localizer, LocalizerConfig
+
+        torch.set_num_threads(threads)
 
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
         table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']})")
