@@ -198,8 +198,16 @@ def test_kitti_08_reverse_loop_with_shipped_model(shared_data, tmp_path):
     assert abs(wrap_deg(res.yaw_deg - yaw_deg_of(T_1500))) < 2.5
     assert np.hypot(res.x_m - ref_xy[0], res.y_m - ref_xy[1]) < 0.1
     assert abs(wrap_deg(res.yaw_deg - ref_yaw)) < 0.3
-    # the model's own yaw, before ICP, put ICP into its basin (about +-15 deg here; issue 7 wants 5 deg for oreos-eq)
-    assert abs(wrap_deg(res.yaw_estimate_deg - ref_yaw)) < 15.0, res.yaw_estimate_deg - ref_yaw
+    # the model's own yaw, before ICP, put ICP into its basin (about +-15 deg here): oreos-eq directly
+    # (issue 7 wants 5 deg); the faithful oreos may answer the reverse direction, which the +180 deg
+    # hypothesis of the localizer turns into the right start (measured: 176 deg off, 3.8 deg from reverse)
+    err = abs(wrap_deg(res.yaw_estimate_deg - ref_yaw))
+    if model.config.arch == "oreos-eq":
+        assert err < 5.0, err
+    else:
+        assert min(err, 180.0 - err) < 15.0, err
+    offset = abs(wrap_deg(res.yaw_hypothesis_deg - res.yaw_delta_deg))
+    assert min(offset, 180.0 - offset) < 1e-6  # ICP started from the model's yaw or its reverse
 
 
 # ------------------------------------------------------------------ ray-cast simulated scans
