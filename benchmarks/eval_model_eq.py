@@ -4,7 +4,8 @@ For each world (a KITTI-layout folder with ``sequences/``, e.g. the simulator's
 output): map = session 00, queries = every scan of the other sessions that has
 a map scan within 1.5 m, at least 3 m apart. Each query image is rolled by the
 exact number of columns of a rotation of 0, 30, ..., 180 deg. Reported per
-rotation: recall@1 (the nearest map descriptor lies within 1.5 m), the yaw
+rotation: recall@1 (the nearest map descriptor lies within 1.5 m; also within
+3 m, what ICP still converges from), the yaw
 error against the query's true nearest map scan (what ``validate`` of the
 trainer measures) and against the retrieved scan when it is correct, with the
 fraction of queries given an estimate (always 100%: the correlation has a peak).
@@ -43,7 +44,7 @@ def eval_world(model, seqs) -> dict[int, dict[str, float]]:
     map_seq, q_seqs = seqs[0], seqs[1:]
     v_m, w_m = describe(model, np.asarray(map_seq.images_u16))
     m_xy = map_seq.poses[:, :2, 3]
-    out: dict[int, dict[str, list]] = {r: {"hit": [], "err_true": [], "err_found": []} for r in ROTATIONS_DEG}
+    out: dict[int, dict[str, list]] = {r: {"hit": [], "hit3": [], "err_true": [], "err_found": []} for r in ROTATIONS_DEG}
     cols = map_seq.images_u16.shape[-1]
     for q_seq in q_seqs:
         q_xy = q_seq.poses[:, :2, 3]
@@ -58,7 +59,8 @@ def eval_world(model, seqs) -> dict[int, dict[str, float]]:
             shifts = np.full(len(keep), k)
             v_q, w_q = describe(model, roll_images(base, shifts))
             nn_idx = torch.cdist(v_q, v_m).argmin(dim=1).numpy()
-            hit = np.linalg.norm(m_xy[nn_idx] - q_xy[keep], axis=1) <= RADIUS_M
+            dist = np.linalg.norm(m_xy[nn_idx] - q_xy[keep], axis=1)
+            hit = dist <= RADIUS_M
             for j_map, key in ((near[keep], "err_true"), (nn_idx, "err_found")):
                 delta = relative_yaw_batch_deg(map_seq.poses[j_map], q_seq.poses[keep])
                 target = augmented_yaw_deg(delta, shifts, 0, cols)
@@ -66,6 +68,7 @@ def eval_world(model, seqs) -> dict[int, dict[str, float]]:
                 err = np.abs(wrap_deg(est.numpy().astype(np.float64) - target))
                 out[rot][key].extend((err if key == "err_true" else err[hit]).tolist())
             out[rot]["hit"].extend(hit.tolist())
+            out[rot]["hit3"].extend((dist <= 3.0).tolist())
     return out  # type: ignore[return-value]
 
 
@@ -97,7 +100,7 @@ def main() -> None:
         worlds: dict[int, list] = {}
         for s, g in seqs:
             worlds.setdefault(g, []).append(s)
-        total = {r: {"hit": [], "err_true": [], "err_found": []} for r in ROTATIONS_DEG}
+        total = {r: {"hit": [], "hit3": [], "err_true": [], "err_found": []} for r in ROTATIONS_DEG}
         for g in sorted(worlds):
             for r, d in eval_world(model, worlds[g]).items():
                 for key, vals in d.items():
@@ -106,11 +109,12 @@ def main() -> None:
         for r in ROTATIONS_DEG:
             t = total[r]
             et, ef = np.asarray(t["err_true"]), np.asarray(t["err_found"])
-            rows.append([r, len(t["hit"]), 100 * float(np.mean(t["hit"])), float(et.mean()), float(np.median(et)),
+            rows.append([r, len(t["hit"]), 100 * float(np.mean(t["hit"])), 100 * float(np.mean(t["hit3"])),
+                         float(et.mean()), float(np.median(et)),
                          100 * float(np.mean(et < 2.0)), float(ef.mean()) if len(ef) else float("nan"), "100%"])
         print_table(
             f"oreos-eq on {', '.join(p.name for p in args.worlds)} (map session 00, queries of the other sessions)",
-            ["query rotation [deg]", "queries", "recall@1 [%]", "mean yaw err (true nn) [deg]",
+            ["query rotation [deg]", "queries", "recall@1 [%]", "recall@1 within 3 m [%]", "mean yaw err (true nn) [deg]",
              "median [deg]", "err < 2 deg [%]", "mean yaw err (retrieved, correct) [deg]", "with estimate"],
             rows,
         )
