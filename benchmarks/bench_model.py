@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
 import time
 import warnings
 
@@ -64,7 +65,9 @@ def main() -> None:
     print_table(
         f"oreos model ({source}, {n_params / 1e6:.2f} M parameters), 64x900 input, median after warm-up",
         ["torch threads", "variant", "batch 1 [ms]", "batch 32 [images/s]", "yaw net, 1 pair [ms]"], rows)
-    print(time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()) + f"; load average (1, 5, 15 min): {load} on "
+          f"{os.cpu_count()} cores (the machine is shared: medians grow with the load)")
 
 
 if __name__ == "__main__":
