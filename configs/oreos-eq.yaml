@@ -19,14 +19,14 @@ margin: 0.5
 yaw_weight: 1.0
 positive_radius_m: 1.5
 hard_negative_ring_m: [2.0, 5.0]
-stage2_start_epoch: 4
+stage2_start_epoch: 3
 cross_session_prob: 0.5
 augment_yaw: true
 batch_size: 8
 lr: 0.001
 seed: 0
-epochs: 12
-steps_per_epoch: 300
+epochs: 10
+steps_per_epoch: 200
 checkpoint_every_steps: 50
 threads: 1
 device: cpu
