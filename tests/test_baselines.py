@@ -125,6 +125,11 @@ def test_fpfh_ransac_recovers_a_known_rotation(scan):
     T = m.estimate_pose(q, 0)
     assert np.hypot(T[0, 3], T[1, 3]) < 0.5
     assert {"feature_extraction", "ransac"} <= set(m.timer.medians_ms())
+    # the row of the table adds the place method's own stage medians (not a median of mixed samples)
+    t = m.timings_ms()
+    sc_fe = m.place_method.timer.medians_ms()["feature_extraction"]
+    assert t["feature_extraction"] == pytest.approx(sc_fe + m.timer.medians_ms()["feature_extraction"])
+    assert "nn_search" in t
 
 
 def test_fpfh_without_open3d_is_a_clear_error(monkeypatch):

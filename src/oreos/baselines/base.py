@@ -134,6 +134,14 @@ class Method(ABC):
         """Bytes one map place's descriptor takes in memory (None: not meaningful)."""
         return None
 
+    def reset_timers(self) -> None:
+        """Forget the timings so far (the map build is not timed)."""
+        self.timer.reset()
+
+    def timings_ms(self) -> dict[str, float]:
+        """Median ms per stage of the queries so far (a composite method combines its parts)."""
+        return self.timer.medians_ms()
+
     def describe_map(self, points: np.ndarray) -> Any:
         """Descriptor of a map scan; the same as :meth:`describe` unless a method differs."""
         return self.describe(points)

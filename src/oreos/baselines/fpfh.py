@@ -114,7 +114,6 @@ class FpfhRansacMethod(Method):
         self.name = name
         self.config = config or FpfhConfig()
         self.place_method = place_method
-        self.place_method.timer = self.timer  # one table row: retrieval + FPFH + RANSAC
         self._load_points: Callable[[int], np.ndarray] | None = None
         self._map_features: dict[int, tuple[Any, Any]] = {}
 
@@ -126,6 +125,17 @@ class FpfhRansacMethod(Method):
 
     def describe_map(self, points: np.ndarray) -> Any:
         return self.place_method.describe_map(points)
+
+    def reset_timers(self) -> None:
+        self.timer.reset()
+        self.place_method.reset_timers()
+
+    def timings_ms(self) -> dict[str, float]:
+        """One table row: the place method's stage medians plus FPFH's and RANSAC's (summed where a stage is shared)."""
+        out = dict(self.place_method.timer.medians_ms())
+        for stage, ms in self.timer.medians_ms().items():
+            out[stage] = out.get(stage, 0.0) + ms
+        return out
 
     def descriptor_bytes(self, descriptor: Any) -> int | None:
         """The place method's descriptor; the FPFH features of a place (33 floats per downsampled point) come on top."""

@@ -261,7 +261,7 @@ def run_evaluation(
     results = {m.name: _empty_result(m, R, Q, K, rotations, M) for m in methods}
     for m in methods:
         m.build_map(descs[m.name], lambda i, _s=split: _s.read(_s.map_refs[i]))
-        m.timer.reset()
+        m.reset_timers()
         results[m.name].descriptor_bytes = m.descriptor_bytes(descs[m.name][0])
     del descs
 
@@ -310,7 +310,7 @@ def run_evaluation(
         if on_query:
             on_query()
     for m in methods:
-        results[m.name].timings_ms = m.timer.medians_ms()
+        results[m.name].timings_ms = m.timings_ms()
     return results
 
 
