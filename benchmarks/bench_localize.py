@@ -264,7 +264,7 @@ def main() -> None:
     ap.add_argument("--arch", default="oreos-eq", choices=["oreos-eq", "oreos"])
     ap.add_argument("--places", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=50)
-    ap.add_argument("--k", type=int, default=3)
+    ap.add_argument("--k", type=int, default=5)
     ap.add_argument("--big", type=int, default=1_000_000, help="places of the big search test (0: skip)")
     ap.add_argument("--big-index", default="ivf", help="ivf and/or hnsw (HNSW takes ~10 min to build at 1M here)")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: stages,build,big")

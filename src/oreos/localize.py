@@ -53,8 +53,9 @@ STAGES: tuple[str, ...] = ("project", "describe", "search", "yaw", "icp", "total
 class LocalizerConfig:
     """Knobs of the localizer (defaults tuned on simulated and KITTI HDL-64E scans)."""
 
-    k: int = 3
-    """Candidates retrieved and verified by registration."""
+    k: int = 5
+    """Candidates retrieved and verified by registration (demo, shipped oreos-eq: k=3 localized 82.5%,
+    k=5 91.2% of the queries, no wrong pose either way; the first verified candidate ends the search)."""
     yaw_offsets_deg: tuple[float, ...] = (180.0, -10.0, 10.0)
     """Extra yaw hypotheses (added to the estimate), tried in this order when no candidate reaches
     ``accept_fitness``: the reverse direction (the typical failure of a yaw head), then +-10 deg

@@ -123,7 +123,7 @@ def register(app: typer.Typer) -> None:
         arch: str = typer.Option(None, "--arch", help="Shipped model: oreos-eq (default) or oreos."),
         out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the simulation, map, figures."),
         seed: int = typer.Option(DEMO_SEED, "--seed", help="World and heading seed."),
-        k: int = typer.Option(3, "--k", min=1, help="Candidate places verified by ICP."),
+        k: int = typer.Option(5, "--k", min=1, help="Candidate places verified by ICP."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file instead of the shipped model."),
     ) -> None:
         """Simulate a town twice, map the first drive, localize the second at random headings."""

@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
     def localize_cmd(
         map_dir: Path = typer.Argument(..., help="Map folder made by `oreos build-map`."),
         scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy)."),
-        k: int = typer.Option(3, "--k", "-k", min=1, help="Candidate places verified by ICP."),
+        k: int = typer.Option(5, "--k", "-k", min=1, help="Candidate places verified by ICP."),
         as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
         index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf (approximate, for huge maps)."),
