@@ -47,17 +47,21 @@ def test_nclt_decoding(tmp_path):
     folder = tmp_path / "velodyne_sync"
     folder.mkdir()
     raw.tofile(folder / "1000000.bin")
-    z_down = read_scan(folder / "1000000.bin", fmt="nclt")
-    np.testing.assert_allclose(z_down[0], [2.0, 2.0, -1.0, 1.0], atol=1e-5)  # turned z-up: (x, -y, -z)
+    pts = read_scan(folder / "1000000.bin", fmt="nclt")
+    np.testing.assert_allclose(pts[0], [2.0, -2.0, 1.0, 1.0], atol=1e-5)
 
 
 def test_real_kitti_and_nclt(shared_data):
     k = read_scan(shared_data / "kitti/sequences/00/velodyne/000000.bin")
     assert k.shape == (124668, 4)
-    n = read_scan(shared_data / "nclt/2012-01-15/velodyne_sync/1326652795280148.bin")
+    path = shared_data / "nclt/2012-01-15/velodyne_sync/1326652795280148.bin"
+    n = read_scan(path)
     assert n.shape == (23546, 4)
-    # z-up: most returns are below the sensor (ground), the tall tail is above it
-    assert np.median(n[:, 2]) > -0.5 and np.percentile(n[:, 2], 99) > 5.0
+    # z-up: the HDL-32E's lowest laser (id 0, -30.67 deg nominal) points down; nothing far above the +10.67 deg top beam
+    laser = np.fromfile(path, dtype=np.uint8).reshape(-1, 8)[:, 7]
+    elevation_deg = np.degrees(np.arcsin(n[:, 2] / np.linalg.norm(n[:, :3], axis=1)))
+    assert np.median(elevation_deg[laser == 0]) < -25.0
+    assert (elevation_deg < 12.0).mean() > 0.999
 
 
 def test_not_whole_points(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -184,8 +185,7 @@ def test_process_killed_mid_write_leaves_old_map(tmp_path):
     tiny_map(5).save(tmp_path / "map")
     here = Path(__file__).resolve().parent
     script = textwrap.dedent(f"""
-        import os, sys
-        sys.path.insert(0, {str(here)!r})
+        import os
         import numpy as np
         from test_mapping import tiny_map
         real = np.save
@@ -198,7 +198,8 @@ def test_process_killed_mid_write_leaves_old_map(tmp_path):
         np.save = dying_save
         tiny_map(9, seed=3).save({str(tmp_path / "map")!r})
     """)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    env = {**os.environ, "PYTHONPATH": str(here)}  # so the child can import this test module
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 9, proc.stderr
     back = PlaceMap.load(tmp_path / "map")
     assert len(back) == 5

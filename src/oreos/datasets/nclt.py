@@ -5,10 +5,14 @@ Layout: ``<session>/velodyne_sync/<utime>.bin`` and a ground-truth csv
 inside the session folder or beside it. Each scan gets the ground-truth row
 nearest in time (scans farther than ``max_dt_s`` from any row are dropped).
 
-NCLT's frames are z-down; oreos is z-up everywhere, so points (see
-:mod:`oreos.io.readers`) and poses are turned 180 deg about x. Poses are of
-the LiDAR: ``T_w_velo = T_w_body @ T_body_velo`` with NCLT's published
-body-to-velodyne calibration.
+NCLT's ground truth and body frame are z-down, while its ``velodyne_sync``
+points are stored z-up (the HDL-32E's beam pattern shows it; see
+:mod:`oreos.io.readers`), i.e. turned 180 deg about x from the z-down
+velodyne frame of the calibration. oreos is z-up everywhere, so poses are
+turned the same way: ``T = F (T_w_body @ T_body_velo) F`` with
+``F = diag(1, -1, -1, 1)`` and NCLT's published body-to-velodyne calibration.
+(The shared real data has no NCLT ground truth, so this pose convention is
+checked only on synthetic rows, not against a real revisit.)
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Supported: KITTI ``.bin`` (float32 x4), NCLT ``velodyne_sync`` ``.bin``
 (uint16 x, y, z as value * 0.005 - 100, uint8 intensity, uint8 laser id;
-returned z-up like every scan in oreos, see :func:`_read_nclt`),
+already z-up like every scan in oreos, see :func:`_read_nclt`),
 ``.pcd`` (ascii and binary), ``.ply`` (ascii and binary) and ``.npy``.
 Non-finite points are dropped (and counted in a warning); a scan left with
 fewer than ``min_points`` valid points is an error.
@@ -78,9 +78,10 @@ def _read_kitti(path: Path) -> np.ndarray:
     return np.fromfile(path, dtype="<f4").reshape(-1, 4)
 
 
-def _read_nclt(path: Path, z_up: bool = True) -> np.ndarray:
-    """NCLT's velodyne frame is x forward, y right, z down; with ``z_up`` (the
-    oreos convention) it is turned 180 deg about x: (x, -y, -z)."""
+def _read_nclt(path: Path) -> np.ndarray:
+    """NCLT ``velodyne_sync`` points are stored z-up already: per laser id the
+    elevations follow the HDL-32E pattern (laser 0 lowest, about -31 deg), so
+    no axis is flipped."""
     size = path.stat().st_size
     if size % _NCLT_DTYPE.itemsize:
         raise ScanReadError(
@@ -91,9 +92,6 @@ def _read_nclt(path: Path, z_up: bool = True) -> np.ndarray:
     for k, name in enumerate("xyz"):
         out[:, k] = raw[name].astype(np.float32) * np.float32(0.005) - np.float32(100.0)
     out[:, 3] = raw["i"].astype(np.float32) / np.float32(255.0)
-    if z_up:
-        out[:, 1] *= -1.0
-        out[:, 2] *= -1.0
     return out
 
 
