@@ -74,6 +74,10 @@ class LocalizerConfig:
     """More than this share of points outside the sensor's vertical field of view (+-3 deg): another sensor."""
     min_row_share: float = 0.5
     """The scan must fill at least this share of the image rows (2% of a row's pixels): else another sensor."""
+    min_fill_ratio: float = 0.5
+    """The scan must fill at least this share of the image pixels that the map's scans fill (median,
+    recorded at build time): else another sensor. Real and simulated HDL-64E scans fill about 0.75-0.8
+    of a 64x900 image; a real NCLT HDL-32E scan fills 0.12 of it."""
     preload: int = 1000
     """Map places prepared for registration at load (the rest on first use, a few ms each)."""
     cache_size: int = 2000
@@ -293,11 +297,14 @@ class Localizer:
             return LocalizationResult(False, reason, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
         share = _row_share(image)
-        if share < cfg.min_row_share:
+        fill = float((image > 0).mean())
+        map_fill = float(self.map.info.get("median_image_fill") or 0.0)
+        if share < cfg.min_row_share or fill < cfg.min_fill_ratio * map_fill:
             timer.lap("project")
             return LocalizationResult(
                 False, f"scan does not fit the map's sensor {sensor.name!r}: it fills only "
-                       f"{round(share * sensor.rows)} of the {sensor.rows} image rows (a scan of another LiDAR?)",
+                       f"{round(share * sensor.rows)} of the {sensor.rows} image rows and {100 * fill:.0f}% of its "
+                       f"pixels, the map's scans {100 * map_fill:.0f}% (a scan of another LiDAR?)",
                 notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         timer.lap("project")
 

@@ -349,6 +349,7 @@ class PlaceMap:
         ws: list[np.ndarray] = []
         clouds: list[np.ndarray] = []
         batch: list[np.ndarray] = []
+        fills: list[float] = []
 
         def flush() -> None:
             if batch:
@@ -360,6 +361,7 @@ class PlaceMap:
         for done, pos in enumerate(positions, 1):
             points = dataset.read_points(int(pos))
             batch.append(scan_to_input(points, preset, max_range))
+            fills.append(float((batch[-1] > 0).mean()))
             cloud = downsample(points, cloud_voxel_m, max_range_m=cloud_max_range_m)
             clouds.append(np.round(cloud / CLOUD_SCALE_M).astype(np.int16))
             if len(batch) >= batch_size:
@@ -378,6 +380,7 @@ class PlaceMap:
             "frames": frames if isinstance(frames, str) or frames is None else [int(f) for f in frames],
             "every_m": every_m,
             "cloud_max_range_m": cloud_max_range_m,
+            "median_image_fill": round(float(np.median(fills)), 4),
             "build_s": round(elapsed, 3),
             "scans_per_s": round(len(positions) / elapsed, 2) if elapsed > 0 else None,
             "oreos_version": __version__,
