@@ -37,9 +37,9 @@ def register(app: typer.Typer) -> None:
 
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
         table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']})")
-        table.add_column("scan", no_wrap=True)
-        for col in ("x [m]", "y [m]", "yaw [deg]", "place", "yaw0 [deg]", "fit", "ok", "ms"):
-            table.add_column(col, justify="right")
+        table.add_column("scan", overflow="ellipsis", max_width=24)  # numbers are never cut, the name is
+        for col in ("x_m", "y_m", "yaw_deg", "place", "yaw0_deg", "fit", "ok", "ms"):
+            table.add_column(col, justify="right", no_wrap=True, min_width=len(col))
         failures: list[str] = []
         unreadable = 0
         n_ok = 0
