@@ -9,7 +9,7 @@ margin: 0.5
 yaw_weight: 0.0            # LocNet has no yaw
 positive_radius_m: 1.5
 hard_negative_ring_m: [2.0, 5.0]
-stage2_start_epoch: 1     # stage 2 (hard negatives from the 2-5 m ring) from the 2nd epoch
+stage2_start_epoch: 5     # stage 2 (hard negatives from the 2-5 m ring) for the last 3 of 8 epochs
 cross_session_prob: 0.5
 augment_yaw: true          # histograms are yaw-invariant; harmless
 batch_size: 16
