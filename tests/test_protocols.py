@@ -180,3 +180,15 @@ def test_yaw_criterion_after_icp(two_sessions):
     assert bad.correct[:, :, 0].all()
     assert not bad.success.any()
     assert (bad.yaw_error_icp_deg > 2.5).all()
+
+
+def test_split_needs_poses_and_times():
+    world = np.zeros((10, 4), np.float32)
+    ds = WorldDataset(world, np.c_[np.arange(5.0), np.zeros(5), np.zeros(5)], "noposes")
+    ds.poses = None
+    with pytest.raises(DatasetError, match="'noposes' has no ground-truth poses"):
+        make_split([ds], ProtocolConfig())
+    ds2 = WorldDataset(world, np.c_[np.arange(5.0), np.zeros(5), np.zeros(5)], "notimes")
+    ds2.times_s = None
+    with pytest.raises(DatasetError, match="'notimes' has no timestamps"):
+        make_split([ds2], ProtocolConfig())
