@@ -46,7 +46,7 @@ class RegistrationConfig:
 
     On the KITTI 08 reverse loop (frames 720/1500) these defaults converge
     from yaw guesses -140 .. -160 deg to within about 1 cm and 0.02 deg of
-    the fine GICP reference, in about 3 ms on 2 cores.
+    the fine GICP reference (a few cm, < 0.1 deg), in about 6 ms with the query preparation, 1 thread.
     """
 
     method: str = "vgicp"
@@ -54,9 +54,9 @@ class RegistrationConfig:
     """Voxel size of a map place's cloud (applied by :func:`prepare_target` on raw points)."""
     query_voxel_m: float = 1.0
     """Voxel size of the query cloud."""
-    query_raw_points: int = 16_000
+    query_raw_points: int = 12_000
     """The query is strided down to about this many raw points before the voxel grid."""
-    max_query_points: int = 2_000
+    max_query_points: int = 1_500
     """At most this many query points after the voxel grid (a seeded random subset)."""
     vgicp_voxel_m: float = 1.0
     """Voxel size of the Gaussian voxel map (VGICP only)."""
@@ -149,11 +149,11 @@ def _finite_xyz(points: np.ndarray, max_range_m: float) -> np.ndarray:
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] < 3:
         raise ConfigError(f"points must be an (N, 3) or (N, 4) array, got shape {pts.shape}")
-    xyz = pts[:, :3]
-    ok = np.isfinite(xyz).all(axis=1)
-    r2 = np.einsum("ij,ij->i", xyz, xyz, dtype=np.float64) if len(xyz) else np.zeros(0)
-    ok &= r2 < max_range_m * max_range_m
-    return np.ascontiguousarray(xyz[ok], dtype=np.float64)
+    # one contiguous float64 copy first: arithmetic on a strided (N, 4) view is several times slower
+    xyz = np.ascontiguousarray(pts[:, :3], dtype=np.float64)
+    r2 = np.einsum("ij,ij->i", xyz, xyz)
+    ok = r2 < max_range_m * max_range_m  # False for NaN and inf as well
+    return xyz if ok.all() else xyz[ok]
 
 
 def downsample(points: np.ndarray, voxel_m: float, *, max_range_m: float = 80.0, num_threads: int = 1) -> np.ndarray:
