@@ -14,6 +14,13 @@ def write_kitti_bin(path: str | Path, points: np.ndarray) -> None:
     atomic_write_bytes(path, np.ascontiguousarray(points[:, :4], dtype="<f4").tobytes())
 
 
+def _body(pts: np.ndarray, binary: bool) -> bytes:
+    """The point records of a PCD/PLY file: raw little-endian float32, or one ascii line a point."""
+    if binary:
+        return pts.tobytes()
+    return "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in pts).encode("ascii")
+
+
 def write_pcd(path: str | Path, points: np.ndarray, *, binary: bool = True) -> None:
     """Write (N, 4) points as a PCD with fields x y z intensity."""
     pts = np.ascontiguousarray(points[:, :4], dtype="<f4")
@@ -23,11 +30,7 @@ def write_pcd(path: str | Path, points: np.ndarray, *, binary: bool = True) -> N
         f"WIDTH {len(pts)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(pts)}\n"
         f"DATA {'binary' if binary else 'ascii'}\n"
     ).encode("ascii")
-    if binary:
-        body = pts.tobytes()
-    else:
-        body = "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in pts).encode("ascii")
-    atomic_write_bytes(path, header + body)
+    atomic_write_bytes(path, header + _body(pts, binary))
 
 
 def write_ply(path: str | Path, points: np.ndarray, *, binary: bool = True) -> None:
@@ -38,8 +41,4 @@ def write_ply(path: str | Path, points: np.ndarray, *, binary: bool = True) -> N
         f"ply\nformat {fmt} 1.0\nelement vertex {len(pts)}\nproperty float x\nproperty float y\n"
         "property float z\nproperty float intensity\nend_header\n"
     ).encode("ascii")
-    if binary:
-        body = pts.tobytes()
-    else:
-        body = "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in pts).encode("ascii")
-    atomic_write_bytes(path, header + body)
+    atomic_write_bytes(path, header + _body(pts, binary))
