@@ -21,9 +21,9 @@ class Pose2D:
 
 
 def wrap_deg(angle_deg: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles into [-180, 180)."""
-    return (np.asarray(angle_deg) + 180.0) % 360.0 - 180.0 if isinstance(angle_deg, np.ndarray) \
-        else float((angle_deg + 180.0) % 360.0 - 180.0)
+    """Wrap angles into [-180, 180); an array stays an array, a scalar becomes a float."""
+    wrapped = (np.asarray(angle_deg, dtype=np.float64) + 180.0) % 360.0 - 180.0
+    return wrapped if isinstance(angle_deg, np.ndarray) else float(wrapped)
 
 
 def yaw_deg_of(T: np.ndarray) -> float:

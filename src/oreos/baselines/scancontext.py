@@ -26,6 +26,7 @@ import numpy as np
 
 from oreos.baselines.base import Method, Retrieval, top_k_euclidean
 from oreos.errors import ConfigError
+from oreos.geometry import wrap_deg
 
 
 @dataclass(frozen=True)
@@ -159,4 +160,4 @@ class ScanContextMethod(Method):
             else:
                 shift, _ = refine_shift(shift_distances(query.context, self._contexts[map_index])[0])
             delta = shift * self.config.sector_deg
-        return float((delta + 180.0) % 360.0 - 180.0)
+        return wrap_deg(float(delta))

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oreos.errors import ConfigError
+from oreos.geometry import wrap_deg
 
 
 def correct_matrix(
@@ -136,7 +137,7 @@ class YawStats:
 def abs_yaw_error_deg(estimate_deg: np.ndarray, truth_deg: np.ndarray) -> np.ndarray:
     """``|wrap(estimate - truth)|`` in [0, 180] degrees, elementwise."""
     e = np.asarray(estimate_deg, dtype=np.float64) - np.asarray(truth_deg, dtype=np.float64)
-    return np.abs((e + 180.0) % 360.0 - 180.0)
+    return np.abs(wrap_deg(e))
 
 
 def yaw_stats(estimate_deg: np.ndarray, truth_deg: np.ndarray) -> YawStats:
