@@ -66,6 +66,33 @@ def test_stage2_negatives_from_ring():
     assert (d < 3.5).any() and (d > 3.5).any()
 
 
+def test_same_world_negatives():
+    pool = line_pool(worlds=4)
+    t = TripletSampler(pool, 1.5, same_world_negative_prob=1.0).sample(np.random.default_rng(3), 400, hard=False)
+    assert (pool.group[t.anchor] == pool.group[t.negative]).all()
+    d = np.linalg.norm(pool.xy[t.anchor] - pool.xy[t.negative], axis=1)
+    assert (d > 1.5).all()
+    # uniform over the pool, 3 in 4 negatives come from another of the 4 worlds
+    t = TripletSampler(pool, 1.5, same_world_negative_prob=0.0).sample(np.random.default_rng(3), 400, hard=False)
+    assert 0.6 < (pool.group[t.anchor] != pool.group[t.negative]).mean() < 0.9
+    with pytest.raises(ConfigError, match="same_world_negative_prob must be in"):
+        TripletSampler(pool, 1.5, same_world_negative_prob=1.5)
+
+
+def test_stage2_hard_fraction():
+    pool = line_pool()
+    sampler = TripletSampler(pool, 1.5, (2.0, 5.0))
+    t = sampler.sample(np.random.default_rng(4), 10, hard=True, hard_fraction=0.3)
+    assert t.hard.tolist() == [True] * 3 + [False] * 7
+    d = np.linalg.norm(pool.xy[t.anchor] - pool.xy[t.negative], axis=1)
+    assert ((d[:3] >= 2.0) & (d[:3] <= 5.0)).all()
+    same = pool.group[t.anchor] == pool.group[t.negative]
+    assert (d[3:][same[3:]] > 1.5).all()
+    assert not sampler.sample(np.random.default_rng(4), 10, hard=False, hard_fraction=0.3).hard.any()
+    with pytest.raises(ConfigError, match="hard_fraction must be in"):
+        sampler.sample(np.random.default_rng(4), 10, hard=True, hard_fraction=-0.1)
+
+
 def test_stage2_falls_back_when_ring_empty():
     poses = np.array([se2_to_matrix(0, 0, 0), se2_to_matrix(1.0, 0, 0), se2_to_matrix(50, 0, 0)])
     pool = ScanPool(poses, np.zeros(3, np.int64), np.zeros(3, np.int64))

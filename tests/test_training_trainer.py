@@ -22,6 +22,7 @@ from oreos.training.trainer import (
     Trainer,
     TrainingInterrupted,
     TrainingSet,
+    learning_rate,
     load_config,
     make_batch,
     make_config,
@@ -128,6 +129,19 @@ def test_stage2_hard_negatives_used_in_later_epochs(tmp_path):
     t = run_to_end(tmp_path / "h")
     assert t.history[0]["hard_fraction"] == 0.0
     assert t.history[1]["hard_fraction"] == 1.0
+
+
+def test_stage2_hard_fraction_and_lr_schedule(tmp_path):
+    torch.set_num_threads(1)
+    cfg = tiny_config(epochs=3, hard_negative_fraction=0.5, lr_milestones=[1, 2], lr_gamma=0.5)
+    assert [learning_rate(cfg, e) for e in range(4)] == [0.001, 0.0005, 0.00025, 0.00025]
+    t = Trainer(cfg, tiny_set(), tmp_path / "f")
+    t.run()
+    assert [r["hard_fraction"] for r in t.history] == [0.0, 0.5, 0.5]  # 2 of 4 per batch
+    assert [r["lr"] for r in t.history] == [0.001, 0.0005, 0.00025]
+    assert t.optimizer.param_groups[0]["lr"] == 0.00025
+    header = (tmp_path / "f" / "log.csv").read_text().splitlines()[0]
+    assert header.endswith(",lr")
 
 
 def test_validation_metrics_range_and_perfect_case():

@@ -2,9 +2,12 @@
 
 * similar (positive): a scan whose ground-truth pose lies within 1.5 m of the
   anchor's, in the same world;
-* stage 1 dissimilar (negative): a random scan outside that radius (or of
-  another world);
-* stage 2 dissimilar: a hard negative from the 2-5 m ring around the anchor.
+* stage 1 dissimilar (negative): a random scan outside that radius, from the
+  anchor's own world with probability ``same_world_negative_prob``, else from
+  the whole pool (another world is an easy negative: its town looks
+  different);
+* stage 2 dissimilar: a hard negative from the 2-5 m ring around the anchor,
+  for a share ``hard_fraction`` of the batch (the rest as in stage 1).
 
 Every input is augmented by a random yaw: a circular roll of the range
 image's columns, exact thanks to the projection convention
@@ -119,6 +122,7 @@ class TripletSampler:
         positive_radius_m: float = 1.5,
         hard_ring_m: tuple[float, float] = (2.0, 5.0),
         cross_session_prob: float = 0.5,
+        same_world_negative_prob: float = 0.0,
     ) -> None:
         if not 0 < positive_radius_m:
             raise ConfigError(f"positive_radius_m must be > 0, got {positive_radius_m}")
@@ -128,6 +132,10 @@ class TripletSampler:
         self.positive_radius_m = float(positive_radius_m)
         self.hard_ring_m = (float(hard_ring_m[0]), float(hard_ring_m[1]))
         self.cross_session_prob = float(cross_session_prob)
+        if not 0.0 <= same_world_negative_prob <= 1.0:
+            raise ConfigError(f"same_world_negative_prob must be in [0, 1], got {same_world_negative_prob}")
+        self.same_world_negative_prob = float(same_world_negative_prob)
+        self.members = {int(g): np.flatnonzero(pool.group == g) for g in np.unique(pool.group)}
         xy = pool.xy
         n = len(pool)
         self.positives: list[np.ndarray] = [np.empty(0, np.int64)] * n
@@ -160,13 +168,21 @@ class TripletSampler:
         return int(rng.choice(pos))
 
     def random_negative(self, rng: np.random.Generator, a: int) -> int:
-        """A uniformly random scan farther than ``positive_radius_m`` from ``a`` (or of another world)."""
-        n = len(self.pool)
+        """A random scan farther than ``positive_radius_m`` from ``a`` (or of another world).
+
+        With probability ``same_world_negative_prob`` it is drawn from ``a``'s
+        own world (when that world has such a scan), else from the whole pool.
+        """
         xy = self.pool.xy
+        candidates = None
+        if self.same_world_negative_prob > 0 and rng.random() < self.same_world_negative_prob:
+            candidates = self.members[int(self.pool.group[a])]
         for _ in range(1000):
-            j = int(rng.integers(n))
+            j = int(rng.choice(candidates)) if candidates is not None else int(rng.integers(len(self.pool)))
             if self.pool.group[j] != self.pool.group[a] or np.linalg.norm(xy[j] - xy[a]) > self.positive_radius_m:
                 return j
+            if candidates is not None and rng.random() < 0.01:
+                candidates = None  # a world (almost) all inside the radius: fall back to the pool
         raise ConfigError("cannot find a dissimilar scan: all training scans lie within the similarity radius")
 
     def hard_negative(self, rng: np.random.Generator, a: int) -> int | None:
@@ -174,17 +190,25 @@ class TripletSampler:
         ring = self.ring[a]
         return int(rng.choice(ring)) if len(ring) else None
 
-    def sample(self, rng: np.random.Generator, batch_size: int, hard: bool) -> Triplets:
-        """``batch_size`` triplets; stage 2 (``hard``) takes negatives from the ring where it has any."""
+    def sample(self, rng: np.random.Generator, batch_size: int, hard: bool, hard_fraction: float = 1.0) -> Triplets:
+        """``batch_size`` triplets.
+
+        Stage 2 (``hard``) takes the negatives of the first
+        ``round(hard_fraction * batch_size)`` triplets from the ring where it
+        has any; the others are drawn as in stage 1.
+        """
+        if not 0.0 <= hard_fraction <= 1.0:
+            raise ConfigError(f"hard_fraction must be in [0, 1], got {hard_fraction}")
         anchors = rng.choice(self.anchors, size=batch_size, replace=True)
         pos = np.empty(batch_size, np.int64)
         neg = np.empty(batch_size, np.int64)
         is_hard = np.zeros(batch_size, bool)
+        n_hard = int(round(hard_fraction * batch_size)) if hard else 0
         for k, a in enumerate(anchors):
             pos[k] = self._positive(rng, int(a))
-            j = self.hard_negative(rng, int(a)) if hard else None
+            j = self.hard_negative(rng, int(a)) if k < n_hard else None
             if j is None:
-                if hard:
+                if k < n_hard:
                     self.hard_fallbacks += 1
                 j = self.random_negative(rng, int(a))
             else:

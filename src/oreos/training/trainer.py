@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 CHECKPOINT_FORMAT = "oreos-checkpoint"
 CSV_FIELDS = [
     "epoch", "steps", "loss", "loss_place", "loss_yaw", "hard_fraction", "val_recall_at_1",
-    "val_mean_yaw_error_deg", "val_median_yaw_error_deg", "val_queries", "epoch_time_s",
+    "val_mean_yaw_error_deg", "val_median_yaw_error_deg", "val_queries", "epoch_time_s", "lr",
 ]
 
 
@@ -85,11 +85,18 @@ class TrainConfig(BaseModel):
     hard_negative_ring_m: tuple[float, float] = (2.0, 5.0)
     stage2_start_epoch: int = Field(5, ge=0)
     """First epoch (0-based) of stage 2, the hard negatives."""
+    hard_negative_fraction: float = Field(1.0, ge=0, le=1)
+    """Stage 2: share of each batch whose negative comes from the hard ring (the paper: all)."""
+    same_world_negative_prob: float = Field(0.0, ge=0, le=1)
+    """Probability that a random (stage-1) negative is drawn from the anchor's own world, not the whole pool."""
     cross_session_prob: float = Field(0.5, ge=0, le=1)
     """Probability of taking the positive from another session of the same world, when there is one."""
     augment_yaw: bool = True
     batch_size: int = Field(16, ge=1)
     lr: float = Field(0.001, gt=0)
+    lr_milestones: list[int] = Field(default_factory=list)
+    """Epochs (0-based) from which the learning rate is multiplied by ``lr_gamma`` once more (none: constant)."""
+    lr_gamma: float = Field(0.1, gt=0, le=1)
     seed: int = 0
     epochs: int = Field(10, ge=1)
     steps_per_epoch: int = Field(200, ge=1)
@@ -208,10 +215,10 @@ class Batch:
 
 def make_batch(
     data: TrainingSet, sampler: TripletSampler, rng: np.random.Generator, batch_size: int,
-    hard: bool, augment: bool, device: torch.device | str = "cpu",
+    hard: bool, augment: bool, device: torch.device | str = "cpu", hard_fraction: float = 1.0,
 ) -> Batch:
     """Draw triplets, roll every image by a random number of columns, compute the yaw targets."""
-    t = sampler.sample(rng, batch_size, hard)
+    t = sampler.sample(rng, batch_size, hard, hard_fraction)
     cols = data.images_u16.shape[-1]
     shifts = rng.integers(0, cols, size=(3, batch_size)) if augment else np.zeros((3, batch_size), np.int64)
     imgs = [roll_images(data.images_u16[idx], s) for idx, s in zip((t.anchor, t.positive, t.negative), shifts)]
@@ -428,7 +435,7 @@ class Trainer:
             )
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.sampler = TripletSampler(train.pool, config.positive_radius_m, tuple(config.hard_negative_ring_m),
-                                      config.cross_session_prob)
+                                      config.cross_session_prob, config.same_world_negative_prob)
         self.use_yaw = has_yaw(self.model) and config.yaw_weight > 0
         self.epoch = 0
         self.step = 0
@@ -514,10 +521,13 @@ class Trainer:
         atomic_write_text(self.out_dir / "config.yaml", yaml.safe_dump(cfg.model_dump(), sort_keys=True))
         while self.epoch < cfg.epochs:
             hard = self.epoch >= cfg.stage2_start_epoch
+            for group in self.optimizer.param_groups:
+                group["lr"] = learning_rate(cfg, self.epoch)
             while self.step < cfg.steps_per_epoch:
                 t0 = time.perf_counter()
                 rng = np.random.default_rng([cfg.seed, self.epoch, self.step])
-                batch = make_batch(self.data, self.sampler, rng, cfg.batch_size, hard, cfg.augment_yaw, self.device)
+                batch = make_batch(self.data, self.sampler, rng, cfg.batch_size, hard, cfg.augment_yaw, self.device,
+                                   cfg.hard_negative_fraction)
                 out = self.train_step(batch)
                 for k, val in out.items():
                     self.sums[k] += val
@@ -540,7 +550,8 @@ class Trainer:
 
     def _end_epoch(self) -> dict[str, Any]:
         n = max(self.sums["n"], 1.0)
-        row: dict[str, Any] = {"epoch": self.epoch + 1, "steps": self.global_step}
+        row: dict[str, Any] = {"epoch": self.epoch + 1, "steps": self.global_step,
+                               "lr": learning_rate(self.config, self.epoch)}
         for k in ("loss", "loss_place", "loss_yaw", "hard_fraction"):
             row[k] = self.sums[k] / n
         t0 = time.perf_counter()
@@ -569,6 +580,11 @@ class Trainer:
         except Exception as exc:  # a plotting failure must not kill a training run
             log.warning("could not draw the curves: %s", exc)
         return row
+
+
+def learning_rate(config: TrainConfig, epoch: int) -> float:
+    """The learning rate of a (0-based) epoch: ``lr * lr_gamma ** (milestones passed)``."""
+    return config.lr * config.lr_gamma ** sum(1 for m in config.lr_milestones if epoch >= m)
 
 
 def _rank(row: dict[str, Any]) -> tuple[float, float]:
