@@ -5,6 +5,9 @@ same place driven in opposite directions (ground truth yaw of 1500 in 720's
 frame: -148.5 deg). Prints the estimated yaw difference and its error, with
 the query also rotated by a few extra angles (a column roll, exact), and the
 place-descriptor distance of the pair against that of unrelated KITTI frames.
+Then the yaw error on every pair of the real KITTI 00 frames that lie within
+1.5 m of each other (frames 0-5, 94-95, 198-199), the query rotated by 0, 45,
+..., 315 deg.
 Run: ``.venv/bin/python benchmarks/transfer_kitti08.py [--arch oreos] [--weights FILE]``.
 """
 
@@ -67,7 +70,38 @@ def main() -> int:
             d_o = torch.linalg.vector_norm(v_o - v_q, dim=1).numpy()
             print(f"distance 1500 to the {len(others)} KITTI 00 frames (other places): min {d_o.min():.3f}, "
                   f"median {np.median(d_o):.3f}; the true match is nearer than {int((d_o > d_pair).sum())} of them")
+        if others:
+            close_pairs_yaw(model, d0, others)
     return 0
+
+
+def close_pairs_yaw(model: torch.nn.Module, ds: KittiSequence, images: list[np.ndarray], radius_m: float = 1.5) -> None:
+    """Yaw error of the model on the real frames of ``ds`` within ``radius_m`` of each other, at 8 rotations."""
+    xy = ds.poses[:, :2, 3]
+    pairs = [(i, j) for i in range(len(ds)) for j in range(len(ds))
+             if i != j and np.linalg.norm(xy[i] - xy[j]) <= radius_m]
+    errors: dict[float, list[float]] = {}
+    with torch.inference_mode():
+        _, w = model(torch.from_numpy(np.stack(images))[:, None])
+        for extra in np.arange(0.0, 360.0, 45.0):
+            rolled = []
+            for i, j in pairs:
+                r, realised = rotate_image(images[j], float(extra))
+                rolled.append(np.ascontiguousarray(r))
+            _, w_q = model(torch.from_numpy(np.stack(rolled))[:, None])
+            est, _ = model.estimate_yaw(w_q, w[[i for i, _ in pairs]])
+            for (i, j), e in zip(pairs, est.numpy()):
+                target = float(wrap_deg(relative_yaw_deg(ds.poses[i], ds.poses[j]) - realised))
+                errors.setdefault(realised, []).append(abs(float(wrap_deg(float(e) - target))))
+    ids = sorted({ds.frame_ids[k] for pair in pairs for k in pair})
+    print(f"\nKITTI 00: {len(pairs)} ordered (map, query) pairs within {radius_m} m among frames {ids}")
+    print("| query rotation [deg] | mean yaw error [deg] | median [deg] | within 10 deg [%] |")
+    print("|---|---|---|---|")
+    for rot, e in errors.items():
+        e_arr = np.asarray(e)
+        print(f"| {rot:.1f} | {e_arr.mean():.2f} | {np.median(e_arr):.2f} | {100 * (e_arr <= 10).mean():.0f} |")
+    all_e = np.concatenate([np.asarray(e) for e in errors.values()])
+    print(f"| all | {all_e.mean():.2f} | {np.median(all_e):.2f} | {100 * (all_e <= 10).mean():.0f} |")
 
 
 if __name__ == "__main__":
