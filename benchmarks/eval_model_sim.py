@@ -68,6 +68,7 @@ def plot(rows: dict[float | None, dict[str, float]], path: Path, title: str) -> 
         ax[0].axhline(100 * rows[None]["val_recall_at_1"], ls=":", color="C2", label="random heading")
         ax[1].axhline(rows[None]["val_mean_yaw_error_deg"], ls=":", color="C3", label="mean, random heading")
     ax[0].set_ylabel("recall@1 [%]"), ax[1].set_ylabel("yaw error [deg]")
+    ax[0].set_ylim(0, 100), ax[1].set_ylim(bottom=0)
     for a in ax:
         a.set_xlabel("query rotation [deg]"), a.grid(alpha=0.3), a.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
