@@ -39,7 +39,7 @@ import torch
 
 from oreos.errors import LocalizationError, MapError, OreosError
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
-from oreos.mapping import PlaceMap, check_model_matches, describe_images, scan_to_input
+from oreos.mapping import PlaceMap, check_model_matches, describe_images, image_fill, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.registration import PreparedTarget, RegistrationConfig, prepare_source, prepare_target, register
 from oreos.sensors import SensorPreset
@@ -297,7 +297,7 @@ class Localizer:
             return LocalizationResult(False, reason, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
         share = _row_share(image)
-        fill = float((image > 0).mean())
+        fill = image_fill(image)
         map_fill = float(self.map.info.get("median_image_fill") or 0.0)
         if share < cfg.min_row_share or fill < cfg.min_fill_ratio * map_fill:
             timer.lap("project")

@@ -112,6 +112,11 @@ def scan_to_input(points: np.ndarray, sensor: SensorPreset, max_range_m: float) 
     return normalize_range(project(points, sensor), max_range_m)
 
 
+def image_fill(image: np.ndarray) -> float:
+    """Share of the image's pixels that hold a return (the map records its scans' median)."""
+    return float((image > 0).mean())
+
+
 @torch.inference_mode()
 def describe_images(model: DescriptorModel, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(v, w)`` as float32 numpy arrays for a ``(B, rows, cols)`` batch of inputs."""
@@ -361,7 +366,7 @@ class PlaceMap:
         for done, pos in enumerate(positions, 1):
             points = dataset.read_points(int(pos))
             batch.append(scan_to_input(points, preset, max_range))
-            fills.append(float((batch[-1] > 0).mean()))
+            fills.append(image_fill(batch[-1]))
             cloud = downsample(points, cloud_voxel_m, max_range_m=cloud_max_range_m)
             clouds.append(np.round(cloud / CLOUD_SCALE_M).astype(np.int16))
             if len(batch) >= batch_size:

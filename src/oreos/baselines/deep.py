@@ -8,8 +8,8 @@ Stages: ``preprocessing`` (spherical projection + normalisation), ``cnn``
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np

@@ -33,7 +33,16 @@ from oreos import __version__
 from oreos.atomic import FORMAT_VERSION, atomic_directory, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
 from oreos.sim.lidar import SIM_SENSORS, LidarParams, SceneCache, cast_scan
-from oreos.sim.trajectory import MOUNT_HEIGHT_M, TRAJECTORIES, LoopSpec, Trajectory, kitti00, loop, route_of
+from oreos.sim.trajectory import (
+    MOUNT_HEIGHT_M,
+    TRAJECTORIES,
+    LoopSpec,
+    Trajectory,
+    kitti00,
+    loop,
+    road_attitude,
+    route_of,
+)
 from oreos.sim.world import Parts, PartsBuilder, World, WorldConfig
 
 log = logging.getLogger(__name__)
@@ -136,20 +145,8 @@ def seat_on_road(world: World, poses: np.ndarray, mount_height_m: float) -> np.n
     out = poses.copy()
     xy = poses[:, :2, 3]
     yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
-    fwd = np.stack([np.cos(yaw), np.sin(yaw)], 1)
-    left = np.stack([-np.sin(yaw), np.cos(yaw)], 1)
-    h = 1.5
-    gz = world.ground_height
-    pitch = np.arctan((gz(xy + h * fwd) - gz(xy - h * fwd)) / (2 * h))
-    roll = np.arctan((gz(xy + h * left) - gz(xy - h * left)) / (2 * h))
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    # R = Rz(yaw) Ry(-pitch) Rx(roll): nose up on an uphill road, left side up on a left-high slope
-    R = np.zeros((len(poses), 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cy * cp, -sy * cr - cy * sp * sr, sy * sr - cy * sp * cr
-    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sy * cp, cy * cr - sy * sp * sr, -cy * sr - sy * sp * cr
-    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = sp, cp * sr, cp * cr
-    out[:, :3, :3] = R
-    out[:, 2, 3] = gz(xy) + mount_height_m
+    out[:, :3, :3] = road_attitude(world.ground_height, xy, yaw, half_base_m=1.5)
+    out[:, 2, 3] = world.ground_height(xy) + mount_height_m
     return out
 
 

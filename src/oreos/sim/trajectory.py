@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -201,13 +202,8 @@ def loop(spec: LoopSpec | None = None, seed: int = 0, session: int = 0) -> Traje
     p = p + normal_left * offset[:, None]
     yaw = np.arctan2(heading[:, 1], heading[:, 0])
     z = _gentle_height(p, seed) + MOUNT_HEIGHT_M
-    # the car pitches and rolls with the road
-    slope_fwd = (_gentle_height(p + heading, seed) - _gentle_height(p - heading, seed)) / 2.0
-    slope_left = (_gentle_height(p + normal_left, seed) - _gentle_height(p - normal_left, seed)) / 2.0
-    pitch, roll = np.arctan(slope_fwd), np.arctan(slope_left)
     T = np.tile(np.eye(4), (n, 1, 1))
-    for i in range(n):
-        T[i, :3, :3] = _rz(yaw[i]) @ _ry(-pitch[i]) @ _rx(roll[i])
+    T[:, :3, :3] = road_attitude(lambda q: _gentle_height(q, seed), p, yaw)  # pitch and roll with the road
     T[:, 0, 3], T[:, 1, 3], T[:, 2, 3] = p[:, 0], p[:, 1], z
     speed_mps = 10.0
     times = s_drive / speed_mps
@@ -217,19 +213,26 @@ def loop(spec: LoopSpec | None = None, seed: int = 0, session: int = 0) -> Traje
                        "start_m": float(start)}, route_xyz=route)
 
 
-def _rz(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+def road_attitude(height: Callable[[np.ndarray], np.ndarray], xy: np.ndarray, yaw_rad: np.ndarray,
+                  half_base_m: float = 1.0) -> np.ndarray:
+    """``(N, 3, 3)`` rotations of a car at ``xy`` heading ``yaw_rad`` on the ground ``height(xy)``.
 
-
-def _ry(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def _rx(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    Pitch and roll are the road's slopes along and across the heading, by
+    central differences ``half_base_m`` either side; ``R = Rz(yaw) Ry(-pitch)
+    Rx(roll)``: nose up on an uphill road, left side up on a left-high slope.
+    """
+    yaw = np.asarray(yaw_rad, dtype=np.float64)
+    fwd = np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    left = np.stack([-np.sin(yaw), np.cos(yaw)], 1)
+    h = half_base_m
+    pitch = np.arctan((height(xy + h * fwd) - height(xy - h * fwd)) / (2 * h))
+    roll = np.arctan((height(xy + h * left) - height(xy - h * left)) / (2 * h))
+    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cy * cp, -sy * cr - cy * sp * sr, sy * sr - cy * sp * cr
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sy * cp, cy * cr - sy * sp * sr, -cy * sr - sy * sp * cr
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = sp, cp * sr, cp * cr
+    return R
 
 
 def _gentle_height(xy: np.ndarray, seed: int) -> np.ndarray:
