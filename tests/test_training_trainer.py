@@ -329,3 +329,35 @@ def test_validation_fixed_rotation_oracle():
     for rot in (0.0, 45.0, 180.0):
         out = validate(Oracle(), [(s, 0) for s in seqs], cfg, query_rotation_deg=rot)
         assert out["val_recall_at_1"] == 1.0 and out["val_mean_yaw_error_deg"] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_init_weights_fine_tunes_from_an_earlier_run(tmp_path):
+    torch.set_num_threads(1)
+    first = run_to_end(tmp_path / "first")
+    src = tmp_path / "first" / "model.safetensors"
+    # before any step the model holds exactly the initial weights; the data info names them
+    t = Trainer(tiny_config(seed=9), tiny_set(), tmp_path / "ft", init_weights=src)
+    for k, v in first.model.state_dict().items():
+        assert torch.equal(t.model.state_dict()[k], v), k
+    assert t.data_info["init_weights"]["path"] == str(src)
+    assert t.data_info["init_weights"]["steps"] == first.global_step
+    assert not t.resumed and t.global_step == 0
+    t.run()
+    info = json.loads((tmp_path / "ft" / "model.json").read_text())
+    assert info["training_data"]["init_weights"]["weights_sha256"] == json.loads(
+        (tmp_path / "first" / "model.json").read_text())["weights_sha256"]
+    # a resumed fine-tuning run keeps its own state; --init is then ignored
+    again = Trainer(tiny_config(seed=9, epochs=3), tiny_set(), tmp_path / "ft", init_weights=src)
+    assert again.resumed and again.global_step == t.global_step
+
+
+def test_init_weights_of_another_model_is_refused(tmp_path):
+    torch.set_num_threads(1)
+    run_to_end(tmp_path / "first")
+    other = {**TINY, "fc_hidden": 12}
+    with pytest.raises(ConfigError, match=r"--init .*model\.safetensors: its model .* differs from the config's"):
+        Trainer(tiny_config(arch_options=other), tiny_set(), tmp_path / "x", init_weights=tmp_path / "first" / "model.safetensors")
+    assert not (tmp_path / "x" / "checkpoint.json").exists()
+    from oreos.errors import WeightsError
+    with pytest.raises(WeightsError, match="not found"):
+        Trainer(tiny_config(), tiny_set(), tmp_path / "y", init_weights=tmp_path / "nope.safetensors")

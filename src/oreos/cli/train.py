@@ -27,6 +27,8 @@ def register(app: typer.Typer) -> None:
         cache: Path | None = typer.Option(None, "--cache", help="Range-image cache folder (default RUN/cache)."),
         threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads (overrides the config)."),
         steps_per_epoch: int | None = typer.Option(None, "--steps-per-epoch", help="Steps per epoch (overrides the config)."),
+        init: Path | None = typer.Option(None, "--init", help="Start from these weights (fine-tuning: a fresh optimizer "
+                                         "and lr schedule); ignored when --out holds a run to resume."),
     ) -> None:
         """Train with the triplet (or contrastive) loss plus the yaw loss; validate on --val each epoch."""
         import torch
@@ -50,7 +52,7 @@ def register(app: typer.Typer) -> None:
             val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb)
         train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs])
         info = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
-        trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info)
+        trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info, init_weights=init)
         console.print(
             f"training [bold]{cfg.arch}[/] on {len(train_set.pool)} scans of {len(data)} world(s), "
             f"{len(trainer.sampler.anchors)} anchors; validation on {sum(len(s) for s, _ in val_seqs)} scans"

@@ -40,7 +40,7 @@ from oreos.errors import ConfigError, OreosError, WeightsError
 from oreos.geometry import wrap_deg
 from oreos.models.base import DescriptorModel, ModelConfig
 from oreos.models.registry import build_model, has_yaw
-from oreos.models.weights import load_state, read_tensors, save_weights, state_tensors
+from oreos.models.weights import load_state, load_weights, read_tensors, save_weights, state_tensors
 from oreos.projection import from_uint16, yaw_to_shift
 from oreos.sensors import get_sensor
 from oreos.training.cache import CachedSequence
@@ -413,6 +413,7 @@ class Trainer:
         out_dir: str | Path,
         val: list[tuple[CachedSequence, int]] | None = None,
         data_info: dict[str, Any] | None = None,
+        init_weights: str | Path | None = None,
     ) -> None:
         self.config = config
         self.data = train
@@ -433,6 +434,8 @@ class Trainer:
                 f"training images are {train.images_u16.shape[1]}x{train.images_u16.shape[2]} but the "
                 f"{config.arch!r} model of sensor {config.sensor!r} needs {rows}x{cols}"
             )
+        if init_weights is not None and not (self.out_dir / "checkpoint.json").is_file():
+            self.data_info = {**self.data_info, "init_weights": self._init_from(init_weights)}
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.sampler = TripletSampler(train.pool, config.positive_radius_m, tuple(config.hard_negative_ring_m),
                                       config.cross_session_prob, config.same_world_negative_prob)
@@ -456,6 +459,23 @@ class Trainer:
         # may change between an interruption and the resume (the log records the stages run)
         skip = {"epochs", "stage2_start_epoch", "device", "threads", "checkpoint_every_steps"}
         return {k: v for k, v in d.items() if k not in skip}
+
+    def _init_from(self, path: str | Path) -> dict[str, Any]:
+        """Start from the weights of an earlier run (fine-tuning); a fresh optimizer and lr schedule."""
+        init = load_weights(path, arch=self.config.arch, for_inference=False)
+        own, theirs = self.model.config, init.config
+        if (own.rows, own.cols, own.place_dim, own.orient_dim, own.extra) != (
+                theirs.rows, theirs.cols, theirs.place_dim, theirs.orient_dim, theirs.extra):
+            raise ConfigError(
+                f"--init {path}: its model ({theirs.rows}x{theirs.cols}, place {theirs.place_dim}, orient "
+                f"{theirs.orient_dim}, options {theirs.extra}) differs from the config's ({own.rows}x{own.cols}, "
+                f"place {own.place_dim}, orient {own.orient_dim}, options {own.extra})"
+            )
+        self.model.load_state_dict(init.state_dict())
+        info = getattr(init, "weights_info", {})
+        log.info("starting from the weights of %s", path)
+        return {"path": str(path), "weights_sha256": info.get("weights_sha256"),
+                "steps": info.get("training_data", {}).get("steps")}
 
     def _resume(self) -> None:
         meta = load_checkpoint(self.out_dir, self.model, self.optimizer)
