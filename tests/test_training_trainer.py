@@ -272,6 +272,13 @@ def test_cli_train_end_to_end_and_resume(tmp_path):
     assert res.exit_code == 0, res.output
     assert "resuming at epoch 2" in " ".join(res.output.split())
     assert len(list(csv.DictReader((run / "log.csv").open()))) == 2
+    # --init fine-tunes a new run from those weights
+    res = CliRunner().invoke(app, args[:4] + [str(tmp_path / "ft"), *args[5:], "--init", str(run / "model.safetensors")])
+    assert res.exit_code == 0, res.output
+    info = json.loads((tmp_path / "ft" / "model.json").read_text())
+    assert info["training_data"]["init_weights"]["steps"] == 4
+    res = CliRunner().invoke(app, args[:4] + [str(tmp_path / "ft2"), *args[5:], "--init", str(tmp_path / "none")])
+    assert res.exit_code == 1 and "none.safetensors not found" in res.output and "Traceback" not in res.output
     # errors are one line, exit 1
     res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "nope"), "--out", str(run)])
     assert res.exit_code == 1 and "no such data folder" in res.output
