@@ -353,6 +353,10 @@ def test_init_weights_fine_tunes_from_an_earlier_run(tmp_path):
     info = json.loads((tmp_path / "ft" / "model.json").read_text())
     assert info["training_data"]["init_weights"]["weights_sha256"] == json.loads(
         (tmp_path / "first" / "model.json").read_text())["weights_sha256"]
+    # a second fine-tuning from those weights records the whole lineage
+    t2 = Trainer(tiny_config(seed=9), tiny_set(), tmp_path / "ft2", init_weights=tmp_path / "ft" / "model.safetensors")
+    assert t2.data_info["init_weights"]["init_weights"]["path"] == str(src)
+    assert t2.data_info["init_weights"]["steps"] == t.global_step
     # a resumed fine-tuning run keeps its own state; --init is then ignored
     again = Trainer(tiny_config(seed=9, epochs=3), tiny_set(), tmp_path / "ft", init_weights=src)
     assert again.resumed and again.global_step == t.global_step

@@ -473,9 +473,14 @@ class Trainer:
             )
         self.model.load_state_dict(init.state_dict())
         info = getattr(init, "weights_info", {})
+        trained = info.get("training_data", {})
         log.info("starting from the weights of %s", path)
-        return {"path": str(path), "weights_sha256": info.get("weights_sha256"),
-                "steps": info.get("training_data", {}).get("steps")}
+        # the lineage: what the initial weights were trained on, and from what they started
+        record = {"path": str(path), "weights_sha256": info.get("weights_sha256"), "steps": trained.get("steps"),
+                  "train_worlds": [w.get("name") for w in trained.get("train_worlds", [])]}
+        if "init_weights" in trained:
+            record["init_weights"] = trained["init_weights"]
+        return record
 
     def _resume(self) -> None:
         meta = load_checkpoint(self.out_dir, self.model, self.optimizer)
