@@ -464,12 +464,12 @@ class Trainer:
         """Start from the weights of an earlier run (fine-tuning); a fresh optimizer and lr schedule."""
         init = load_weights(path, arch=self.config.arch, for_inference=False)
         own, theirs = self.model.config, init.config
-        if (own.rows, own.cols, own.place_dim, own.orient_dim, own.extra) != (
-                theirs.rows, theirs.cols, theirs.place_dim, theirs.orient_dim, theirs.extra):
+        if (own.sensor, own.rows, own.cols, own.place_dim, own.orient_dim, own.extra) != (
+                theirs.sensor, theirs.rows, theirs.cols, theirs.place_dim, theirs.orient_dim, theirs.extra):
             raise ConfigError(
-                f"--init {path}: its model ({theirs.rows}x{theirs.cols}, place {theirs.place_dim}, orient "
-                f"{theirs.orient_dim}, options {theirs.extra}) differs from the config's ({own.rows}x{own.cols}, "
-                f"place {own.place_dim}, orient {own.orient_dim}, options {own.extra})"
+                f"--init {path}: its model ({theirs.sensor} {theirs.rows}x{theirs.cols}, place {theirs.place_dim}, "
+                f"orient {theirs.orient_dim}, options {theirs.extra}) differs from the config's ({own.sensor} "
+                f"{own.rows}x{own.cols}, place {own.place_dim}, orient {own.orient_dim}, options {own.extra})"
             )
         self.model.load_state_dict(init.state_dict())
         info = getattr(init, "weights_info", {})
