@@ -13,7 +13,7 @@ import torch
 from typer.testing import CliRunner
 
 from conftest import synthetic_scan
-from oreos.errors import ConfigError
+from oreos.errors import ConfigError, WeightsError
 from oreos.geometry import se2_to_matrix
 from oreos.models.weights import load_weights
 from oreos.training.cache import CachedSequence
@@ -311,7 +311,6 @@ def test_corrupt_checkpoint_is_named(tmp_path):
     meta = json.loads((tmp_path / "c" / "checkpoint.json").read_text())
     st = tmp_path / "c" / meta["tensors_file"]
     st.write_bytes(st.read_bytes()[:100])
-    from oreos.errors import WeightsError
 
     with pytest.raises(WeightsError, match="corrupt or truncated"):
         Trainer(tiny_config(), tiny_set(), tmp_path / "c")
@@ -369,6 +368,5 @@ def test_init_weights_of_another_model_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"--init .*model\.safetensors: its model .* differs from the config's"):
         Trainer(tiny_config(arch_options=other), tiny_set(), tmp_path / "x", init_weights=tmp_path / "first" / "model.safetensors")
     assert not (tmp_path / "x" / "checkpoint.json").exists()
-    from oreos.errors import WeightsError
     with pytest.raises(WeightsError, match="not found"):
         Trainer(tiny_config(), tiny_set(), tmp_path / "y", init_weights=tmp_path / "nope.safetensors")

@@ -434,7 +434,8 @@ class Trainer:
                 f"training images are {train.images_u16.shape[1]}x{train.images_u16.shape[2]} but the "
                 f"{config.arch!r} model of sensor {config.sensor!r} needs {rows}x{cols}"
             )
-        if init_weights is not None and not (self.out_dir / "checkpoint.json").is_file():
+        resuming = (self.out_dir / "checkpoint.json").is_file()
+        if init_weights is not None and not resuming:
             self.data_info = {**self.data_info, "init_weights": self._init_from(init_weights)}
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.sampler = TripletSampler(train.pool, config.positive_radius_m, tuple(config.hard_negative_ring_m),
@@ -447,7 +448,7 @@ class Trainer:
         self.sums = self._zero_sums()
         self.best: dict[str, Any] | None = None
         self.resumed = False
-        if (self.out_dir / "checkpoint.json").is_file():
+        if resuming:
             self._resume()
 
     # -- state
@@ -463,13 +464,12 @@ class Trainer:
     def _init_from(self, path: str | Path) -> dict[str, Any]:
         """Start from the weights of an earlier run (fine-tuning); a fresh optimizer and lr schedule."""
         init = load_weights(path, arch=self.config.arch, for_inference=False)
-        own, theirs = self.model.config, init.config
-        if (own.sensor, own.rows, own.cols, own.place_dim, own.orient_dim, own.extra) != (
-                theirs.sensor, theirs.rows, theirs.cols, theirs.place_dim, theirs.orient_dim, theirs.extra):
+        own, theirs = self.model.config.to_dict(), init.config.to_dict()
+        differ = [k for k in own if own[k] != theirs.get(k)]
+        if differ:
             raise ConfigError(
-                f"--init {path}: its model ({theirs.sensor} {theirs.rows}x{theirs.cols}, place {theirs.place_dim}, "
-                f"orient {theirs.orient_dim}, options {theirs.extra}) differs from the config's ({own.sensor} "
-                f"{own.rows}x{own.cols}, place {own.place_dim}, orient {own.orient_dim}, options {own.extra})"
+                f"--init {path}: its model ({', '.join(f'{k} {theirs.get(k)}' for k in differ)}) differs from the "
+                f"config's ({', '.join(f'{k} {own[k]}' for k in differ)})"
             )
         self.model.load_state_dict(init.state_dict())
         info = getattr(init, "weights_info", {})
