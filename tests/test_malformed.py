@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 import builtins
+import dataclasses
+import hashlib
 import io
+import json
 import logging
+import os
 
 import numpy as np
 import pytest
 
 from conftest import synthetic_scan
-from oreos.errors import ScanReadError
+from oreos.errors import MapError, ScanReadError
 from oreos.io.readers import read_scan
+from oreos.mapping import DescriptorIndex, PlaceMap
+from oreos.validation import is_sha256
 from oreos.io.writers import write_kitti_bin, write_pcd, write_ply
 
 PTS = synthetic_scan(200)
@@ -116,3 +122,156 @@ def test_points_at_float32_max_are_called_out_of_range_not_nan(tmp_path, caplog)
     with caplog.at_level(logging.WARNING, logger="oreos"):
         out = read_scan(tmp_path / "mixed.bin")
     assert len(out) == 190 and "dropped 10 of 200 points with coordinates beyond" in caplog.text
+
+
+# ------------------------------------------------------------------ maps
+def saved_map(tmp_path, n: int = 5):
+    from test_mapping import tiny_map
+
+    return tiny_map(n).save(tmp_path / "map")
+
+
+def rewrite_manifest(out, change, *, digest: bool = True) -> None:
+    """Apply ``change`` to the manifest of map ``out``; re-sign it unless ``digest`` is False."""
+    from oreos.manifest import with_digest
+
+    m = json.loads((out / "manifest.json").read_text())
+    change(m)
+    (out / "manifest.json").write_text(json.dumps(with_digest(m) if digest else m))
+
+
+def setitem(keys, value):
+    def change(m):
+        d = m
+        for k in keys[:-1]:
+            d = d[k]
+        if value is DELETE:
+            del d[keys[-1]]
+        else:
+            d[keys[-1]] = value
+    return change
+
+
+DELETE = object()
+MANIFEST_CASES = {
+    "arrays-string": (("arrays",), "v.npy", "arrays: Input should be a valid dictionary"),
+    "arrays-list": (("arrays",), ["v.npy"], "arrays: Input should be a valid dictionary"),
+    "build-list": (("build",), [1, 2], "build: Input should be a valid dictionary"),
+    "voxel-text": (("cloud", "voxel_m"), "0.75", "cloud.voxel_m: Input should be a valid number"),
+    "voxel-missing": (("cloud", "voxel_m"), DELETE, "cloud.voxel_m: Field required"),
+    "voxel-nan": (("cloud", "voxel_m"), float("nan"), "cloud.voxel_m: Input should be a finite number"),
+    "model-string": (("model",), "oreos-eq", "model: Input should be a valid dictionary"),
+    "weights-null": (("model", "weights_sha256"), None, "model.weights_sha256: Input should be a valid string"),
+    "fill-text": (("build", "median_image_fill"), "0.3", "build.median_image_fill"),
+    "rows-text": (("sensor", "rows"), "64", "sensor.rows: Input should be a valid integer"),
+    "poses-shape": (("arrays", "poses", "shape"), [5, 3, 3], r"array 'poses' has shape \(5, 3, 3\), a map of 5 places"),
+    "v-dtype": (("arrays", "v", "dtype"), "float64", "array 'v' has dtype 'float64'"),
+    "no-places": (("num_places",), 0, "num_places: Input should be greater than or equal to 1"),
+    "sha-short": (("arrays", "w", "sha256"), "abc", "arrays.w.sha256: must be a SHA-256 of 64 lowercase hex digits"),
+    "path-up": (("arrays", "v", "file"), "../../other/v.npy", "arrays.v.file: must be a bare file name inside its folder"),
+    "path-absolute": (("arrays", "v", "file"), "/tmp/v.npy", "arrays.v.file: must be a bare file name inside its folder"),
+    "path-hidden": (("arrays", "v", "file"), "..", "arrays.v.file: must be a bare file name inside its folder"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(MANIFEST_CASES))
+def test_manifest_fields_of_the_wrong_type_are_refused(tmp_path, name):
+    keys, value, message = MANIFEST_CASES[name]
+    out = saved_map(tmp_path)
+    rewrite_manifest(out, setitem(keys, value))
+    with pytest.raises(MapError, match=message) as info:
+        PlaceMap.load(out)
+    assert str(info.value).startswith(str(out / "manifest.json")) and "\n" not in str(info.value)
+
+
+def test_manifest_has_its_own_checksum(tmp_path):
+    out = saved_map(tmp_path)
+    assert is_sha256(json.loads((out / "manifest.json").read_text())["manifest_sha256"])
+    PlaceMap.load(out)
+    rewrite_manifest(out, setitem(("cloud", "voxel_m"), 0.5), digest=False)  # a silent edit
+    with pytest.raises(MapError, match=r"manifest\.json: checksum mismatch"):
+        PlaceMap.load(out)
+    rewrite_manifest(out, setitem(("manifest_sha256",), DELETE), digest=False)
+    with pytest.raises(MapError, match="has no manifest_sha256"):
+        PlaceMap.load(out)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('"format_version": true', "map format version True"),
+    ('"format_version": ' + "9" * 5000, "not JSON"),
+    ('"format_version": 1, "deep": ' + "[" * 50_000 + "]" * 50_000, "nested too deep"),
+])
+def test_manifest_version_as_bool_huge_int_or_deep_nesting(tmp_path, text, message):
+    out = saved_map(tmp_path)
+    raw = (out / "manifest.json").read_text()
+    assert '"format_version": 1' in raw
+    (out / "manifest.json").write_text(raw.replace('"format_version": 1', text))
+    with pytest.raises(MapError, match=message):
+        PlaceMap.load(out)
+
+
+def test_array_path_outside_the_map_is_never_read(tmp_path):
+    out = saved_map(tmp_path)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "v.npy").write_bytes((out / "v.npy").read_bytes())
+    rel = os.path.relpath(other / "v.npy", out)
+    for file in (rel, str(other / "v.npy")):
+        rewrite_manifest(out, setitem(("arrays", "v", "file"), file))
+        with pytest.raises(MapError, match="arrays.v.file"):
+            PlaceMap.load(out)
+
+
+@pytest.mark.parametrize("name", ["poses", "v", "w"])
+def test_nan_or_inf_in_poses_or_descriptors_refused_at_load_and_build(tmp_path, name):
+    from test_mapping import tiny_map
+
+    out = saved_map(tmp_path)
+    arr = np.load(out / f"{name}.npy")
+    arr[2].flat[0] = np.nan if name != "w" else np.inf
+    np.save(out / f"{name}.npy", arr)
+
+    def resign(m):
+        m["arrays"][name]["sha256"] = hashlib.sha256((out / f"{name}.npy").read_bytes()).hexdigest()
+
+    rewrite_manifest(out, resign)
+    with pytest.raises(MapError, match=f"map: {name} of 1 of 5 places hold NaN or inf"):
+        PlaceMap.load(out)
+    good = tiny_map()
+    with pytest.raises(MapError, match=f"{name} of 1 of 5 places hold NaN or inf"):
+        dataclasses.replace(good, **{name: arr})
+
+
+def test_array_file_with_a_huge_header_is_refused_before_allocating(tmp_path):
+    out = saved_map(tmp_path)
+    header = b"{'descr': '<f8', 'fortran_order': False, 'shape': (100000000000, 4, 4), }"
+    (out / "poses.npy").write_bytes(b"\x93NUMPY\x01\x00v\x00" + header.ljust(117) + b"\n" + bytes(64))
+    with pytest.raises(MapError, match=r"poses\.npy: its header declares .* TiB"):
+        PlaceMap.load(out, verify=False)
+
+
+def test_map_of_zero_places_is_refused():
+    from test_mapping import tiny_map
+
+    m = tiny_map(1)
+    with pytest.raises(MapError, match="at least one place"):
+        dataclasses.replace(m, poses=m.poses[:0], frame_ids=m.frame_ids[:0], v=m.v[:0], w=m.w[:0],
+                            cloud_offsets=m.cloud_offsets[:1], cloud_cm=m.cloud_cm[:0])
+
+
+def test_cloud_offsets_must_index_the_clouds():
+    from test_mapping import tiny_map
+
+    m = tiny_map(3)
+    with pytest.raises(MapError, match="cloud_offsets do not run from 0"):
+        dataclasses.replace(m, cloud_offsets=m.cloud_offsets[::-1].copy())
+
+
+def test_ivf_index_on_few_places_falls_back_to_exact(caplog):
+    v = np.random.default_rng(0).standard_normal((10, 8)).astype(np.float32)
+    with caplog.at_level(logging.INFO, logger="oreos"):
+        index = DescriptorIndex(v, "ivf")
+    assert index.kind == "exact" and "too few for an IVF index" in caplog.text
+    idx, _ = index.search(v[3], 2)
+    assert idx[0] == 3
+    assert DescriptorIndex(np.tile(v, (2, 1)), "ivf").kind == "ivf"  # 20 places: trained

@@ -50,6 +50,9 @@ import torch
 from oreos import __version__
 from oreos.atomic import FORMAT_VERSION, atomic_directory
 from oreos.errors import ConfigError, MapError, OreosError, SensorError
+from oreos.io.readers import read_npy_array
+from oreos.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, check_arrays, with_digest
+from oreos.manifest import read_manifest as _read_manifest
 from oreos.models.base import DescriptorModel
 from oreos.projection import normalize_range, project
 from oreos.registration import downsample
@@ -57,13 +60,11 @@ from oreos.sensors import SensorPreset, get_sensor
 
 log = logging.getLogger(__name__)
 
-MAP_FORMAT = "oreos-place-map"
-MANIFEST = "manifest.json"
 CLOUD_SCALE_M = 0.01
 """Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
 AUTO_APPROX_MIN_PLACES = 200_000
 """From this many places ``index="auto"`` uses the approximate IVF index."""
-ARRAYS: tuple[str, ...] = ("poses", "frame_ids", "v", "w", "cloud_offsets", "cloud_cm")
+ARRAYS: tuple[str, ...] = tuple(ARRAY_DTYPES)
 
 
 # --------------------------------------------------------------------------- model identity
@@ -192,6 +193,11 @@ class DescriptorIndex:
             kind = "ivf" if len(v) >= AUTO_APPROX_MIN_PLACES else "exact"
         if kind not in ("exact", "hnsw", "ivf"):
             raise ConfigError(f"index kind {kind!r} unknown; choose exact, hnsw, ivf or auto")
+        nlist = nlist or max(1, min(1024, int(4 * np.sqrt(len(v)))))
+        if kind == "ivf" and 0 < len(v) < nlist:
+            log.info("%d places are too few for an IVF index of %d lists (faiss needs one place a list); "
+                     "using exact search, which is as fast at this size", len(v), nlist)
+            kind = "exact"
         self.kind = kind
         self.v = v
         self.dim = v.shape[1]
@@ -207,7 +213,6 @@ class DescriptorIndex:
                 index.add(v)
                 index.hnsw.efSearch = ef_search
             else:
-                nlist = nlist or max(1, min(1024, int(4 * np.sqrt(len(v)))))
                 quantizer = faiss.IndexFlatL2(self.dim)
                 index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
                 train = v if len(v) <= 50 * nlist else v[np.random.default_rng(0).choice(len(v), 50 * nlist, replace=False)]
@@ -289,6 +294,9 @@ class PlaceMap:
                 f"inconsistent map: {n} poses, {len(self.frame_ids)} frame ids, {len(self.v)} v, "
                 f"{len(self.w)} w, {len(self.cloud_offsets)} cloud offsets"
             )
+        if n == 0:
+            raise MapError("a map needs at least one place")
+        check_arrays({name: getattr(self, name) for name in ARRAYS}, "map")
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -431,72 +439,52 @@ class PlaceMap:
                 "arrays": arrays,
                 "build": self.info,
             }
-            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+            (tmp / MANIFEST).write_text(json.dumps(with_digest(manifest), indent=2, sort_keys=True) + "\n",
+                                        encoding="utf-8")
         return path
 
     @classmethod
     def read_manifest(cls, path: str | Path) -> dict[str, Any]:
-        """The validated manifest of the map folder ``path``."""
-        path = Path(path)
-        if not path.exists():
-            raise MapError(f"{path}: no such map folder")
-        if not path.is_dir():
-            raise MapError(f"{path}: a map is a folder (made by `oreos build-map`), this is a file")
-        mpath = path / MANIFEST
-        if not mpath.is_file():
-            raise MapError(f"{path}: not a place map (no {MANIFEST} inside)")
-        try:
-            manifest = json.loads(mpath.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise MapError(f"{mpath}: unreadable or not JSON ({exc})") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != MAP_FORMAT:
-            raise MapError(f"{mpath}: not an oreos place map (format is not {MAP_FORMAT!r})")
-        version = manifest.get("format_version")
-        if version != FORMAT_VERSION:
-            raise MapError(
-                f"{mpath}: map format version {version!r}, this oreos {__version__} reads version {FORMAT_VERSION}; "
-                "rebuild the map with `oreos build-map`"
-            )
-        for key in ("sensor", "model", "arrays", "cloud"):
-            if key not in manifest:
-                raise MapError(f"{mpath}: lacks the field {key!r}")
-        missing = [a for a in ARRAYS if a not in manifest["arrays"]]
-        if missing:
-            raise MapError(f"{mpath}: lists no arrays {missing}")
-        return manifest
+        """The checked manifest of the map folder ``path`` (see :func:`oreos.manifest.read_manifest`)."""
+        return _read_manifest(path)
 
     @classmethod
     def load(cls, path: str | Path, model: DescriptorModel | None = None, *, verify: bool = True) -> PlaceMap:
-        """Read a map folder, checking version, checksums (``verify``) and, if given, the model."""
+        """Read a map folder, checking version, checksums (``verify``: of the arrays; the manifest's is
+        always checked) and, if given, the model; NaN/inf poses or descriptors are refused."""
         path = Path(path)
         manifest = cls.read_manifest(path)
         if model is not None:
             check_model_matches(manifest, model, path)
-        arrays: dict[str, np.ndarray] = {}
-        for name in ARRAYS:
-            entry = manifest["arrays"][name]
-            fpath = path / str(entry.get("file", ""))
-            if not fpath.is_file():
-                raise MapError(f"{fpath}: missing from the map folder {path}")
-            if verify and _sha256_file(fpath) != entry.get("sha256"):
-                raise MapError(f"{fpath}: checksum mismatch, the file is corrupt or was modified; rebuild the map")
-            try:
-                arr = np.load(fpath, allow_pickle=False)
-            except (OSError, ValueError) as exc:
-                raise MapError(f"{fpath}: cannot read the array ({exc})") from None
-            if list(arr.shape) != list(entry.get("shape", [])) or str(arr.dtype) != entry.get("dtype"):
-                raise MapError(f"{fpath}: shape {arr.shape} {arr.dtype}, manifest says {entry.get('shape')} {entry.get('dtype')}")
-            arrays[name] = arr
+        arrays = {name: _load_array(path, manifest["arrays"][name], verify) for name in ARRAYS}
+        check_arrays(arrays, str(path))
         sensor_info = manifest["sensor"]
         try:
             sensor = get_sensor(sensor_info["name"])
-        except (OreosError, KeyError, TypeError):
-            raise MapError(f"{path / MANIFEST}: unknown sensor {sensor_info!r}") from None
-        if (sensor.rows, sensor.cols) != (sensor_info.get("rows"), sensor_info.get("cols")):
+        except OreosError:
+            raise MapError(f"{path / MANIFEST}: unknown sensor {sensor_info['name']!r}") from None
+        if (sensor.rows, sensor.cols) != (sensor_info["rows"], sensor_info["cols"]):
             raise MapError(f"{path / MANIFEST}: sensor {sensor.name!r} is now {sensor.rows}x{sensor.cols}, "
-                           f"the map was built for {sensor_info.get('rows')}x{sensor_info.get('cols')}")
+                           f"the map was built for {sensor_info['rows']}x{sensor_info['cols']}")
         return cls(sensor=sensor, model=manifest["model"], cloud_voxel_m=float(manifest["cloud"]["voxel_m"]),
                    info=dict(manifest.get("build", {}), path=str(path)), **arrays)
+
+
+def _load_array(path: Path, entry: dict[str, Any], verify: bool) -> np.ndarray:
+    """One array of a map folder, checked against its manifest entry (a bare file name, see
+    :data:`oreos.validation.FileName`, so it cannot point outside the folder)."""
+    fpath = path / entry["file"]
+    if not fpath.is_file():
+        raise MapError(f"{fpath}: missing from the map folder {path}")
+    try:
+        if verify and _sha256_file(fpath) != entry["sha256"]:
+            raise MapError(f"{fpath}: checksum mismatch, the file is corrupt or was modified; rebuild the map")
+        arr = read_npy_array(fpath, MapError)
+    except OSError as exc:
+        raise MapError(f"{fpath}: cannot read the array ({exc.strerror or exc})") from None
+    if list(arr.shape) != entry["shape"] or str(arr.dtype) != entry["dtype"]:
+        raise MapError(f"{fpath}: shape {arr.shape} {arr.dtype}, manifest says {tuple(entry['shape'])} {entry['dtype']}")
+    return arr
 
 
 def check_model_matches(manifest: dict[str, Any], model: DescriptorModel, path: Path | str) -> None:

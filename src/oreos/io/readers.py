@@ -17,11 +17,12 @@ against the file before anything is allocated.
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
 
-from oreos.errors import ScanReadError
+from oreos.errors import OreosError, ScanReadError
 from oreos.io.pcd import read_pcd
 from oreos.io.ply import read_ply
 from oreos.io.records import points_xyzi
@@ -132,35 +133,43 @@ _NPY_MAGIC = b"\x93NUMPY"
 
 
 def _read_npy(path: Path, fmt: str = "npy") -> np.ndarray:
-    """An ``(N, 3)`` or ``(N, 4+)`` numeric ``.npy`` array; its header is checked against the file
-    size before the data is read (a corrupt header cannot make it allocate terabytes)."""
+    """An ``(N, 3)`` or ``(N, 4+)`` integer or float ``.npy`` array (see :func:`read_npy_array`)."""
+    arr = read_npy_array(path, ScanReadError)
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise ScanReadError(f"{path}: expected an (N, 3) or (N, 4+) array, got shape {arr.shape}")
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise ScanReadError(f"{path}: expected a numeric (integer or float) array, got dtype {arr.dtype}")
+    return points_xyzi(arr[:, :3], arr[:, 3] if arr.shape[1] > 3 else None)
+
+
+def read_npy_array(path: Path, error: type[OreosError] = ScanReadError) -> np.ndarray:
+    """The array of a ``.npy`` file, never unpickling; its header is checked against the file
+    size before the data is read (a corrupt header cannot make it allocate terabytes).
+    Anything wrong is an ``error`` naming ``path``; an ``OSError`` is left to the caller."""
     with open(path, "rb") as fh:
         magic = fh.read(len(_NPY_MAGIC))
         if magic.startswith(b"PK"):
-            raise ScanReadError(f"{path}: is a zip archive (an .npz?), not an .npy array; save one array with numpy.save")
+            raise error(f"{path}: is a zip archive (an .npz?), not an .npy array; save one array with numpy.save")
         if magic != _NPY_MAGIC:
-            raise ScanReadError(f"{path}: not a readable .npy array (no NUMPY magic at its start)")
+            raise error(f"{path}: not a readable .npy array (no NUMPY magic at its start)")
         fh.seek(0)
         try:
             version = np.lib.format.read_magic(fh)
             read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             shape, fortran, dtype = read_header(fh)
         except (ValueError, EOFError, SyntaxError, TypeError) as exc:
-            raise ScanReadError(f"{path}: not a readable .npy array (bad header: {str(exc)[:120]})") from None
-        if len(shape) != 2 or shape[1] < 3:
-            raise ScanReadError(f"{path}: expected an (N, 3) or (N, 4+) array, got shape {shape}")
-        if dtype.hasobject or not (np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating)):
-            raise ScanReadError(f"{path}: expected a numeric (integer or float) array, got dtype {dtype}")
-        declared = shape[0] * shape[1] * dtype.itemsize
-        available = path.stat().st_size - fh.tell()
+            raise error(f"{path}: not a readable .npy array (bad header: {str(exc)[:120]})") from None
+        if dtype.hasobject:
+            raise error(f"{path}: holds Python objects (dtype {dtype}), which oreos never unpickles")
+        count = math.prod(shape)
+        declared, available = count * dtype.itemsize, path.stat().st_size - fh.tell()
         if declared > available:
-            raise ScanReadError(
-                f"{path}: its header declares a {shape[0]} x {shape[1]} {dtype} array ({_size(declared)}) "
+            raise error(
+                f"{path}: its header declares a {' x '.join(map(str, shape))} {dtype} array ({_size(declared)}) "
                 f"but the file holds {_size(available)} of data: truncated or a corrupt header"
             )
-        arr = np.fromfile(fh, dtype=dtype, count=shape[0] * shape[1])
-    arr = arr.reshape(shape, order="F" if fortran else "C")
-    return points_xyzi(arr[:, :3], arr[:, 3] if arr.shape[1] > 3 else None)
+        arr = np.fromfile(fh, dtype=dtype, count=count)
+    return arr.reshape(shape, order="F" if fortran else "C")
 
 
 def _size(n_bytes: int) -> str:

@@ -1,0 +1,170 @@
+"""The place map's ``manifest.json``: its schema, its own checksum, and the checks of its arrays.
+
+:func:`read_manifest` checks, in this order: the folder and the file, the
+JSON itself, ``format`` and ``format_version`` (an int, not a bool), the
+manifest's own checksum ``manifest_sha256`` (the SHA-256 of its canonical
+JSON without that field, see :func:`manifest_digest`), then every field's
+type (:class:`Manifest`, strict: no text for numbers, no lists for tables),
+that every array file is a bare name inside the map folder, and that the
+arrays' shapes and dtypes fit ``num_places`` (at least one).
+:func:`check_arrays` refuses NaN/inf poses or descriptors and cloud offsets
+that do not index the clouds. Every failure is a
+:class:`~oreos.errors.MapError` naming the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from oreos import __version__
+from oreos.atomic import FORMAT_VERSION
+from oreos.errors import MapError
+from oreos.validation import FileName, Sha256, read_json, validation_message
+
+MAP_FORMAT = "oreos-place-map"
+MANIFEST = "manifest.json"
+DIGEST_FIELD = "manifest_sha256"
+ARRAY_DTYPES: dict[str, str] = {"poses": "float64", "frame_ids": "int64", "v": "float32", "w": "float16",
+                                "cloud_offsets": "int64", "cloud_cm": "int16"}
+"""The map's arrays and their dtypes, in the order they are written."""
+
+Count = Annotated[int, Field(ge=0, le=1 << 40)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+_STRICT = ConfigDict(strict=True, extra="allow")
+
+
+class ArrayEntry(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid")
+    file: FileName
+    sha256: Sha256
+    shape: list[Count] = Field(max_length=8)
+    dtype: str
+
+
+class SensorEntry(BaseModel):
+    model_config = _STRICT
+    name: str
+    rows: Annotated[int, Field(ge=1, le=1 << 16)]
+    cols: Annotated[int, Field(ge=1, le=1 << 16)]
+
+
+class ModelEntry(BaseModel):
+    model_config = _STRICT
+    arch: str
+    weights_sha256: Annotated[str, Field(min_length=1)]
+    weights_source: str | None = None
+    config: dict[str, Any] = Field(default_factory=dict)
+
+
+class CloudEntry(BaseModel):
+    model_config = _STRICT
+    voxel_m: Positive
+    scale_m: Positive
+
+
+class BuildEntry(BaseModel):
+    model_config = _STRICT
+    median_image_fill: Annotated[float, Field(ge=0, le=1)] | None = None
+    scans_per_s: Finite | None = None
+
+
+class Manifest(BaseModel):
+    """The fields of ``manifest.json`` oreos relies on (others are kept as they are)."""
+
+    model_config = _STRICT
+    format: Literal["oreos-place-map"]
+    format_version: int
+    num_places: Annotated[int, Field(ge=1, le=1 << 40)]
+    sensor: SensorEntry
+    model: ModelEntry
+    cloud: CloudEntry
+    arrays: dict[str, ArrayEntry]
+    build: BuildEntry = Field(default_factory=BuildEntry)
+
+    @model_validator(mode="after")
+    def _arrays_fit(self) -> Manifest:
+        missing = [a for a in ARRAY_DTYPES if a not in self.arrays]
+        if missing:
+            raise ValueError(f"lists no arrays {missing}")
+        n = self.num_places
+        want = {"poses": "(num_places, 4, 4)", "frame_ids": "(num_places,)", "v": "(num_places, D)",
+                "w": "(num_places, ...)", "cloud_offsets": "(num_places + 1,)", "cloud_cm": "(M, 3)"}
+        for name, entry in self.arrays.items():
+            if name not in ARRAY_DTYPES:
+                continue
+            s = entry.shape
+            fits = {"poses": s == [n, 4, 4], "frame_ids": s == [n], "v": len(s) == 2 and s[0] == n and s[1] >= 1,
+                    "w": len(s) >= 2 and s[0] == n, "cloud_offsets": s == [n + 1],
+                    "cloud_cm": len(s) == 2 and s[1] == 3}[name]
+            if not fits:
+                raise ValueError(f"array {name!r} has shape {tuple(s)}, a map of {n} places needs {want[name]}")
+            if entry.dtype != ARRAY_DTYPES[name]:
+                raise ValueError(f"array {name!r} has dtype {entry.dtype!r}, a map stores {ARRAY_DTYPES[name]}")
+        return self
+
+
+def manifest_digest(manifest: dict[str, Any]) -> str:
+    """SHA-256 of the canonical JSON (sorted keys, no spaces) of ``manifest`` without its digest field."""
+    body = {k: v for k, v in manifest.items() if k != DIGEST_FIELD}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
+
+
+def with_digest(manifest: dict[str, Any]) -> dict[str, Any]:
+    """``manifest`` as JSON gives it back (str keys, lists), with its :data:`DIGEST_FIELD` set
+    (what :meth:`PlaceMap.save` writes)."""
+    manifest = json.loads(json.dumps(manifest))
+    return {**manifest, DIGEST_FIELD: manifest_digest(manifest)}
+
+
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """The checked manifest of the map folder ``path`` (see the module docstring)."""
+    path = Path(path)
+    if not path.exists():
+        raise MapError(f"{path}: no such map folder")
+    if not path.is_dir():
+        raise MapError(f"{path}: a map is a folder (made by `oreos build-map`), this is a file")
+    mpath = path / MANIFEST
+    if not mpath.is_file():
+        raise MapError(f"{path}: not a place map (no {MANIFEST} inside)")
+    manifest = read_json(mpath, MapError)
+    if not isinstance(manifest, dict) or manifest.get("format") != MAP_FORMAT:
+        raise MapError(f"{mpath}: not an oreos place map (format is not {MAP_FORMAT!r})")
+    version = manifest.get("format_version")
+    if type(version) is not int or version != FORMAT_VERSION:
+        shown = repr(version) if len(repr(version)) < 40 else repr(version)[:37] + "..."
+        raise MapError(
+            f"{mpath}: map format version {shown}, this oreos {__version__} reads version {FORMAT_VERSION}; "
+            "rebuild the map with `oreos build-map`"
+        )
+    digest = manifest.get(DIGEST_FIELD)
+    if digest is None:
+        raise MapError(f"{mpath}: has no {DIGEST_FIELD} (written by an older oreos, or by hand); "
+                       "rebuild the map with `oreos build-map`")
+    if digest != manifest_digest(manifest):
+        raise MapError(f"{mpath}: checksum mismatch, the manifest is corrupt or was modified; rebuild the map")
+    try:
+        Manifest.model_validate(manifest)
+    except ValidationError as exc:
+        raise MapError(f"{mpath}: {validation_message(exc)}") from None
+    return manifest
+
+
+def check_arrays(arrays: dict[str, np.ndarray], source: str) -> None:
+    """Refuse NaN/inf in poses and descriptors and cloud offsets that do not index the clouds."""
+    for name in ("poses", "v", "w"):
+        arr = arrays[name]
+        if arr.size and not np.isfinite(arr).all():
+            bad = int((~np.isfinite(arr.reshape(len(arr), -1))).any(axis=1).sum())
+            raise MapError(f"{source}: {name} of {bad} of {len(arr)} places hold NaN or inf; "
+                           "a map needs finite poses and descriptors")
+    offsets, n_points = arrays["cloud_offsets"], len(arrays["cloud_cm"])
+    if len(offsets) and (offsets[0] != 0 or offsets[-1] != n_points or (np.diff(offsets) < 0).any()):
+        raise MapError(f"{source}: cloud_offsets do not run from 0 up to the {n_points} cloud points")
