@@ -1,31 +1,88 @@
-"""Atomic writes: a crash mid-write leaves the old file (or none), never half a file."""
+"""Atomic writes: a crash mid-write leaves the old file or folder (or none), never half of one.
+
+Files are written to a temp sibling, fsynced and renamed over the target.
+Folders are built in a temp sibling, every file and folder in it is fsynced,
+and it is swapped in with Linux ``renameat2(RENAME_EXCHANGE)``: the path
+holds the old folder until the instant it holds the new one, so a reader (or
+a kill at any moment) never finds it absent. Where the filesystem cannot
+exchange (not Linux, NFS, old kernels) two renames are used and a kill
+between them leaves the old folder in ``.NAME.oreos-old-PID-*``, which
+:func:`oreos.outputs.clean_stale` puts back on the next run.
+
+Everything is created with the user's umask (mode 0666 / 0777 before the
+umask), not the 0600 / 0700 of :mod:`tempfile`.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import json
+import logging
 import os
+import secrets
 import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+log = logging.getLogger(__name__)
+
 FORMAT_VERSION = 1
 """Version stamped into every file oreos writes."""
 
+TEMP_TAG = "oreos-tmp"
+"""Temp folders are named ``.NAME.oreos-tmp-PID-TOKEN`` beside the output ``NAME``."""
+OLD_TAG = "oreos-old"
+"""The old folder during a two-rename replacement: ``.NAME.oreos-old-PID-TOKEN``."""
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+_NO_EXCHANGE = {errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV}
+
+
+def sibling_name(path: Path, tag: str) -> Path:
+    """A fresh hidden sibling of ``path`` tagged with this process id: ``.NAME.TAG-PID-TOKEN``."""
+    return path.with_name(f".{path.name}.{tag}-{os.getpid()}-{secrets.token_hex(4)}")
+
+
+def fsync_dir(path: str | Path) -> None:
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def fsync_tree(root: str | Path) -> None:
+    """fsync every file and folder under ``root`` (bottom-up), ``root`` included."""
+    for folder, _dirs, files in os.walk(root, topdown=False):
+        for name in files:
+            p = os.path.join(folder, name)
+            if os.path.islink(p):
+                continue
+            fd = os.open(p, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        fsync_dir(folder)
+
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -51,26 +108,65 @@ def atomic_save_npy(path: str | Path, array: Any) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def exchange(a: str | Path, b: str | Path) -> bool:
+    """Swap the paths ``a`` and ``b`` in one atomic step; False where the system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in _NO_EXCHANGE:
+        return False
+    raise OSError(err, os.strerror(err), str(a), None, str(b))
+
+
+def swap_in(tmp: Path, path: Path) -> None:
+    """Put the finished folder ``tmp`` at ``path``; an old folder there is removed after the swap."""
+    if not os.path.lexists(path):
+        os.rename(tmp, path)
+    elif exchange(tmp, path):
+        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old folder
+    else:
+        log.warning("%s: this filesystem cannot swap folders atomically; replacing with two renames", path)
+        old = sibling_name(path, OLD_TAG)
+        os.rename(path, old)
+        os.rename(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
+    fsync_dir(path.parent)
+
+
+def make_temp_dir(path: Path) -> Path:
+    """A fresh, empty temp sibling folder of ``path`` (umask permissions)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        tmp = sibling_name(path, TEMP_TAG)
+        try:
+            os.mkdir(tmp)  # mode 0777 before the umask
+            return tmp
+        except FileExistsError:
+            continue
+
+
 @contextlib.contextmanager
 def atomic_directory(path: str | Path) -> Iterator[Path]:
     """Build a folder in a temp sibling and swap it into place at the end.
 
-    Yields the temp folder to write into. On success an existing ``path`` is
-    replaced; on an exception the temp folder is removed and ``path`` is left
-    as it was.
+    Yields the temp folder to write into. On success every file and folder is
+    fsynced and an existing ``path`` is replaced in one atomic exchange; on
+    an exception the temp folder is removed and ``path`` is left as it was.
+    Use :func:`oreos.outputs.output_dir` for a user's ``--out``: it also
+    refuses folders oreos did not make and locks out a second writer.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    tmp = make_temp_dir(path)
     try:
         yield tmp
-        if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        fsync_tree(tmp)
+        swap_in(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -39,3 +39,7 @@ class MapError(OreosError):
 
 class LocalizationError(OreosError):
     """A query cannot be localized at all (as opposed to a failed result)."""
+
+
+class OutputError(OreosError):
+    """An output path that would lose data: it holds files oreos did not make, or the input, or another writer's."""
