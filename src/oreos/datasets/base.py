@@ -3,10 +3,21 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+
+def visible(paths: Iterable[Path]) -> list[Path]:
+    """``paths`` sorted, without hidden names (``.NAME``): the temp folders of a stopped run, OS and editor files."""
+    return sorted(p for p in paths if not p.name.startswith("."))
+
+
+def sequence_folders(root: Path) -> list[Path]:
+    """The session folders in the ``sequences/`` folder of a KITTI-layout root, hidden ones left out."""
+    return [p for p in visible((root / "sequences").iterdir()) if p.is_dir()]
 
 
 @dataclass

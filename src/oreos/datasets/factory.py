@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from oreos.datasets.base import ScanDataset
+from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.errors import DatasetError
 
 DATASET_FORMATS = ("kitti", "nclt", "folder")
@@ -16,7 +16,7 @@ def guess_dataset_format(path: Path) -> str:
     if (path / "velodyne_sync").is_dir():
         return "nclt"
     if (path / "sequences").is_dir():
-        seqs = sorted(p.name for p in (path / "sequences").iterdir() if p.is_dir())
+        seqs = [p.name for p in sequence_folders(path)]
         raise DatasetError(
             f"{path}: a KITTI root; point at one sequence, e.g. {path / 'sequences' / (seqs[0] if seqs else '00')}"
         )

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.datasets.base import ScanDataset
+from oreos.datasets.base import ScanDataset, visible
 from oreos.errors import DatasetError
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
 
@@ -78,7 +78,7 @@ class FolderDataset(ScanDataset):
         path = Path(path)
         if not path.is_dir():
             raise DatasetError(f"{path}: no such folder")
-        files = sorted(f for f in path.iterdir() if f.suffix.lower() in SCAN_EXTENSIONS and f.is_file())
+        files = [f for f in visible(path.iterdir()) if f.suffix.lower() in SCAN_EXTENSIONS and f.is_file()]
         if not files:
             raise DatasetError(f"{path}: holds no scans ({', '.join(SCAN_EXTENSIONS)})")
         exts = {f.suffix.lower() for f in files}

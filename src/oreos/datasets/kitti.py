@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.datasets.base import ScanDataset
+from oreos.datasets.base import ScanDataset, visible
 from oreos.errors import DatasetError
 from oreos.geometry import invert
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
@@ -93,7 +93,7 @@ class KittiSequence(ScanDataset):
         self.name = f"kitti-{path.name}"
         self.sensor = sensor
         self.min_points = min_points
-        files = sorted(velodyne.glob("*.bin"))
+        files = visible(velodyne.glob("*.bin"))
         if not files:
             raise DatasetError(f"{velodyne}: holds no .bin scans")
         try:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.datasets.base import ScanDataset
+from oreos.datasets.base import ScanDataset, visible
 from oreos.errors import DatasetError
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
 
@@ -71,7 +71,7 @@ class NcltSession(ScanDataset):
         velo = path / "velodyne_sync"
         if not velo.is_dir():
             raise DatasetError(f"{path}: not an NCLT session folder (no velodyne_sync/ inside)")
-        files = sorted(velo.glob("*.bin"))
+        files = visible(velo.glob("*.bin"))
         if not files:
             raise DatasetError(f"{velo}: holds no .bin scans")
         try:

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from oreos.datasets.base import ScanDataset
+from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.datasets.factory import open_dataset
 from oreos.errors import DatasetError
 from oreos.sensors import get_sensor
@@ -30,7 +30,7 @@ def open_world(path: str | Path, sensor: str | None = None) -> list[ScanDataset]
         raise DatasetError(f"{path}: no such data folder")
     seq_root = path / "sequences"
     if seq_root.is_dir():
-        seqs = sorted(p for p in seq_root.iterdir() if p.is_dir())
+        seqs = sequence_folders(path)
         if not seqs:
             raise DatasetError(f"{seq_root}: no sequence folders inside")
         return [open_dataset(p, sensor=sensor) for p in seqs]
