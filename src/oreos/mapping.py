@@ -48,7 +48,7 @@ import numpy as np
 import torch
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION, atomic_directory
+from oreos.atomic import FORMAT_VERSION
 from oreos.errors import ConfigError, MapError, OreosError, SensorError
 from oreos.io.readers import read_npy_array
 from oreos.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, check_arrays, with_digest
@@ -414,12 +414,18 @@ class PlaceMap:
         )
 
     # ---------------------------------------------------------------- save / load
-    def save(self, path: str | Path) -> Path:
-        """Write the map folder atomically; an existing map at ``path`` is replaced."""
+    def save(self, path: str | Path, *, force: bool = False) -> Path:
+        """Write the map folder whole or not at all; an existing map at ``path`` is replaced.
+
+        A path holding anything oreos did not make is refused, see :mod:`oreos.outputs`
+        (``force``: replace another kind of oreos output).
+        """
+        from oreos.outputs import output_dir
+
         path = Path(path)
         if path.exists() and not path.is_dir():
             raise MapError(f"{path}: exists and is not a folder; choose another --out")
-        with atomic_directory(path) as tmp:
+        with output_dir(path, "map", force=force) as tmp:
             arrays: dict[str, Any] = {}
             for name in ARRAYS:
                 arr = np.ascontiguousarray(getattr(self, name))

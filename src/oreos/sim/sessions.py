@@ -20,18 +20,23 @@ the number of workers.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import json
 import logging
 import multiprocessing as mp
-from collections.abc import Callable
+import signal
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION, atomic_directory, atomic_write_json, atomic_write_text
+from oreos.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
+from oreos.outputs import check_output, output_dir
 from oreos.sim.lidar import SIM_SENSORS, LidarParams, SceneCache, cast_scan
 from oreos.sim.trajectory import (
     MOUNT_HEIGHT_M,
@@ -180,6 +185,7 @@ class SessionRenderer:
 
 
 _RENDERER: SessionRenderer | None = None
+_PR_SET_PDEATHSIG = 1
 
 
 def _work(task: tuple[int, list[int], str]) -> int:
@@ -192,12 +198,19 @@ def _work(task: tuple[int, list[int], str]) -> int:
     return len(frames)
 
 
+def _worker_init() -> None:
+    """Pool workers leave Ctrl-C to the parent (which terminates them) and die with it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2, sensor: str = "hdl64",
              every: int = 5, seed: int = 0, change: float = 0.3, workers: int = 2,
              progress: Progress | None = None, *, route_seed: int | None = None,
              loop_spec: LoopSpec | None = None, poses_path: str | Path | None = None,
              max_frames: int | None = None, azimuth_samples: int | None = None,
-             density: float | None = None) -> list[Path]:
+             density: float | None = None, force: bool = False) -> list[Path]:
     """Simulate ``sessions`` drives through the world of ``seed``; returns the sequence folders.
 
     ``trajectory`` is ``"kitti00"`` (the real KITTI 00 poses, from
@@ -206,6 +219,10 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
     default ``seed``). Every ``every``-th pose is rendered; ``max_frames`` cuts
     each session short (tests). ``progress(done, total)`` is called as scans
     are written. ``azimuth_samples`` overrides the sensor's (tests: fewer rays).
+
+    The root appears whole or not at all and replaces an earlier simulated
+    root entirely; a root oreos did not make (a real dataset) is refused,
+    see :mod:`oreos.outputs` (``force``: replace another kind of oreos output).
     """
     if sessions < 1:
         raise ConfigError(f"--sessions must be >= 1, got {sessions}")
@@ -224,6 +241,7 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir}: exists and is not a folder")
+    check_output(out_dir, "sim", force=force, inputs=[poses_path])  # before the world is built
     rseed = seed if route_seed is None else route_seed
     trajs = []
     for s in range(sessions):
@@ -240,48 +258,62 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
     global _RENDERER
     _RENDERER = SessionRenderer(world, specs)
     total = sum(len(t) for t in trajs)
-    done = 0
     if progress:
         progress(0, total)
+    names = [f"{spec.index:02d}" for spec in specs]
+    try:
+        with output_dir(out_dir, "sim", force=force, inputs=[poses_path]) as root:
+            with _pool(workers) as pool:  # stopped before the temp root is removed on Ctrl-C or an error
+                _write_sessions(root, world, specs, trajectory, every, workers, pool, progress, total)
+            atomic_write_json(root / "simulation.json", {
+                "format_version": FORMAT_VERSION, "oreos_version": __version__, "kind": "oreos-sim",
+                "seed": seed, "route_seed": rseed, "trajectory": trajectory, "sessions": sessions,
+                "sensor": sensor, "every": every, "change": change, "world": world.summary(),
+                "sequences": names, "frames": [len(s.poses) for s in specs],
+            })
+    finally:
+        _RENDERER = None
+    return [out_dir / "sequences" / n for n in names]
+
+
+@contextlib.contextmanager
+def _pool(workers: int) -> Iterator[Any]:
+    """A fork pool of ``workers`` renderers (None for one), terminated at once when the block ends."""
+    if workers < 2 or "fork" not in mp.get_all_start_methods():
+        yield None
+        return
+    pool = mp.get_context("fork").Pool(workers, initializer=_worker_init)
+    try:
+        yield pool
+    finally:
+        pool.terminate()  # every task is done after a normal end; at once on Ctrl-C or an error
+        pool.join()
+
+
+def _write_sessions(root: Path, world: World, specs: list[SessionSpec], trajectory: str, every: int, workers: int,
+                    pool: Any, progress: Progress | None, total: int) -> None:
+    """Render and write every session into the (temp) root folder."""
     from oreos.datasets.kitti import write_kitti_poses_text
 
-    out: list[Path] = []
-    pool = None
-    try:
-        if workers > 1 and "fork" in mp.get_all_start_methods():
-            pool = mp.get_context("fork").Pool(workers)
-        for spec in specs:
-            name = f"{spec.index:02d}"
-            seq = out_dir / "sequences" / name
-            with atomic_directory(seq) as tmp:
-                vel = tmp / "velodyne"
-                vel.mkdir(parents=True)
-                n = len(spec.poses)
-                chunk = max(1, min(25, n // (4 * workers) + 1))
-                tasks = [(spec.index, list(range(a, min(a + chunk, n))), str(vel)) for a in range(0, n, chunk)]
-                results = pool.imap(_work, tasks) if pool is not None else map(_work, tasks)
-                for k in results:
-                    done += k
-                    if progress:
-                        progress(done, total)
-                Tr = spec.trajectory.Tr
-                atomic_write_text(tmp / "calib.txt", "Tr: " + " ".join(f"{v:.12e}" for v in Tr[:3, :].ravel()) + "\n")
-                atomic_write_text(tmp / "times.txt", "".join(f"{v:.6e}\n" for v in spec.trajectory.times_s))
-                atomic_write_json(tmp / "simulation.json", _session_info(world, spec, trajectory, every))
-            atomic_write_text(out_dir / "poses" / f"{name}.txt", write_kitti_poses_text(spec.poses, spec.trajectory.Tr))
-            out.append(seq)
-        atomic_write_json(out_dir / "simulation.json", {
-            "format_version": FORMAT_VERSION, "oreos_version": __version__, "kind": "oreos-sim",
-            "seed": seed, "route_seed": rseed, "trajectory": trajectory, "sessions": sessions,
-            "sensor": sensor, "every": every, "change": change, "world": world.summary(),
-            "sequences": [p.name for p in out], "frames": [len(s.poses) for s in specs],
-        })
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        _RENDERER = None
-    return out
+    done = 0
+    for spec in specs:
+        name = f"{spec.index:02d}"
+        seq = root / "sequences" / name
+        vel = seq / "velodyne"
+        vel.mkdir(parents=True)
+        n = len(spec.poses)
+        chunk = max(1, min(25, n // (4 * workers) + 1))
+        tasks = [(spec.index, list(range(a, min(a + chunk, n))), str(vel)) for a in range(0, n, chunk)]
+        results = pool.imap(_work, tasks) if pool is not None else map(_work, tasks)
+        for k in results:
+            done += k
+            if progress:
+                progress(done, total)
+        Tr = spec.trajectory.Tr
+        atomic_write_text(seq / "calib.txt", "Tr: " + " ".join(f"{v:.12e}" for v in Tr[:3, :].ravel()) + "\n")
+        atomic_write_text(seq / "times.txt", "".join(f"{v:.6e}\n" for v in spec.trajectory.times_s))
+        atomic_write_json(seq / "simulation.json", _session_info(world, spec, trajectory, every))
+        atomic_write_text(root / "poses" / f"{name}.txt", write_kitti_poses_text(spec.poses, spec.trajectory.Tr))
 
 
 def _session_info(world: World, spec: SessionSpec, trajectory: str, every: int) -> dict:
