@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from oreos.cli.common import console, handle_errors, progress
+from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
 
 
 def register(app: typer.Typer) -> None:
@@ -14,33 +15,48 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def build_map_cmd(
         data: Path = typer.Argument(..., help="Dataset with poses: a KITTI sequence folder (real or simulated), an NCLT session, a folder of scans."),
-        out: Path = typer.Option(..., "--out", "-o", help="Map folder to write (replaced atomically if it exists)."),
+        out: Path = typer.Option(..., "--out", "-o", help="Map folder to write: new, empty, or an oreos map (replaced whole). "
+                                "A folder holding files oreos did not make is refused."),
         frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000, 0-1000:5, 720,1500 (default: all)."),
         every_m: float = typer.Option(1.0, "--every-m", help="Keep a frame only if it is this far from every kept place (0: keep all)."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file (.safetensors with its .json); default: the shipped model."),
         arch: str = typer.Option(None, "--arch", help="Shipped model to use when no --weights: oreos-eq (default) or oreos."),
         sensor: str = typer.Option(None, "--sensor", "-s", help="Sensor preset (default: the dataset's)."),
         voxel_m: float = typer.Option(0.75, "--voxel-m", help="Voxel size of the clouds kept for ICP."),
+        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a simulated "
+                                   "root, a demo...); never a folder holding files oreos did not make."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
-        from oreos.datasets.factory import open_dataset
-        from oreos.localize import load_model
-        from oreos.mapping import PlaceMap
+        from oreos.outputs import check_output, locked
 
-        model = load_model(weights, arch)
-        dataset = open_dataset(data, sensor=sensor)
-        with progress() as bar:
-            task = bar.add_task("describing", total=None, info="")
-
-            def on_progress(done: int, total: int) -> None:
-                bar.update(task, completed=done, total=total, info=f"{done}/{total} places")
-
-            pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
-                                cloud_voxel_m=voxel_m, on_progress=on_progress)
-        pm.save(out)
+        check_output(out, "map", force=force, inputs=[data, weights])
+        kept_as_it_was(out)
+        with locked(out):
+            pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m)
+            pm.save(out, force=force)
         size = sum(p.stat().st_size for p in out.iterdir())
         console.print(
             f"wrote [bold]{out}[/]: {len(pm)} places from {dataset.name} ({pm.model['arch']}, sensor {pm.sensor.name}), "
             f"{size / 1e6:.1f} MB on disk, {pm.info['scans_per_s']} scans/s",
             highlight=False,
         )
+
+
+def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | None, frames: str | None,
+           every_m: float, voxel_m: float) -> tuple[Any, Any]:
+    """The place map of ``data`` (with a progress bar) and the dataset it came from."""
+    from oreos.datasets.factory import open_dataset
+    from oreos.localize import load_model
+    from oreos.mapping import PlaceMap
+
+    model = load_model(weights, arch)
+    dataset = open_dataset(data, sensor=sensor)
+    with progress() as bar:
+        task = bar.add_task("describing", total=None, info="")
+
+        def on_progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total, info=f"{done}/{total} places")
+
+        pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
+                            cloud_voxel_m=voxel_m, on_progress=on_progress)
+    return pm, dataset

@@ -20,17 +20,37 @@ err_console = Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+INTERRUPTED_EXIT = 130
+"""Exit status after Ctrl-C (128 + SIGINT), as a shell reports it."""
+_DEFAULT_NOTE = "stopped by Ctrl-C"
+_interrupt_note = [_DEFAULT_NOTE]
+
+
+def on_interrupt(note: str) -> None:
+    """What the running command prints after ``interrupted:`` on Ctrl-C: what was kept, how to resume."""
+    _interrupt_note[0] = note
+
+
+def kept_as_it_was(out: Any) -> None:
+    """The Ctrl-C note of a command whose --out appears whole or not at all."""
+    on_interrupt(f"{out} was left as it was (nothing half-written is kept); run the same command again to write it")
+
+
 def handle_errors(fn: F) -> F:
-    """Turn an :class:`OreosError` into one red line on stderr and exit code 1."""
+    """Turn an :class:`OreosError` into one red line on stderr and exit code 1, Ctrl-C into one line and 130."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         _setup_logging()
+        _interrupt_note[0] = _DEFAULT_NOTE
         try:
             return fn(*args, **kwargs)
         except OreosError as exc:
             err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             raise typer.Exit(code=1) from None
+        except KeyboardInterrupt:
+            err_console.print(f"[bold yellow]interrupted:[/] {_interrupt_note[0]}", highlight=False, soft_wrap=True)
+            raise typer.Exit(code=INTERRUPTED_EXIT) from None
 
     return wrapper  # type: ignore[return-value]
 

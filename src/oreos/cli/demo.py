@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from oreos.cli.common import console, handle_errors, progress
+from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
 
 DEMO_SEED = 20191
 LOOP_LENGTH_M = 240.0
@@ -30,25 +30,40 @@ POSE_TOL_M, POSE_TOL_DEG = 1.0, 5.0
 """A localization is correct if it is within these of the ground truth."""
 
 
-def _simulate(sim_dir: Path, seed: int, bar: Any) -> tuple[Path, Path, bool]:
-    """Session folders (map, query); reuses an earlier identical simulation."""
+def _simulate(sim_dir: Path, seed: int, bar: Any, earlier: Path) -> tuple[Path, Path, bool]:
+    """Session folders (map, query); reuses the identical simulation ``earlier`` (the last demo's), hard-linked."""
     from oreos.sim.sessions import simulate
     from oreos.sim.trajectory import LoopSpec
 
     want = {"seed": seed, "trajectory": "loop", "sessions": 2, "sensor": "hdl64", "every": EVERY}
-    info_path = sim_dir / "simulation.json"
+    info_path = earlier / "simulation.json"
     if info_path.is_file():
         try:
             info = json.loads(info_path.read_text())
             if all(info.get(k) == v for k, v in want.items()) and info.get("world", {}).get("route_m") == LOOP_LENGTH_M:
+                _link_tree(earlier, sim_dir)
                 return sim_dir / "sequences" / "00", sim_dir / "sequences" / "01", True
-        except (OSError, json.JSONDecodeError):
+        except (OSError, json.JSONDecodeError, AttributeError):
             pass
     task = bar.add_task("simulating", total=None, info="2 sessions")
     seqs = simulate(sim_dir, trajectory="loop", sessions=2, sensor="hdl64", every=EVERY, seed=seed, change=0.3,
                     workers=2, loop_spec=LoopSpec(length_m=LOOP_LENGTH_M, laps=1),
                     progress=lambda d, t: bar.update(task, completed=d, total=t, info=f"{d}/{t} scans"))
     return seqs[0], seqs[1], False
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    """Copy the folder ``src`` to ``dst`` as hard links (files are never changed in place), or copies."""
+    import os
+    import shutil
+
+    def link(a: str, b: str) -> None:
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    shutil.copytree(src, dst, copy_function=link)
 
 
 def _plots(out: Path, map_xy: np.ndarray, rows: list[dict[str, Any]]) -> tuple[Path, Path]:
@@ -79,8 +94,9 @@ def _plots(out: Path, map_xy: np.ndarray, rows: list[dict[str, Any]]) -> tuple[P
         gt = np.array([[r["gt_x"], r["gt_y"]] for r in sel])
         ax.plot(gt[:, 0], gt[:, 1], "o", color=color, ms=5, label=f"{label}: {len(sel)}")
         for r in sel:
-            if r["candidate"] >= 0 and kind != "correct":
-                c = map_xy[r["candidate"]]
+            place = r["candidate"] if r["candidate"] >= 0 else (r.get("best_guess") or {}).get("candidate", -1)
+            if place >= 0 and kind != "correct":  # a failure's place: its best guess (no pose of its own)
+                c = map_xy[place]
                 ax.plot([r["gt_x"], c[0]], [r["gt_y"], c[1]], "-", color=color, lw=0.8)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -121,10 +137,13 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def demo_cmd(
         arch: str = typer.Option(None, "--arch", help="Shipped model: oreos-eq (default) or oreos."),
-        out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the simulation, map, figures."),
+        out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the simulation, map, figures: "
+                                 "new, empty or an earlier demo's (replaced whole, its simulation reused)."),
         seed: int = typer.Option(DEMO_SEED, "--seed", help="World and heading seed."),
         k: int = typer.Option(5, "--k", min=1, help="Candidate places verified by ICP."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file instead of the shipped model."),
+        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
+                                   "simulated root...); never a folder holding files oreos did not make."),
     ) -> None:
         """Simulate a town twice, map the first drive, localize the second at random headings."""
         import torch
@@ -133,75 +152,78 @@ def register(app: typer.Typer) -> None:
         from oreos.geometry import rot_z, rotate_points_yaw, wrap_deg, yaw_deg_of
         from oreos.localize import STAGES, Localizer, LocalizerConfig, load_model
         from oreos.mapping import PlaceMap
+        from oreos.outputs import check_output, output_dir
 
         t_start = time.perf_counter()
         torch.set_num_threads(1)  # measured faster than 2 on this shared 2-core machine (describe 5 vs 12-20 ms)
-        out.mkdir(parents=True, exist_ok=True)
+        check_output(out, "demo", force=force, inputs=[weights])
+        kept_as_it_was(out)
         model = load_model(weights, arch)
         model_arch = model.config.arch
-        with progress() as bar:
-            t0 = time.perf_counter()
-            map_seq, query_seq, reused = _simulate(out / "sim", seed, bar)
-            sim_s = time.perf_counter() - t0
-            map_ds, query_ds = open_dataset(map_seq), open_dataset(query_seq)
-            task = bar.add_task("building map", total=len(map_ds), info="")
-            t0 = time.perf_counter()
-            pm = PlaceMap.build(map_ds, model, every_m=None,
-                                on_progress=lambda d, t: bar.update(task, completed=d, total=t, info=f"{d}/{t}"))
-            build_s = time.perf_counter() - t0
-            map_dir = pm.save(out / "map")
-            loc = Localizer.load(map_dir, model, LocalizerConfig(k=k))
-            rng = np.random.default_rng(seed)
-            headings = rng.uniform(0.0, 360.0, len(query_ds))
-            rows: list[dict[str, Any]] = []
-            map_xy = pm.positions_xy()
-            task = bar.add_task("localizing", total=len(query_ds), info="")
-            for i in range(len(query_ds)):
-                a = float(headings[i])
-                points = rotate_points_yaw(query_ds.read_points(i), a)
-                T_gt = query_ds.poses[i] @ rot_z(-a)  # the turned sensor's pose
-                res = loc.localize(points)
-                gt_yaw = yaw_deg_of(T_gt)
-                pos_err = float(np.hypot(res.x_m - T_gt[0, 3], res.y_m - T_gt[1, 3])) if res.candidate >= 0 else float("nan")
-                yaw_err = abs(float(wrap_deg(res.yaw_deg - gt_yaw))) if res.candidate >= 0 else float("nan")
-                yaw_err_model = abs(float(wrap_deg(res.yaw_estimate_deg - gt_yaw))) if res.candidate >= 0 else float("nan")
-                place_ok = bool(res.candidates) and float(np.hypot(*(map_xy[res.candidates[0].index] - T_gt[:2, 3]))) <= PLACE_RADIUS_M
-                correct = res.success and pos_err <= POSE_TOL_M and yaw_err <= POSE_TOL_DEG
-                outcome = "correct" if correct else ("wrong" if res.success else "failed")
-                rows.append({
-                    "frame_id": int(query_ds.frame_ids[i]), "heading_deg": a, "gt_x": float(T_gt[0, 3]),
-                    "gt_y": float(T_gt[1, 3]), "gt_yaw_deg": gt_yaw, "place_ok": place_ok, "outcome": outcome,
-                    "pos_err_m": pos_err, "yaw_err_deg": yaw_err, "yaw_err_before_icp_deg": yaw_err_model,
-                    "nearest_map_m": float(np.hypot(*(map_xy - T_gt[:2, 3]).T).min()),
-                    **res.to_json_dict(), "icp_tries": res.icp_tries,
-                })
-                bar.update(task, completed=i + 1, info=f"{sum(r['outcome'] == 'correct' for r in rows)} correct")
-        traj_png, rec_png = _plots(out, map_xy, rows)
-        from oreos.atomic import atomic_write_json
+        with output_dir(out, "demo", force=force, inputs=[weights]) as work:
+            with progress() as bar:
+                t0 = time.perf_counter()
+                map_seq, query_seq, reused = _simulate(work / "sim", seed, bar, out / "sim")
+                sim_s = time.perf_counter() - t0
+                map_ds, query_ds = open_dataset(map_seq), open_dataset(query_seq)
+                task = bar.add_task("building map", total=len(map_ds), info="")
+                t0 = time.perf_counter()
+                pm = PlaceMap.build(map_ds, model, every_m=None,
+                                    on_progress=lambda d, t: bar.update(task, completed=d, total=t, info=f"{d}/{t}"))
+                build_s = time.perf_counter() - t0
+                loc_dir = pm.save(work / "map")
+                loc = Localizer.load(loc_dir, model, LocalizerConfig(k=k))
+                rng = np.random.default_rng(seed)
+                headings = rng.uniform(0.0, 360.0, len(query_ds))
+                rows: list[dict[str, Any]] = []
+                map_xy = pm.positions_xy()
+                task = bar.add_task("localizing", total=len(query_ds), info="")
+                for i in range(len(query_ds)):
+                    a = float(headings[i])
+                    points = rotate_points_yaw(query_ds.read_points(i), a)
+                    T_gt = query_ds.poses[i] @ rot_z(-a)  # the turned sensor's pose
+                    res = loc.localize(points)
+                    gt_yaw = yaw_deg_of(T_gt)
+                    pos_err = float(np.hypot(res.x_m - T_gt[0, 3], res.y_m - T_gt[1, 3])) if res.candidate >= 0 else float("nan")
+                    yaw_err = abs(float(wrap_deg(res.yaw_deg - gt_yaw))) if res.candidate >= 0 else float("nan")
+                    yaw_err_model = abs(float(wrap_deg(res.yaw_estimate_deg - gt_yaw))) if res.candidate >= 0 else float("nan")
+                    place_ok = bool(res.candidates) and float(np.hypot(*(map_xy[res.candidates[0].index] - T_gt[:2, 3]))) <= PLACE_RADIUS_M
+                    correct = res.success and pos_err <= POSE_TOL_M and yaw_err <= POSE_TOL_DEG
+                    outcome = "correct" if correct else ("wrong" if res.success else "failed")
+                    rows.append({
+                        "frame_id": int(query_ds.frame_ids[i]), "heading_deg": a, "gt_x": float(T_gt[0, 3]),
+                        "gt_y": float(T_gt[1, 3]), "gt_yaw_deg": gt_yaw, "place_ok": place_ok, "outcome": outcome,
+                        "pos_err_m": pos_err, "yaw_err_deg": yaw_err, "yaw_err_before_icp_deg": yaw_err_model,
+                        "nearest_map_m": float(np.hypot(*(map_xy - T_gt[:2, 3]).T).min()),
+                        **res.to_json_dict(), "icp_tries": res.icp_tries,
+                    })
+                    bar.update(task, completed=i + 1, info=f"{sum(r['outcome'] == 'correct' for r in rows)} correct")
+            _plots(work, map_xy, rows)
+            from oreos.atomic import atomic_write_json
 
-        n = len(rows)
-        n_correct = sum(r["outcome"] == "correct" for r in rows)
-        n_wrong = sum(r["outcome"] == "wrong" for r in rows)
-        place_rec = 100.0 * np.mean([r["place_ok"] for r in rows])
-        yaw_pre = np.array([r["yaw_err_before_icp_deg"] for r in rows if r["place_ok"]])
-        yaw_post = np.array([r["yaw_err_deg"] for r in rows if r["outcome"] == "correct"])
-        pos_post = np.array([r["pos_err_m"] for r in rows if r["outcome"] == "correct"])
-        lat = {s: np.array([r["timings_ms"].get(s, 0.0) for r in rows if r["candidate"] >= 0]) for s in STAGES}
-        summary = {
-            "arch": model_arch, "weights_sha256": pm.model["weights_sha256"], "seed": seed,
-            "map_places": len(pm), "queries": n, "place_recall_at1_pct": place_rec,
-            "localized_pct": 100.0 * n_correct / n, "wrong_successes": n_wrong,
-            "failed": n - n_correct - n_wrong,
-            "yaw_err_before_icp_deg": {"mean": float(np.mean(yaw_pre)) if len(yaw_pre) else None,
-                                       "median": float(np.median(yaw_pre)) if len(yaw_pre) else None},
-            "yaw_err_after_icp_deg_mean": float(np.mean(yaw_post)) if len(yaw_post) else None,
-            "pos_err_after_icp_m_mean": float(np.mean(pos_post)) if len(pos_post) else None,
-            "latency_ms_median": {s: float(np.median(v)) if len(v) else None for s, v in lat.items()},
-            "latency_ms_p90": {s: float(np.percentile(v, 90)) if len(v) else None for s, v in lat.items()},
-            "simulation_s": sim_s, "simulation_reused": reused, "map_build_s": build_s,
-            "total_s": time.perf_counter() - t_start,
-        }
-        atomic_write_json(out / "demo_results.json", {"summary": summary, "queries": rows})
+            n = len(rows)
+            n_correct = sum(r["outcome"] == "correct" for r in rows)
+            n_wrong = sum(r["outcome"] == "wrong" for r in rows)
+            place_rec = 100.0 * np.mean([r["place_ok"] for r in rows])
+            yaw_pre = np.array([r["yaw_err_before_icp_deg"] for r in rows if r["place_ok"]])
+            yaw_post = np.array([r["yaw_err_deg"] for r in rows if r["outcome"] == "correct"])
+            pos_post = np.array([r["pos_err_m"] for r in rows if r["outcome"] == "correct"])
+            lat = {s: np.array([r["timings_ms"].get(s, 0.0) for r in rows if r["icp_tries"] > 0]) for s in STAGES}
+            summary = {
+                "arch": model_arch, "weights_sha256": pm.model["weights_sha256"], "seed": seed,
+                "map_places": len(pm), "queries": n, "place_recall_at1_pct": place_rec,
+                "localized_pct": 100.0 * n_correct / n, "wrong_successes": n_wrong,
+                "failed": n - n_correct - n_wrong,
+                "yaw_err_before_icp_deg": {"mean": float(np.mean(yaw_pre)) if len(yaw_pre) else None,
+                                           "median": float(np.median(yaw_pre)) if len(yaw_pre) else None},
+                "yaw_err_after_icp_deg_mean": float(np.mean(yaw_post)) if len(yaw_post) else None,
+                "pos_err_after_icp_m_mean": float(np.mean(pos_post)) if len(pos_post) else None,
+                "latency_ms_median": {s: float(np.median(v)) if len(v) else None for s, v in lat.items()},
+                "latency_ms_p90": {s: float(np.percentile(v, 90)) if len(v) else None for s, v in lat.items()},
+                "simulation_s": sim_s, "simulation_reused": reused, "map_build_s": build_s,
+                "total_s": time.perf_counter() - t_start,
+            }
+            atomic_write_json(work / "demo_results.json", {"summary": summary, "queries": rows})
 
         from rich.table import Table
 
@@ -227,5 +249,6 @@ def register(app: typer.Typer) -> None:
         console.print(table)
         console.print(f"simulation {'reused' if reused else f'{sim_s:.0f} s'}, map build {build_s:.1f} s, "
                       f"total {time.perf_counter() - t_start:.0f} s", highlight=False)
-        console.print(f"wrote: {out / 'sim'} (simulated sessions), {map_dir} (place map), {traj_png}, {rec_png}, "
+        console.print(f"wrote: {out / 'sim'} (simulated sessions), {out / 'map'} (place map), "
+                      f"{out / 'trajectory.png'}, {out / 'recall_vs_heading.png'}, "
                       f"{out / 'demo_results.json'}", highlight=False)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from oreos.cli.common import console, err_console, handle_errors, progress
+from oreos.cli.common import console, err_console, handle_errors, kept_as_it_was, progress
 from oreos.errors import ConfigError
 
 
@@ -49,7 +49,8 @@ def register(app: typer.Typer) -> None:
                                                    "map, the others are queries), or comma-joined paths."),
         methods: str = typer.Option("oreos,oreos-eq,locnet,locnet++,fpfh,scancontext", "--methods", "-m",
                                     help="Comma-separated methods to compare."),
-        out: Path = typer.Option(..., "--out", "-o", help="Output folder (figures, results.md, results.json)."),
+        out: Path = typer.Option(..., "--out", "-o", help="Output folder (figures, results.md, results.json): new, empty "
+                             "or an earlier evaluation's (replaced whole)."),
         weights: list[str] = typer.Option([], "--weights", "-w", help="METHOD=PATH.safetensors (repeatable); "
                                           "oreos / oreos-eq default to the shipped weights."),
         queries: int = typer.Option(0, "--queries", help="At most this many queries per dataset (0: all)."),
@@ -64,6 +65,8 @@ def register(app: typer.Typer) -> None:
         sensor: str = typer.Option(None, "--sensor", help="Sensor preset of the datasets (default: the loader's)."),
         threads: int = typer.Option(1, "--threads", help="Torch CPU threads (1: measured fastest on a shared machine)."),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON of every number instead of the tables."),
+        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
+                                   "simulated root...); never a folder holding files oreos did not make."),
     ) -> None:
         """Metric global localization vs rotation, recall@k, yaw error, runtime and PR metrics."""
         from oreos.baselines.factory import make_method, parse_methods, parse_weights
@@ -73,6 +76,11 @@ def register(app: typer.Typer) -> None:
 
         import torch
 
+        from oreos.outputs import check_output, output_dir
+
+        inputs = [Path(p) for spec in data for p in spec.split(",") if p] + [Path(w.split("=", 1)[-1]) for w in weights]
+        check_output(out, "evaluate", force=force, inputs=inputs)
+        kept_as_it_was(out)
         if threads < 1:
             raise ConfigError(f"--threads must be >= 1, got {threads}")
         torch.set_num_threads(threads)
@@ -110,7 +118,8 @@ def register(app: typer.Typer) -> None:
             all_results.append(results)
             if not as_json:
                 typer.echo(markdown(summary))
-        files = write_outputs(out, summaries, all_results, command)
+        with output_dir(out, "evaluate", force=force, inputs=inputs) as work:
+            files = {k: out / p.name for k, p in write_outputs(work, summaries, all_results, command).items()}
         if as_json:
             typer.echo(json.dumps({"command": command, "datasets": summaries}, indent=1))
         else:

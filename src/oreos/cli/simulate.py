@@ -7,14 +7,15 @@ from pathlib import Path
 
 import typer
 
-from oreos.cli.common import console, handle_errors, progress
+from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
 
 
 def register(app: typer.Typer) -> None:
     @app.command("simulate")
     @handle_errors
     def simulate_cmd(
-        out: Path = typer.Option(..., "--out", "-o", help="Output root: sequences/NN/velodyne/*.bin, poses/NN.txt."),
+        out: Path = typer.Option(..., "--out", "-o", help="Output root: sequences/NN/velodyne/*.bin, poses/NN.txt. New, empty, "
+                              "or an earlier simulated root (replaced whole); a real dataset is refused."),
         trajectory: str = typer.Option("kitti00", "--trajectory", "-t",
                                        help="kitti00 (the real KITTI 00 drive) or loop (a procedural loop)."),
         sessions: int = typer.Option(2, "--sessions", "-n", help="Drives through the same world (one sequence each)."),
@@ -29,11 +30,17 @@ def register(app: typer.Typer) -> None:
         loop_poses: int = typer.Option(None, "--loop-poses", help="Loop: poses per session before --every."),
         poses: Path = typer.Option(None, "--poses", help="kitti00: the poses file (default ../shared/data/kitti/poses/00.txt)."),
         frames: int = typer.Option(None, "--frames", help="Render at most this many scans per session."),
+        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
+                                   "demo...); never a folder holding files oreos did not make."),
     ) -> None:
         """Simulate sessions of a town (KITTI odometry layout, readable by the KITTI loader)."""
         from oreos.sim.sessions import simulate
         from oreos.sim.trajectory import LoopSpec
 
+        from oreos.outputs import check_output
+
+        check_output(out, "sim", force=force, inputs=[poses])
+        kept_as_it_was(out)
         spec = LoopSpec(length_m=loop_length, laps=loop_laps, n_poses=loop_poses)
         t0 = time.perf_counter()
         with progress() as bar:
@@ -44,7 +51,7 @@ def register(app: typer.Typer) -> None:
 
             seqs = simulate(out, trajectory=trajectory, sessions=sessions, sensor=sensor, every=every, seed=seed,
                             change=change, workers=workers, progress=cb, route_seed=route_seed,
-                            loop_spec=spec, poses_path=poses, max_frames=frames)
+                            loop_spec=spec, poses_path=poses, max_frames=frames, force=force)
         dt = time.perf_counter() - t0
         n = sum(len(list((s / "velodyne").glob("*.bin"))) for s in seqs)
         console.print(f"wrote {len(seqs)} sequences, {n} scans to {out} in {dt:.1f} s "

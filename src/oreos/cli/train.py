@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from oreos.cli.common import console, handle_errors, progress
+from oreos.cli.common import console, handle_errors, on_interrupt, progress
 from oreos.errors import ConfigError
 
 
@@ -18,7 +19,7 @@ def register(app: typer.Typer) -> None:
         data: list[Path] = typer.Option(..., "--data", "-d", help="Training world(s): a dataset folder, or a KITTI root "
                                         "whose sequences/ are sessions of one world. Repeat for several."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder (checkpoints, log.csv, curves.png, weights). "
-                                 "An existing run there is resumed."),
+                                 "An existing run there is resumed; a folder holding files oreos did not make is refused."),
         config: Path | None = typer.Option(None, "--config", "-c", help="YAML training config (see configs/)."),
         arch: str | None = typer.Option(None, "--arch", help="Architecture: oreos, oreos-eq or locnet."),
         device: str | None = typer.Option(None, "--device", help="cpu or cuda."),
@@ -29,53 +30,66 @@ def register(app: typer.Typer) -> None:
         steps_per_epoch: int | None = typer.Option(None, "--steps-per-epoch", help="Steps per epoch (overrides the config)."),
         init: Path | None = typer.Option(None, "--init", help="Start from these weights (fine-tuning: a fresh optimizer "
                                          "and lr schedule); ignored when --out holds a run to resume."),
+        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
+                                   "simulated root...); never a folder holding files oreos did not make."),
     ) -> None:
         """Train with the triplet (or contrastive) loss plus the yaw loss; validate on --val each epoch."""
         import torch
 
-        from oreos.training.data import load_worlds
-        from oreos.training.trainer import Trainer, TrainingSet, load_config
+        from oreos.outputs import check_output, claim
+        from oreos.training.trainer import load_config
 
         cfg = load_config(config, {"arch": arch, "device": device, "epochs": epochs, "threads": threads,
                                    "steps_per_epoch": steps_per_epoch})
         torch.set_num_threads(cfg.threads)
         if out.exists() and not out.is_dir():
             raise ConfigError(f"--out {out}: exists and is not a folder")
-        cache_dir = cache or out / "cache"
-        with progress() as bar:
-            task = bar.add_task("caching range images", total=None, info="")
+        inputs = [*data, *(val or []), config, init]
+        check_output(out, "train", force=force, inputs=inputs)
+        with claim(out, "train", force=force, inputs=inputs):
+            on_interrupt(f"{out} keeps the run up to its last checkpoint; run the same command to resume it")
+            _train(cfg, data, val, out, cache or out / "cache", init)
 
-            def cb(label: str, done: int, total: int) -> None:
-                bar.update(task, total=total, completed=done, info=label)
 
-            train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb)
-            val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb)
-        train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs])
-        info = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
-        trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info, init_weights=init)
-        console.print(
-            f"training [bold]{cfg.arch}[/] on {len(train_set.pool)} scans of {len(data)} world(s), "
-            f"{len(trainer.sampler.anchors)} anchors; validation on {sum(len(s) for s, _ in val_seqs)} scans"
-            + (f"; resuming at epoch {trainer.epoch + 1}, step {trainer.step}" if trainer.resumed else "")
-        )
-        total = cfg.epochs * cfg.steps_per_epoch
-        with progress() as bar:
-            task = bar.add_task("training", total=total, completed=trainer.global_step, info="")
+def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_dir: Path, init: Path | None) -> None:
+    """Cache the worlds, then train (resuming a run in ``out``), with progress bars."""
+    from oreos.training.data import load_worlds
+    from oreos.training.trainer import Trainer, TrainingSet
 
-            def on_step(s: dict) -> None:
-                bar.update(task, completed=s["global_step"],
-                           info=f"ep {s['epoch'] + 1} st{s['stage']} loss {s['loss']:.3f} "
-                                f"place {s['loss_place']:.3f} yaw {s['loss_yaw']:.3f}")
+    with progress() as bar:
+        task = bar.add_task("caching range images", total=None, info="")
 
-            def on_epoch(row: dict) -> None:
-                r, y = row["val_recall_at_1"], row["val_mean_yaw_error_deg"]
-                bar.console.print(
-                    f"epoch {row['epoch']}: loss {row['loss']:.4f} (place {row['loss_place']:.4f}, "
-                    f"yaw {row['loss_yaw']:.4f})"
-                    + ("" if math.isnan(r) else f", val recall@1 {100 * r:.1f}% of {int(row['val_queries'])}")
-                    + ("" if math.isnan(y) else f", mean yaw error {y:.2f} deg")
-                )
+        def cb(label: str, done: int, total: int) -> None:
+            bar.update(task, total=total, completed=done, info=label)
 
-            trainer.run(on_step=on_step, on_epoch=on_epoch)
-        console.print(f"done: weights {out / 'model.safetensors'} (last), {out / 'best.safetensors'} (best val), "
-                      f"log {out / 'log.csv'}, curves {out / 'curves.png'}")
+        train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb)
+        val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb)
+    train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs])
+    info = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
+    trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info, init_weights=init)
+    console.print(
+        f"training [bold]{cfg.arch}[/] on {len(train_set.pool)} scans of {len(data)} world(s), "
+        f"{len(trainer.sampler.anchors)} anchors; validation on {sum(len(s) for s, _ in val_seqs)} scans"
+        + (f"; resuming at epoch {trainer.epoch + 1}, step {trainer.step}" if trainer.resumed else "")
+    )
+    total = cfg.epochs * cfg.steps_per_epoch
+    with progress() as bar:
+        task = bar.add_task("training", total=total, completed=trainer.global_step, info="")
+
+        def on_step(s: dict) -> None:
+            bar.update(task, completed=s["global_step"],
+                       info=f"ep {s['epoch'] + 1} st{s['stage']} loss {s['loss']:.3f} "
+                            f"place {s['loss_place']:.3f} yaw {s['loss_yaw']:.3f}")
+
+        def on_epoch(row: dict) -> None:
+            r, y = row["val_recall_at_1"], row["val_mean_yaw_error_deg"]
+            bar.console.print(
+                f"epoch {row['epoch']}: loss {row['loss']:.4f} (place {row['loss_place']:.4f}, "
+                f"yaw {row['loss_yaw']:.4f})"
+                + ("" if math.isnan(r) else f", val recall@1 {100 * r:.1f}% of {int(row['val_queries'])}")
+                + ("" if math.isnan(y) else f", mean yaw error {y:.2f} deg")
+            )
+
+        trainer.run(on_step=on_step, on_epoch=on_epoch)
+    console.print(f"done: weights {out / 'model.safetensors'} (last), {out / 'best.safetensors'} (best val), "
+                  f"log {out / 'log.csv'}, curves {out / 'curves.png'}")
