@@ -88,9 +88,27 @@ def test_a_scan_of_somewhere_else_is_not_a_success(localizer):
     other = street_world(seed=5)
     for x in (20.0, 60.0):
         res = localizer.localize(scan_at(other, x, 0.3, 90.0))
-        assert not res.success, (res.fitness, res.x_m)
-        assert "no candidate verified" in res.reason
+        assert not res.success, (res.fitness, res.best_guess)
+        assert "no candidate verified" in res.reason and res.status == "not_verified"
         assert res.icp_tries == localizer.config.k * (1 + len(localizer.config.yaw_offsets_deg))  # all tried
+        # no pose as the answer; ICP's best try only under best_guess (its place a diagnostic)
+        assert math.isnan(res.x_m) and math.isnan(res.y_m) and math.isnan(res.yaw_deg) and res.T_world_scan is None
+        guess = res.best_guess
+        assert guess is not None and guess.candidate == res.candidate >= 0 and guess.fitness == res.fitness
+        np.testing.assert_allclose(guess.T_world_scan[:2, 3], [guess.x_m, guess.y_m])
+        d = res.to_json_dict("q.bin")
+        assert d["x"] is None and d["y"] is None and d["yaw_deg"] is None and d["candidate"] == -1
+        assert d["best_guess"]["x"] == pytest.approx(guess.x_m, abs=1e-3) and d["best_guess"]["candidate"] == guess.candidate
+
+
+def test_a_nan_pose_in_the_map_is_never_a_success(world):
+    model = ProfileModel()
+    loc = Localizer(PlaceMap.build(StreetDataset(world, n=4), model, every_m=None), model)
+    loc.map.poses[:, 0, 3] = np.nan  # a map whose poses went bad after loading
+    res = loc.localize(scan_at(world, 34.3, 0.2, 30.0))
+    assert not res.success and "pose is not finite" in res.reason, res.reason
+    assert res.best_guess is None and math.isnan(res.x_m)
+    assert res.to_json_dict()["success"] is False
 
 
 def test_empty_scan(localizer):
@@ -128,6 +146,15 @@ def test_scan_of_another_sensor(localizer, world):
     _assert_failed_without_pose(localizer.localize(pts2.astype(np.float32)), "fills only 16 of the 64 image rows")
 
 
+def test_sparse_scan_fails_the_fill_check_and_says_so(localizer, world):
+    """Every 4th point: all image rows still filled, but far fewer pixels than the map's scans."""
+    res = localizer.localize(scan_at(world, 46.5, -0.4, 0.0)[::4])
+    _assert_failed_without_pose(res, "of the image pixels, fewer than the")
+    assert res.status == "other_sensor" and "rows" not in res.reason
+    fill = localizer.map.info["median_image_fill"]  # both numbers: the map's fill and the share required
+    assert f"{100 * fill:.0f}% the map's scans fill" in res.reason and f"{50 * fill:.0f}% required" in res.reason
+
+
 def test_malformed_array_is_an_error(localizer):
     with pytest.raises(LocalizationError, match=r"\(N, 3\) or \(N, 4\).*shape \(10,\)"):
         localizer.localize(np.zeros(10, np.float32))
@@ -139,7 +166,18 @@ def test_unreadable_scan_file_is_a_failed_result(localizer, tmp_path):
     res = localizer.localize_file(bad)
     assert not res.success and "cannot read scan" in res.reason and "broken.bin" in res.reason
     res = localizer.localize_file(tmp_path / "missing.bin")
-    assert not res.success and "no such scan file" in res.reason
+    assert not res.success and "no such scan file" in res.reason and res.status == "unreadable"
+
+
+def test_an_os_error_of_the_reader_is_a_failed_result(localizer, tmp_path, monkeypatch):
+    import oreos.io.readers as readers
+
+    def denied(path, **kwargs):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(readers, "read_scan", denied)
+    res = localizer.localize_file(tmp_path / "locked.bin")
+    assert res.status == "unreadable" and res.reason == f"cannot read scan: {tmp_path / 'locked.bin'}: Permission denied"
 
 
 def test_json_line_fields(localizer, world):

@@ -17,11 +17,13 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
    are prepared (covariances, voxel maps, kd-trees) at map load.
 
 The result is a success when the best fitness (share of query points within
-``inlier_distance_m`` of the map place's cloud) reaches ``min_fitness`` and
-ICP did not wander more than ``max_correction_m`` from the candidate;
-otherwise ``success=False`` with the reason, and the best guess is still
-reported. Bad scans (empty, too few points, only NaN, another sensor than the
-map's) give ``success=False`` with a reason and never a pose.
+``inlier_distance_m`` of the map place's cloud) reaches ``min_fitness``, ICP
+did not wander more than ``max_correction_m`` from the candidate and the pose
+is finite; otherwise ``success=False`` with the reason, no pose, and ICP's
+best alignment only under ``best_guess``. Bad scans (empty, too few points,
+only NaN, another sensor than the map's) and unreadable files give
+``success=False`` with a reason and never a pose (result types:
+:mod:`oreos.localization_result`).
 """
 
 from __future__ import annotations
@@ -37,16 +39,19 @@ from typing import Any
 import numpy as np
 import torch
 
-from oreos.errors import LocalizationError, MapError, OreosError
+from oreos.errors import MapError, OreosError
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
-from oreos.mapping import PlaceMap, check_model_matches, describe_images, image_fill, scan_to_input
+from oreos.localization_result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
+from oreos.mapping import PlaceMap, check_model_matches, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.registration import PreparedTarget, RegistrationConfig, prepare_source, prepare_target, register
-from oreos.sensors import SensorPreset
+from oreos.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
 
 STAGES: tuple[str, ...] = ("project", "describe", "search", "yaw", "icp", "total")
+UNREADABLE_PREFIX = "cannot read scan: "
+"""How the reason of an unreadable file starts (then the reader's message, which names the file)."""
 
 
 @dataclass(frozen=True)
@@ -96,76 +101,6 @@ class LocalizerConfig:
             raise ConfigError("min_fitness and accept_fitness must lie in [0, 1]")
 
 
-@dataclass
-class Candidate:
-    """One place tried by the verification."""
-
-    index: int
-    frame_id: int
-    descriptor_distance: float
-    yaw_delta_deg: float
-    """Model's yaw of the query in this place's frame."""
-    yaw_confidence: float
-    fitness: float = float("nan")
-    """Best fitness of the tries on this place (nan if not tried)."""
-
-
-@dataclass
-class LocalizationResult:
-    """What :meth:`Localizer.localize` found; see the module docstring.
-
-    Angles in degrees, positions in metres, all in the map's world frame.
-    ``yaw_estimate_deg`` is the model's heading of the query before ICP, in
-    the world frame (candidate's yaw + ``yaw_delta_deg``).
-    """
-
-    success: bool
-    reason: str
-    x_m: float = float("nan")
-    y_m: float = float("nan")
-    yaw_deg: float = float("nan")
-    T_world_scan: np.ndarray | None = None
-    candidate: int = -1
-    """Index of the chosen map place (-1: none)."""
-    candidate_frame_id: int = -1
-    yaw_estimate_deg: float = float("nan")
-    yaw_delta_deg: float = float("nan")
-    """Model's yaw of the query in the chosen place's frame, before ICP."""
-    yaw_confidence: float = float("nan")
-    yaw_hypothesis_deg: float = float("nan")
-    """The initial yaw (place frame) of the winning ICP try."""
-    fitness: float = 0.0
-    rmse_m: float = float("nan")
-    icp_iterations: int = 0
-    icp_converged: bool = False
-    icp_tries: int = 0
-    candidates: list[Candidate] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    """Wall time per stage (:data:`STAGES`) in milliseconds."""
-    cpu_ms: dict[str, float] = field(default_factory=dict)
-    """CPU time of the process per stage (all threads summed): with one thread, the wall time the
-    stage would take on an otherwise idle core (the benchmarks report it on a shared machine)."""
-
-    def to_json_dict(self, scan: str | None = None) -> dict[str, Any]:
-        """The JSON line of ``oreos localize --json`` (NaN -> null)."""
-
-        def num(x: float, nd: int = 4) -> float | None:
-            return None if x is None or not math.isfinite(x) else round(float(x), nd)
-
-        out: dict[str, Any] = {}
-        if scan is not None:
-            out["scan"] = scan
-        out.update({
-            "x": num(self.x_m), "y": num(self.y_m), "yaw_deg": num(self.yaw_deg, 3),
-            "candidate": self.candidate, "candidate_frame_id": self.candidate_frame_id,
-            "yaw_estimate_deg": num(self.yaw_estimate_deg, 3), "yaw_confidence": num(self.yaw_confidence, 3),
-            "fitness": num(self.fitness), "success": self.success, "reason": self.reason,
-            "timings_ms": {k: round(float(v), 3) for k, v in self.timings_ms.items()},
-        })
-        return out
-
-
 class _Timer:
     """Wall time per stage (``ms``) and the process's CPU time per stage (``cpu_ms``, all threads)."""
 
@@ -187,51 +122,22 @@ class _Timer:
         return self.ms
 
 
-def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig) -> tuple[np.ndarray | None, str, list[str]]:
-    """Clean a query scan: ``(points or None, reason if unusable, notes)``.
-
-    Drops non-finite rows; refuses an empty or tiny scan and a scan whose
-    vertical structure does not fit ``sensor`` (points far outside its field
-    of view, or too few of its image rows filled).
-    """
-    notes: list[str] = []
-    pts = np.asarray(points)
-    if pts.ndim != 2 or pts.shape[1] < 3:
-        raise LocalizationError(f"a scan must be an (N, 3) or (N, 4) array of points, got shape {pts.shape}")
-    if len(pts) == 0:
-        return None, "empty scan: no points", notes
-    # a NaN or inf coordinate makes the row sum non-finite (cheaper than isfinite(...).all(axis=1))
-    finite = np.isfinite(pts[:, 0] + pts[:, 1] + pts[:, 2])
-    n_bad = len(pts) - int(np.count_nonzero(finite))
-    if n_bad:
-        if n_bad == len(pts):
-            return None, f"no valid points: all {len(pts)} points are NaN or inf", notes
-        notes.append(f"dropped {n_bad} of {len(pts)} points with NaN or inf coordinates")
-        pts = pts[finite]
-    # the statistics are computed on every 4th point: exact enough, 4x cheaper
-    step = 4 if len(pts) >= 40 * config.min_points else 1
-    xyz = np.ascontiguousarray(pts[::step, :3], dtype=np.float32)
-    r2 = np.einsum("ij,ij->i", xyz, xyz)
-    in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
-    n_valid = int(in_range.sum()) * step
-    if n_valid < config.min_points:
-        return None, (f"tiny scan: {n_valid} points within {sensor.max_range_m:g} m, "
-                      f"fewer than the minimum of {config.min_points}"), notes
-    # elevation outside [fov_down - 3, fov_up + 3] deg  <=>  z / r outside [sin(lo), sin(hi)]
-    z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
-    lo = math.sin(math.radians(max(sensor.fov_down_deg - 3.0, -90.0)))
-    hi = math.sin(math.radians(min(sensor.fov_up_deg + 3.0, 90.0)))
-    outside = float(((z > hi * r) | (z < lo * r)).mean())
-    if outside > config.max_outside_fov:
-        return None, (f"scan does not fit the map's sensor {sensor.name!r}: {100 * outside:.0f}% of its points lie "
-                      f"outside the vertical field of view {sensor.fov_down_deg:g}..{sensor.fov_up_deg:g} deg "
-                      "(a scan of another LiDAR?)"), notes
-    return (pts if pts.dtype == np.float32 else pts.astype(np.float32)), "", notes
+def judge_alignment(fitness: float, correction_m: float, T_world: np.ndarray, place: int, tries: int,
+                    config: LocalizerConfig) -> str:
+    """Why ICP's best alignment is not a localization (``""``: it is one)."""
+    if not fitness >= config.min_fitness:  # also NaN
+        return (f"no candidate verified: best ICP fitness {fitness:.2f} < {config.min_fitness:.2f} "
+                f"(place {place}, {tries} tries)")
+    if correction_m > config.max_correction_m:
+        return f"ICP moved {correction_m:.1f} m from place {place}, more than {config.max_correction_m:g} m"
+    if not np.isfinite(T_world).all():
+        return f"the pose is not finite (NaN or inf in the map's pose of place {place}?)"
+    return ""
 
 
-def _row_share(image: np.ndarray) -> float:
-    """Share of image rows with at least 2% of their pixels filled."""
-    return float(((image > 0).mean(axis=1) >= 0.02).mean())
+def _pose_fields(T_world: np.ndarray) -> dict[str, Any]:
+    return {"x_m": float(T_world[0, 3]), "y_m": float(T_world[1, 3]), "yaw_deg": yaw_deg_of(T_world),
+            "T_world_scan": T_world}
 
 
 class Localizer:
@@ -291,21 +197,18 @@ class Localizer:
         timer = _Timer()
         sensor = self.map.sensor
 
-        pts, reason, notes = check_scan(points, sensor, cfg)
+        checked = check_scan(points, sensor, cfg)
+        pts, notes = checked.points, checked.notes
         if pts is None:
             timer.lap("project")
-            return LocalizationResult(False, reason, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
+            return LocalizationResult(False, checked.reason, status=checked.status, notes=notes,
+                                      timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
-        share = _row_share(image)
-        fill = image_fill(image)
-        map_fill = float(self.map.info.get("median_image_fill") or 0.0)
-        if share < cfg.min_row_share or fill < cfg.min_fill_ratio * map_fill:
+        misfit = check_image_fit(image, sensor, float(self.map.info.get("median_image_fill") or 0.0), cfg)
+        if misfit:
             timer.lap("project")
-            return LocalizationResult(
-                False, f"scan does not fit the map's sensor {sensor.name!r}: it fills only "
-                       f"{round(share * sensor.rows)} of the {sensor.rows} image rows and {100 * fill:.0f}% of its "
-                       f"pixels, the map's scans {100 * map_fill:.0f}% (a scan of another LiDAR?)",
-                notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
+            return LocalizationResult(False, misfit, status="other_sensor", notes=notes,
+                                      timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         timer.lap("project")
 
         v, w = describe_images(self.model, image[None])
@@ -351,19 +254,17 @@ class Localizer:
         T_place = self.map.poses[cand.index]
         T_world = T_place @ res.T_target_source
         correction = float(np.hypot(*res.T_target_source[:2, 3]))
-        if res.fitness < cfg.min_fitness:
-            success, reason = False, (f"no candidate verified: best ICP fitness {res.fitness:.2f} "
-                                      f"< {cfg.min_fitness:.2f} (place {cand.index}, {tries} tries)")
-        elif correction > cfg.max_correction_m:
-            success, reason = False, (f"ICP moved {correction:.1f} m from place {cand.index}, "
-                                      f"more than {cfg.max_correction_m:g} m")
-        else:
-            success, reason = True, "ok"
+        reason = judge_alignment(res.fitness, correction, T_world, cand.index, tries, cfg)
+        ok = not reason
+        yaw_estimate = float(wrap_deg(yaw_deg_of(T_place) + cand.yaw_delta_deg))
+        pose = _pose_fields(T_world)
+        # a failure answers with no pose; its best alignment (if finite) is a diagnostic of its own
+        guess = None if ok or not np.isfinite(T_world).all() else BestGuess(
+            **pose, candidate=cand.index, candidate_frame_id=cand.frame_id, yaw_estimate_deg=yaw_estimate,
+            fitness=res.fitness)
         return LocalizationResult(
-            success=success, reason=reason,
-            x_m=float(T_world[0, 3]), y_m=float(T_world[1, 3]), yaw_deg=yaw_deg_of(T_world), T_world_scan=T_world,
-            candidate=cand.index, candidate_frame_id=cand.frame_id,
-            yaw_estimate_deg=float(wrap_deg(yaw_deg_of(T_place) + cand.yaw_delta_deg)),
+            success=ok, reason=reason or "ok", status="ok" if ok else "not_verified", **(pose if ok else {}),
+            best_guess=guess, candidate=cand.index, candidate_frame_id=cand.frame_id, yaw_estimate_deg=yaw_estimate,
             yaw_delta_deg=cand.yaw_delta_deg, yaw_confidence=cand.yaw_confidence, yaw_hypothesis_deg=yaw0,
             fitness=res.fitness, rmse_m=res.rmse_m, icp_iterations=res.iterations, icp_converged=res.converged,
             icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms,
@@ -385,8 +286,9 @@ class Localizer:
         t0 = time.perf_counter()
         try:
             points = read_scan(path, min_points=1)
-        except OreosError as exc:
-            return LocalizationResult(False, f"cannot read scan: {exc}",
+        except (OreosError, OSError) as exc:  # OSError: a permission or I/O error the reader did not name
+            why = str(exc) if isinstance(exc, OreosError) else f"{path}: {exc.strerror or type(exc).__name__}"
+            return LocalizationResult(False, UNREADABLE_PREFIX + why, status="unreadable",
                                       timings_ms={"total": 1e3 * (time.perf_counter() - t0)})
         return self.localize(points, k)
 

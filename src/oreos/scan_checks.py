@@ -1,0 +1,98 @@
+"""Is a query scan usable in a map? Checks before (:func:`check_scan`) and after projection (:func:`check_image_fit`).
+
+Each refusal names the check that failed with its own numbers (the scan's and
+the threshold), and a status: ``bad_scan`` (empty, tiny, all NaN) or
+``other_sensor`` (the scan's vertical structure does not fit the map's sensor).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from oreos.errors import LocalizationError
+from oreos.mapping import image_fill
+from oreos.sensors import SensorPreset
+
+if TYPE_CHECKING:
+    from oreos.localize import LocalizerConfig
+
+
+@dataclass
+class CheckedScan:
+    """A query scan after :func:`check_scan`: its usable points, or the status and reason of its refusal."""
+
+    points: np.ndarray | None
+    status: str = "ok"
+    """``ok``, ``bad_scan`` or ``other_sensor`` (see :mod:`oreos.localization_result`)."""
+    reason: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig) -> CheckedScan:
+    """Clean a query scan: drop non-finite rows; refuse an empty, tiny or all-NaN scan
+    (``bad_scan``) and one whose points lie far outside ``sensor``'s vertical field of
+    view (``other_sensor``). The image checks come after projection (:func:`check_image_fit`).
+    """
+    notes: list[str] = []
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] < 3:
+        raise LocalizationError(f"a scan must be an (N, 3) or (N, 4) array of points, got shape {pts.shape}")
+    if len(pts) == 0:
+        return CheckedScan(None, "bad_scan", "empty scan: no points", notes)
+    # a NaN or inf coordinate makes the row sum non-finite (cheaper than isfinite(...).all(axis=1))
+    finite = np.isfinite(pts[:, 0] + pts[:, 1] + pts[:, 2])
+    n_bad = len(pts) - int(np.count_nonzero(finite))
+    if n_bad:
+        if n_bad == len(pts):
+            return CheckedScan(None, "bad_scan", f"no valid points: all {len(pts)} points are NaN or inf", notes)
+        notes.append(f"dropped {n_bad} of {len(pts)} points with NaN or inf coordinates")
+        pts = pts[finite]
+    # the statistics are computed on every 4th point: exact enough, 4x cheaper
+    step = 4 if len(pts) >= 40 * config.min_points else 1
+    xyz = np.ascontiguousarray(pts[::step, :3], dtype=np.float32)
+    r2 = np.einsum("ij,ij->i", xyz, xyz)
+    in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
+    n_valid = int(in_range.sum()) * step
+    if n_valid < config.min_points:
+        return CheckedScan(None, "bad_scan", (f"tiny scan: {n_valid} points within {sensor.max_range_m:g} m, "
+                                              f"fewer than the minimum of {config.min_points}"), notes)
+    # elevation outside [fov_down - 3, fov_up + 3] deg  <=>  z / r outside [sin(lo), sin(hi)]
+    z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
+    lo = math.sin(math.radians(max(sensor.fov_down_deg - 3.0, -90.0)))
+    hi = math.sin(math.radians(min(sensor.fov_up_deg + 3.0, 90.0)))
+    outside = float(((z > hi * r) | (z < lo * r)).mean())
+    if outside > config.max_outside_fov:
+        return CheckedScan(None, "other_sensor", (
+            f"scan does not fit the map's sensor {sensor.name!r}: {100 * outside:.0f}% of its points lie "
+            f"outside the vertical field of view {sensor.fov_down_deg:g}..{sensor.fov_up_deg:g} deg, more than "
+            f"the {100 * config.max_outside_fov:.0f}% allowed (a scan of another LiDAR?)"), notes)
+    return CheckedScan(pts if pts.dtype == np.float32 else pts.astype(np.float32), notes=notes)
+
+
+def _row_share(image: np.ndarray) -> float:
+    """Share of image rows with at least 2% of their pixels filled."""
+    return float(((image > 0).mean(axis=1) >= 0.02).mean())
+
+
+def check_image_fit(image: np.ndarray, sensor: SensorPreset, map_fill: float, config: LocalizerConfig) -> str:
+    """Why the projected query ``image`` does not fit the map's sensor (``""`` if it does).
+
+    Two checks, each named with its own numbers: the image rows filled (at
+    least ``min_row_share`` of them), then the pixels filled (at least
+    ``min_fill_ratio`` of ``map_fill``, the map scans' median).
+    """
+    head = f"scan does not fit the map's sensor {sensor.name!r}: "
+    share = _row_share(image)
+    if share < config.min_row_share:
+        return (f"{head}it fills only {round(share * sensor.rows)} of the {sensor.rows} image rows, fewer than the "
+                f"{math.ceil(config.min_row_share * sensor.rows)} required (a scan of another LiDAR?)")
+    fill = image_fill(image)
+    if fill < config.min_fill_ratio * map_fill:
+        return (f"{head}it fills {100 * fill:.0f}% of the image pixels, fewer than the "
+                f"{100 * config.min_fill_ratio * map_fill:.0f}% required ({config.min_fill_ratio:g} of the "
+                f"{100 * map_fill:.0f}% the map's scans fill; a scan of another LiDAR?)")
+    return ""
