@@ -11,6 +11,8 @@ from oreos.errors import ConfigError, WeightsError
 METHOD_NAMES: tuple[str, ...] = ("oreos", "oreos-eq", "locnet", "locnet++", "fpfh", "scancontext")
 
 _ARCH = {"oreos": "oreos", "oreos-eq": "oreos-eq", "locnet": "locnet", "locnet++": "locnet"}
+_NOT_SHIPPED = ("locnet", "locnet++")
+"""Learned methods without shipped weights (they need --weights NAME=PATH)."""
 
 
 def parse_methods(spec: str) -> list[str]:
@@ -47,7 +49,7 @@ def load_model(name: str, weights: dict[str, Path]):
     arch = _ARCH[name]
     if name in weights:
         return load_weights(weights[name], arch=arch)
-    if name in ("locnet", "locnet++"):
+    if name in _NOT_SHIPPED:
         raise WeightsError(
             f"method {name!r} has no shipped weights; train it (oreos train, arch locnet) and pass "
             f"--weights {name}=PATH.safetensors"
@@ -70,8 +72,22 @@ def make_method(name: str, *, weights: dict[str, Path] | None = None, fpfh_place
     if name == "fpfh":
         from oreos.baselines.fpfh import FpfhRansacMethod, require_open3d
 
+        place = fpfh_place_method(fpfh_place, weights)
         require_open3d()
-        if fpfh_place == "fpfh":
-            raise ConfigError("fpfh needs another method for place retrieval")
-        return FpfhRansacMethod(make_method(fpfh_place, weights=weights), fpfh_config)
+        return FpfhRansacMethod(place, fpfh_config)
     raise ConfigError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")
+
+
+def fpfh_place_method(fpfh_place: str, weights: dict[str, Path]) -> Method:
+    """The place method that fpfh refines (``--fpfh-place``); its errors name that option."""
+    place = fpfh_place.strip().lower()
+    others = [n for n in METHOD_NAMES if n != "fpfh"]
+    if place not in others:
+        raise ConfigError(f"--fpfh-place {fpfh_place!r}: fpfh refines the places found by another method; "
+                          f"choose from {', '.join(others)}")
+    try:
+        return make_method(place, weights=weights)
+    except WeightsError as exc:
+        usable = [n for n in others if n != place and (n not in _NOT_SHIPPED or n in weights)]
+        raise WeightsError(f"--methods fpfh takes its places from --fpfh-place {place}, which cannot be loaded: {exc}; "
+                           f"or choose another --fpfh-place ({', '.join(usable)})") from None
