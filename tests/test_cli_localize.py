@@ -45,7 +45,10 @@ def setup(tmp_path_factory):
     rotate_points_yaw(ds.read_points(2), 90.0).astype(np.float32).tofile(good)
     broken = root / "broken.bin"
     broken.write_bytes(b"\x01\x02\x03")
-    return {"root": root, "seq": seq, "weights": weights, "ds": ds, "good": good, "broken": broken}
+    elsewhere = root / "elsewhere.bin"  # a street the map does not hold: read, but not verified
+    StreetDataset(street_world(seed=5), n=3, step_m=15.0).read_points(1).astype(np.float32).tofile(elsewhere)
+    return {"root": root, "seq": seq, "weights": weights, "ds": ds, "good": good, "broken": broken,
+            "elsewhere": elsewhere}
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +100,88 @@ def test_localize_json_lines_and_bad_files_go_on(setup, map_dir):
 def test_localize_table(setup, map_dir):
     r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), "--k", "4"])
     assert r.exit_code == 0, r.output
-    assert "good.bin" in r.output and "1 of 1 scans localized" in r.output
+    assert "good.bin" in r.output
+    assert r.output.splitlines()[-1].startswith("1 scan: 1 localized, 0 not localized, 0 unreadable; median latency ")
+
+
+def _table_rows(output: str) -> dict[str, list[str]]:
+    """The table's body rows by scan name: their cells, stripped."""
+    rows = {}
+    for line in output.splitlines():
+        cells = [c.strip() for c in line.split("│")[1:-1]]
+        if len(cells) == 8:
+            rows.setdefault(cells[0], cells)
+    return rows
+
+
+def test_localize_table_goes_on_after_a_bad_file(setup, map_dir):
+    """good, bad, good: the table shows all three, the bad one as '-' with its status; one unreadable line; exit 1."""
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), str(setup["broken"]), str(setup["good"]),
+                            "--k", "4"])
+    assert r.exit_code == 1, r.output
+    body = [ln for ln in r.stdout.splitlines() if ln.startswith("│")]
+    assert [ln.split("│")[1].strip() for ln in body] == ["good.bin", "broken.bin", "good.bin"]
+    rows = _table_rows(r.stdout)
+    assert rows["broken.bin"][1:6] == ["-"] * 5 and rows["broken.bin"][6] == "unreadable"
+    assert rows["good.bin"][6] == "ok" and rows["good.bin"][4] == "2"
+    errors = [ln for ln in r.output.splitlines() if ln.startswith("unreadable:")]
+    assert len(errors) == 1 and "broken.bin: size 3 bytes" in errors[0]
+    assert "3 scans: 2 localized, 0 not localized, 1 unreadable; median latency" in r.output
+
+
+def test_localize_not_verified_shows_no_pose(setup, map_dir):
+    """A scan of another street: read but not verified -> '-' in the table, null in the JSON, exit 3."""
+    args = ["localize", str(map_dir), str(setup["good"]), str(setup["elsewhere"]), "--k", "4"]
+    r = runner.invoke(app, [*args, "--json"])
+    assert r.exit_code == 3, r.output
+    good, other = (json.loads(line) for line in r.stdout.splitlines())
+    assert good["success"] is True and good["best_guess"] is None
+    assert other["success"] is False and other["status"] == "not_verified", other
+    assert [other[k] for k in ("x", "y", "yaw_deg", "yaw_estimate_deg")] == [None] * 4 and other["candidate"] == -1
+    guess = other["best_guess"]
+    assert set(guess) >= {"x", "y", "yaw_deg", "candidate", "fitness"} and guess["x"] is not None
+    assert guess["fitness"] == other["fitness"] < 0.4
+    t = runner.invoke(app, args)
+    assert t.exit_code == 3, t.output
+    row = _table_rows(t.stdout)["elsewhere.bin"]
+    assert row[1:5] == ["-"] * 4 and row[6] == "not verified" and row[5] == f"{guess['fitness']:.2f}"
+    assert f"{guess['x']:.2f}" not in t.stdout and f"{guess['y']:.2f}" not in t.stdout
+    assert "not localized:" in t.output and "no candidate verified" in t.output
+    assert "2 scans: 1 localized, 1 not localized, 0 unreadable" in t.output
+
+
+def test_localize_reports_every_kind_of_bad_file_in_place(setup, map_dir, tmp_path, monkeypatch):
+    """Missing, malformed, a folder, a file the reader cannot open (OSError): all reported, the run goes on."""
+    import oreos.io.readers as readers
+
+    real = readers.read_scan
+
+    def read_scan(path, **kwargs):
+        if str(path).endswith("locked.bin"):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real(path, **kwargs)
+
+    monkeypatch.setattr(readers, "read_scan", read_scan)
+    (tmp_path / "folder.bin").mkdir()
+    bad = [tmp_path / "missing.bin", setup["broken"], tmp_path / "folder.bin", tmp_path / "locked.bin"]
+    r = runner.invoke(app, ["localize", str(map_dir), *map(str, bad), str(setup["good"]), "--json", "--k", "4"])
+    assert r.exit_code == 1, r.output
+    lines = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [d["scan"] for d in lines] == [*map(str, bad), str(setup["good"])]
+    for d in lines[:-1]:
+        assert d["success"] is False and d["status"] == "unreadable" and d["x"] is None, d
+        assert d["reason"].startswith("cannot read scan: ") and d["scan"] in d["reason"], d
+    assert lines[3]["reason"].endswith("locked.bin: Permission denied")
+    assert lines[-1]["success"] is True
+    assert "5 scans: 1 localized, 0 not localized, 4 unreadable" in r.output
+
+
+def test_localize_help_documents_the_exit_status():
+    r = runner.invoke(app, ["localize", "--help"])
+    assert r.exit_code == 0
+    text = " ".join(r.output.split())
+    assert "0 every scan localized" in text and "3 every file read but some scan not localized" in text
+    assert "1 some file could not be read" in text
 
 
 def test_localize_unreadable_map_is_one_line_error(setup, tmp_path):
@@ -137,9 +221,12 @@ def test_localize_scan_of_another_sensor(setup, map_dir, shared_data):
     """A real NCLT HDL-32E scan against an HDL-64E map: reported, not localized."""
     nclt = shared_data / "nclt" / "2012-01-15" / "velodyne_sync" / "1326652795280148.bin"
     r = runner.invoke(app, ["localize", str(map_dir), str(nclt), "--json"])
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 3, r.output  # read, not localized
     d = json.loads(r.stdout.splitlines()[0])
     assert d["success"] is False and "does not fit the map's sensor 'hdl64'" in d["reason"] and d["x"] is None
+    # its rows pass (an HDL-32E fills them all); the fill check fails and the message says so, with both numbers
+    assert d["status"] == "other_sensor" and "image rows" not in d["reason"], d["reason"]
+    assert "% of the image pixels, fewer than the " in d["reason"] and "% the map's scans fill" in d["reason"]
 
 
 def test_localize_with_approximate_index(setup, map_dir):
