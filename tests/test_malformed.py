@@ -9,14 +9,21 @@ import io
 import json
 import logging
 import os
+import struct
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import synthetic_scan
-from oreos.errors import MapError, ScanReadError
+from oreos.errors import ConfigError, MapError, ScanReadError, WeightsError
 from oreos.io.readers import read_scan
 from oreos.mapping import DescriptorIndex, PlaceMap
+from oreos.models.base import ModelConfig
+from oreos.models.oreos import OreosNet
+from oreos.models.registry import build_model
+from oreos.models.weights import load_weights, save_weights
+from oreos.training.trainer import load_checkpoint, load_config, save_checkpoint
 from oreos.validation import is_sha256
 from oreos.io.writers import write_kitti_bin, write_pcd, write_ply
 
@@ -198,7 +205,7 @@ def test_manifest_has_its_own_checksum(tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ('"format_version": true', "map format version True"),
-    ('"format_version": ' + "9" * 5000, "not JSON"),
+    ('"format_version": ' + "9" * 5000, "not valid JSON"),
     ('"format_version": 1, "deep": ' + "[" * 50_000 + "]" * 50_000, "nested too deep"),
 ])
 def test_manifest_version_as_bool_huge_int_or_deep_nesting(tmp_path, text, message):
@@ -275,3 +282,109 @@ def test_ivf_index_on_few_places_falls_back_to_exact(caplog):
     idx, _ = index.search(v[3], 2)
     assert idx[0] == 3
     assert DescriptorIndex(np.tile(v, (2, 1)), "ivf").kind == "ivf"  # 20 places: trained
+
+
+# ------------------------------------------------------------------ weights and configs
+TINY = {"channels": [2, 4, 4], "pools": [[1, 2], [2, 2], [2, 2]], "fc_hidden": 16, "yaw_hidden": 8}
+
+
+def tiny_model():
+    return OreosNet(ModelConfig(arch="oreos", rows=8, cols=32, extra=dict(TINY)))
+
+
+@pytest.fixture()
+def weights(tmp_path):
+    st, js = save_weights(tiny_model(), tmp_path / "w")
+    return st, js
+
+
+def edit_sidecar(js, change) -> None:
+    info = json.loads(js.read_text())
+    change(info)
+    js.write_text(json.dumps(info))
+
+
+def test_safetensors_header_nested_deep(weights):
+    st, js = weights
+    header = b'{"x":' + b"[" * 50_000 + b"]" * 50_000 + b"}"
+    data = struct.pack("<Q", len(header)) + header
+    st.write_bytes(data)
+    edit_sidecar(js, setitem(("weights_sha256",), hashlib.sha256(data).hexdigest()))
+    with pytest.raises(WeightsError, match="safetensors header: JSON nested too deep"):
+        load_weights(st)
+
+
+def test_weights_sha256_null_does_not_switch_the_check_off(weights):
+    st, js = weights
+    data = bytearray(st.read_bytes())
+    data[-3] ^= 0xFF  # a flipped bit in a tensor
+    st.write_bytes(bytes(data))
+    edit_sidecar(js, setitem(("weights_sha256",), None))
+    with pytest.raises(WeightsError, match="weights_sha256 must be the SHA-256"):
+        load_weights(st)
+
+
+@pytest.mark.parametrize("keys, value, message", [
+    (("format_version",), True, "format version True"),
+    (("model_config", "rows"), "8", "model_config: rows must be a whole number"),
+    (("model_config",), "oreos", "model_config: must be a mapping"),
+    (("model_config", "extra", "channels"), "abc", "model option 'channels' is 'abc': expected a list of whole numbers"),
+    (("model_config", "extra", "channels"), "244", "model option 'channels' is '244'"),
+])
+def test_sidecar_fields_of_the_wrong_type(weights, keys, value, message):
+    st, js = weights
+    edit_sidecar(js, setitem(keys, value))
+    with pytest.raises(WeightsError, match=message):
+        load_weights(st)
+
+
+@pytest.mark.parametrize("arch, extra, message", [
+    ("oreos-eq", {"trunk_channels": "64"}, "'trunk_channels' is '64': expected a list of whole numbers"),
+    ("oreos", {"channels": [8.5, 32, 64]}, "item 0: expected a whole number"),
+    ("oreos", {"circular": 1}, "expected true or false"),
+    ("oreos", {"fc_hidden": 1_000_000, "channels": [8, 32, 4096]}, r"declares a model of \d+\.\d GiB"),
+    ("oreos-eq", {"trunk_channels": [100_000] * 5}, r"declares a model of \d+\.\d GiB"),
+    ("locnet", {"bins": 2}, "cannot build a 'locnet' model from its config"),
+])
+def test_model_options_refused_before_anything_is_allocated(arch, extra, message):
+    with pytest.raises(ConfigError, match=message):
+        build_model(ModelConfig(arch=arch, extra=extra))
+
+
+def test_binary_or_deep_yaml_config(tmp_path):
+    (tmp_path / "b.yaml").write_bytes(bytes(range(256)))
+    with pytest.raises(ConfigError, match=r"b\.yaml is not a text file"):
+        load_config(tmp_path / "b.yaml")
+    (tmp_path / "k.yaml").write_text("1: 2\n")
+    with pytest.raises(ConfigError, match="option names must be text"):
+        load_config(tmp_path / "k.yaml")
+    (tmp_path / "o.yaml").write_text("arch_options: {channels: '64'}\n")
+    with pytest.raises(ConfigError, match="'channels' is '64'"):
+        build_model(load_config(tmp_path / "o.yaml").model_cfg())
+
+
+@pytest.fixture()
+def checkpoint(tmp_path):
+    model = tiny_model()
+    opt = torch.optim.Adam(model.parameters())
+    model(torch.zeros(2, 1, 8, 32))[0].sum().backward()
+    opt.step()
+    state = {"config": {}, "epoch": 0, "step": 1, "global_step": 1, "history": [], "sums": {"loss": 0.5}, "best": None}
+    save_checkpoint(tmp_path, model, opt, state)
+    load_checkpoint(tmp_path, tiny_model(), torch.optim.Adam(tiny_model().parameters()))  # fine as written
+    return tmp_path
+
+
+@pytest.mark.parametrize("keys, value, message", [
+    (("param_groups",), DELETE, "param_groups: Field required"),
+    (("epoch",), DELETE, "epoch: Field required"),
+    (("tensors_sha256",), None, "tensors_sha256"),
+    (("tensors_file",), "../w.safetensors", "tensors_file: must be a bare file name"),
+    (("sums",), [1], "sums: Input should be a valid dictionary"),
+])
+def test_checkpoint_json_without_its_keys(checkpoint, keys, value, message):
+    js = checkpoint / "checkpoint.json"
+    edit_sidecar(js, setitem(keys, value))
+    model = tiny_model()
+    with pytest.raises(WeightsError, match=message):
+        load_checkpoint(checkpoint, model, torch.optim.Adam(model.parameters()))

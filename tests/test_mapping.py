@@ -225,7 +225,7 @@ def test_unreadable_maps_give_clear_errors(tmp_path):
         PlaceMap.load(tmp_path / "empty")
     out = tiny_map().save(tmp_path / "map")
     (out / "manifest.json").write_text("{not json")
-    with pytest.raises(MapError, match="not JSON"):
+    with pytest.raises(MapError, match="not valid JSON"):
         PlaceMap.load(out)
     out = tiny_map().save(tmp_path / "map2")
     (out / "cloud_cm.npy").unlink()

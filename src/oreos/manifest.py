@@ -20,12 +20,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from oreos import __version__
 from oreos.atomic import FORMAT_VERSION
 from oreos.errors import MapError
-from oreos.validation import FileName, Sha256, read_json, validation_message
+from oreos.validation import FileName, Sha256, read_json, shown, validate
 
 MAP_FORMAT = "oreos-place-map"
 MANIFEST = "manifest.json"
@@ -139,9 +139,8 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
         raise MapError(f"{mpath}: not an oreos place map (format is not {MAP_FORMAT!r})")
     version = manifest.get("format_version")
     if type(version) is not int or version != FORMAT_VERSION:
-        shown = repr(version) if len(repr(version)) < 40 else repr(version)[:37] + "..."
         raise MapError(
-            f"{mpath}: map format version {shown}, this oreos {__version__} reads version {FORMAT_VERSION}; "
+            f"{mpath}: map format version {shown(version, 40)}, this oreos {__version__} reads version {FORMAT_VERSION}; "
             "rebuild the map with `oreos build-map`"
         )
     digest = manifest.get(DIGEST_FIELD)
@@ -150,10 +149,7 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
                        "rebuild the map with `oreos build-map`")
     if digest != manifest_digest(manifest):
         raise MapError(f"{mpath}: checksum mismatch, the manifest is corrupt or was modified; rebuild the map")
-    try:
-        Manifest.model_validate(manifest)
-    except ValidationError as exc:
-        raise MapError(f"{mpath}: {validation_message(exc)}") from None
+    validate(Manifest, manifest, MapError, str(mpath))
     return manifest
 
 

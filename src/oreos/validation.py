@@ -13,7 +13,7 @@ import re
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, ValidationError
+from pydantic import AfterValidator, BaseModel, ValidationError
 
 from oreos.errors import OreosError
 
@@ -56,7 +56,7 @@ def parse_json(data: bytes, source: Path | str, error: type[OreosError]) -> Any:
     except RecursionError:
         raise error(f"{source}: JSON nested too deep") from None
     except ValueError as exc:  # JSONDecodeError, or an integer of more than 4300 digits
-        raise error(f"{source}: not JSON ({_one_line(str(exc))})") from None
+        raise error(f"{source}: not valid JSON ({_one_line(str(exc))})") from None
 
 
 def read_json(path: Path, error: type[OreosError]) -> Any:
@@ -69,6 +69,20 @@ def read_json(path: Path, error: type[OreosError]) -> Any:
     except OSError as exc:
         raise error(f"{path}: cannot read the file ({exc.strerror or exc})") from None
     return parse_json(data, path, error)
+
+
+def validate(schema: type[BaseModel], data: Any, error: type[OreosError], prefix: str) -> None:
+    """Check ``data`` against the pydantic ``schema``; ``error("PREFIX: field: what is wrong")`` if it fails."""
+    try:
+        schema.model_validate(data)
+    except ValidationError as exc:
+        raise error(f"{prefix}: {validation_message(exc)}") from None
+
+
+def shown(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a 5,000-digit number stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def validation_message(exc: ValidationError, limit: int = 3) -> str:

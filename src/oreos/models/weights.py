@@ -12,7 +12,6 @@ fails loudly instead of loading garbage).
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import struct
 from importlib import resources
@@ -23,8 +22,9 @@ import torch
 
 from oreos import __version__
 from oreos.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json
-from oreos.errors import OreosError, WeightsError
+from oreos.errors import ConfigError, OreosError, WeightsError
 from oreos.models.base import DescriptorModel, ModelConfig
+from oreos.validation import is_sha256, parse_json, read_json, shown
 
 log = logging.getLogger(__name__)
 
@@ -98,20 +98,21 @@ def read_sidecar(path: str | Path) -> dict[str, Any]:
     st_path, json_path = weight_paths(path)
     if not json_path.is_file():
         raise WeightsError(f"weights description {json_path} not found (it must sit beside {st_path.name})")
-    try:
-        info = json.loads(json_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise WeightsError(f"weights description {json_path} is not valid JSON: {exc}") from None
+    info = read_json(json_path, WeightsError)
     if not isinstance(info, dict) or info.get("format") != WEIGHTS_FORMAT:
         raise WeightsError(f"{json_path} is not an oreos weights description (format != {WEIGHTS_FORMAT!r})")
     version = info.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise WeightsError(
-            f"{json_path} has format version {version!r}; this oreos reads versions <= {FORMAT_VERSION}"
-        )
+    if type(version) is not int or not 1 <= version <= FORMAT_VERSION:
+        raise WeightsError(f"{json_path} has format version {shown(version, 40)}; this oreos reads versions 1..{FORMAT_VERSION}")
     for key in ("arch", "model_config", "weights_sha256"):
         if key not in info:
             raise WeightsError(f"{json_path} lacks the field {key!r}")
+    if not isinstance(info["arch"], str):
+        raise WeightsError(f"{json_path}: arch must be text, got {type(info['arch']).__name__}")
+    if not is_sha256(info["weights_sha256"]):
+        # null or anything else must not switch the integrity check of the tensors off
+        raise WeightsError(f"{json_path}: weights_sha256 must be the SHA-256 of {st_path.name} (64 hex digits), "
+                           f"got {str(info['weights_sha256'])[:70]!r}")
     return info
 
 
@@ -121,11 +122,11 @@ def _header_metadata(data: bytes, st_path: Path) -> dict[str, str]:
     (n,) = struct.unpack("<Q", data[:8])
     if n > len(data) - 8:
         raise WeightsError(f"weights file {st_path} is truncated or not a safetensors file (header of {n} bytes)")
-    try:
-        header = json.loads(data[8 : 8 + n])
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise WeightsError(f"weights file {st_path} is corrupt: its safetensors header is not JSON") from None
-    return header.get("__metadata__", {}) if isinstance(header, dict) else {}
+    header = parse_json(data[8 : 8 + n], f"weights file {st_path}: its safetensors header", WeightsError)
+    meta = header.get("__metadata__", {}) if isinstance(header, dict) else None
+    if not isinstance(meta, dict) or not all(isinstance(v, str) for v in meta.values()):
+        raise WeightsError(f"weights file {st_path} is corrupt: its safetensors header is not a table of tensors")
+    return meta
 
 
 def read_tensors(
@@ -137,7 +138,10 @@ def read_tensors(
     st_path, _ = weight_paths(path)
     if not st_path.is_file():
         raise WeightsError(f"weights file {st_path} not found")
-    data = st_path.read_bytes()
+    try:
+        data = st_path.read_bytes()
+    except OSError as exc:
+        raise WeightsError(f"weights file {st_path}: cannot read the file ({exc.strerror or exc})") from None
     if expected_sha256 is not None and hashlib.sha256(data).hexdigest() != expected_sha256:
         raise WeightsError(
             f"weights file {st_path} is corrupt or truncated: its SHA-256 does not match {st_path.with_suffix('.json').name}"
@@ -176,9 +180,9 @@ def load_weights(
     if header_arch is not None and header_arch != info["arch"]:
         raise WeightsError(f"{st_path} holds a {header_arch!r} model but {json_path.name} says {info['arch']!r}")
     try:
-        config = ModelConfig.from_dict(info["model_config"])
-    except TypeError as exc:
-        raise WeightsError(f"{json_path}: bad model_config ({exc})") from None
+        config = ModelConfig.from_dict(info["model_config"], f"{json_path}: model_config")
+    except ConfigError as exc:
+        raise WeightsError(str(exc)) from None
     if config.arch != info["arch"]:
         raise WeightsError(f"{json_path}: model_config.arch {config.arch!r} differs from arch {info['arch']!r}")
     try:

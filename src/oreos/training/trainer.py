@@ -44,6 +44,7 @@ from oreos.models.weights import load_state, load_weights, read_tensors, save_we
 from oreos.projection import from_uint16, yaw_to_shift
 from oreos.sensors import get_sensor
 from oreos.training.cache import CachedSequence
+from oreos.training.run_files import CHECKPOINT_FORMAT, read_checkpoint_meta, read_yaml_config
 from oreos.training.losses import contrastive_loss, triplet_loss
 from oreos.training.sampling import (
     ScanPool,
@@ -55,7 +56,6 @@ from oreos.training.sampling import (
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT_FORMAT = "oreos-checkpoint"
 CSV_FIELDS = [
     "epoch", "steps", "loss", "loss_place", "loss_yaw", "hard_fraction", "val_recall_at_1",
     "val_mean_yaw_error_deg", "val_median_yaw_error_deg", "val_queries", "epoch_time_s", "lr",
@@ -150,17 +150,7 @@ def load_config(path: str | Path | None, overrides: dict[str, Any] | None = None
     if path is not None:
         path = Path(path)
         source = str(path)
-        if not path.is_file():
-            raise ConfigError(f"config file {path} not found")
-        try:
-            loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
-        if loaded is None:
-            loaded = {}
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"config file {path} must hold a mapping of option: value, got {type(loaded).__name__}")
-        values.update(loaded)
+        values.update(read_yaml_config(path))
     for k, v in (overrides or {}).items():
         if v is not None:
             values[k] = v
@@ -371,14 +361,9 @@ def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
 def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
     """Restore model and optimizer from ``run_dir``; returns the progress dict."""
     json_path = run_dir / "checkpoint.json"
-    try:
-        meta = json.loads(json_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise WeightsError(f"checkpoint {json_path} is unreadable: {exc}") from None
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise WeightsError(f"{json_path} is not an oreos checkpoint")
-    st_path = run_dir / str(meta.get("tensors_file", "checkpoint.safetensors"))
-    tensors, _ = read_tensors(st_path, meta.get("tensors_sha256"))
+    meta = read_checkpoint_meta(json_path)
+    st_path = run_dir / meta["tensors_file"]
+    tensors, _ = read_tensors(st_path, meta["tensors_sha256"])
     model_t = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
     load_state(model, model_t, st_path)
     state: dict[int, dict[str, torch.Tensor]] = {}
@@ -389,7 +374,7 @@ def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
     param_groups = meta["param_groups"]
     try:
         optimizer.load_state_dict({"state": state, "param_groups": param_groups})
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise WeightsError(f"checkpoint {st_path}: optimizer state does not fit: {exc}") from None
     return meta
 
