@@ -29,6 +29,7 @@ _COMMANDS: tuple[str, ...] = (
     "build_map",
     "localize",
     "evaluate",
+    "benchmark",
 )
 
 

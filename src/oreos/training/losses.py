@@ -9,7 +9,7 @@ import torch
 
 from oreos.models.yaw import orientation_loss
 
-__all__ = ["contrastive_loss", "orientation_loss", "pair_distance", "triplet_loss"]
+__all__ = ["aligned_triplet_loss", "contrastive_loss", "orientation_loss", "pair_distance", "triplet_loss"]
 
 
 def pair_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -34,3 +34,17 @@ def contrastive_loss(a: torch.Tensor, b: torch.Tensor, similar: torch.Tensor, ma
     d = pair_distance(a, b)
     y = similar.to(d.dtype)
     return (y * d**2 + (1.0 - y) * torch.clamp(margin - d, min=0.0) ** 2).mean()
+
+
+def aligned_triplet_loss(model: torch.nn.Module, w_anchor: torch.Tensor, w_positive: torch.Tensor,
+                         w_negative: torch.Tensor, margin: float) -> torch.Tensor:
+    """Mean of ``max(0, s_n - s_p + m)`` on the aligned similarity of equivariant orientation descriptors.
+
+    ``s = max over shifts of model.correlation(w_anchor, w_other)``: the peak
+    circular correlation, in [-1, 1], by which :mod:`oreos.retrieval` re-ranks
+    candidates. The hinge asks the positive's peak to exceed the negative's by
+    ``margin``.
+    """
+    s_p = model.correlation(w_anchor, w_positive).amax(dim=-1)
+    s_n = model.correlation(w_anchor, w_negative).amax(dim=-1)
+    return torch.clamp(s_n - s_p + margin, min=0.0).mean()

@@ -45,7 +45,9 @@ from oreos.projection import from_uint16, yaw_to_shift
 from oreos.sensors import get_sensor
 from oreos.training.cache import CachedSequence
 from oreos.training.run_files import CHECKPOINT_FORMAT, read_checkpoint_meta, read_yaml_config
-from oreos.training.losses import contrastive_loss, triplet_loss
+from oreos.training.augment import KINDS as DAMAGE_KINDS
+from oreos.training.augment import DamageAugment
+from oreos.training.losses import aligned_triplet_loss, contrastive_loss, triplet_loss
 from oreos.training.sampling import (
     ScanPool,
     TripletSampler,
@@ -57,7 +59,7 @@ from oreos.training.sampling import (
 log = logging.getLogger(__name__)
 
 CSV_FIELDS = [
-    "epoch", "steps", "loss", "loss_place", "loss_yaw", "hard_fraction", "val_recall_at_1",
+    "epoch", "steps", "loss", "loss_place", "loss_yaw", "loss_aligned", "hard_fraction", "val_recall_at_1",
     "val_mean_yaw_error_deg", "val_median_yaw_error_deg", "val_queries", "epoch_time_s", "lr",
 ]
 
@@ -92,6 +94,13 @@ class TrainConfig(BaseModel):
     cross_session_prob: float = Field(0.5, ge=0, le=1)
     """Probability of taking the positive from another session of the same world, when there is one."""
     augment_yaw: bool = True
+    damage_prob: float = Field(0.0, ge=0, le=1)
+    """Probability that an anchor image is damaged (:mod:`oreos.training.augment`: drop, sector, rings, noise, crop)."""
+    damage_kinds: list[str] = Field(default_factory=lambda: list(DAMAGE_KINDS))
+    aligned_weight: float = Field(0.0, ge=0)
+    """Weight of the aligned place loss: a triplet hinge on the peak circular correlation of ``w``
+    (the similarity the re-ranking of :mod:`oreos.retrieval` uses); 0: off. Needs a model with ``correlation``."""
+    aligned_margin: float = Field(0.1, gt=0)
     batch_size: int = Field(16, ge=1)
     lr: float = Field(0.001, gt=0)
     lr_milestones: list[int] = Field(default_factory=list)
@@ -206,12 +215,19 @@ class Batch:
 def make_batch(
     data: TrainingSet, sampler: TripletSampler, rng: np.random.Generator, batch_size: int,
     hard: bool, augment: bool, device: torch.device | str = "cpu", hard_fraction: float = 1.0,
+    damage: DamageAugment | None = None,
 ) -> Batch:
-    """Draw triplets, roll every image by a random number of columns, compute the yaw targets."""
+    """Draw triplets, roll every image by a random number of columns, compute the yaw targets.
+
+    ``damage`` (if given) damages the anchors before the roll (a damaged query against a clean map).
+    """
     t = sampler.sample(rng, batch_size, hard, hard_fraction)
     cols = data.images_u16.shape[-1]
     shifts = rng.integers(0, cols, size=(3, batch_size)) if augment else np.zeros((3, batch_size), np.int64)
-    imgs = [roll_images(data.images_u16[idx], s) for idx, s in zip((t.anchor, t.positive, t.negative), shifts)]
+    sources = [data.images_u16[t.anchor], data.images_u16[t.positive], data.images_u16[t.negative]]
+    if damage is not None:
+        sources[0] = damage(sources[0], rng)[0]
+    imgs = [roll_images(src, s) for src, s in zip(sources, shifts)]
     delta = relative_yaw_batch_deg(data.pool.poses[t.positive], data.pool.poses[t.anchor])
     target = augmented_yaw_deg(delta, shifts[0], shifts[1], cols)
     return Batch(
@@ -426,6 +442,11 @@ class Trainer:
         self.sampler = TripletSampler(train.pool, config.positive_radius_m, tuple(config.hard_negative_ring_m),
                                       config.cross_session_prob, config.same_world_negative_prob)
         self.use_yaw = has_yaw(self.model) and config.yaw_weight > 0
+        self.use_aligned = config.aligned_weight > 0
+        if self.use_aligned and not callable(getattr(self.model, "correlation", None)):
+            raise ConfigError(f"aligned_weight needs a model with an equivariant w (oreos-eq), not {config.arch!r}")
+        self.damage = (DamageAugment.for_sensor(get_sensor(config.sensor), config.damage_prob, tuple(config.damage_kinds))
+                       if config.damage_prob > 0 else None)
         self.epoch = 0
         self.step = 0
         self.global_step = 0
@@ -439,7 +460,8 @@ class Trainer:
     # -- state
     @staticmethod
     def _zero_sums() -> dict[str, float]:
-        return {"loss": 0.0, "loss_place": 0.0, "loss_yaw": 0.0, "hard_fraction": 0.0, "n": 0.0, "time_s": 0.0}
+        return {"loss": 0.0, "loss_place": 0.0, "loss_yaw": 0.0, "loss_aligned": 0.0, "hard_fraction": 0.0, "n": 0.0,
+                "time_s": 0.0}
 
     def _config_for_compare(self, d: dict[str, Any]) -> dict[str, Any]:
         # may change between an interruption and the resume (the log records the stages run)
@@ -510,13 +532,17 @@ class Trainer:
         if self.use_yaw:
             loss_yaw = self.model.yaw_loss(w[:b], w[b : 2 * b], batch.yaw_target_deg)
             loss = loss + cfg.yaw_weight * loss_yaw
+        loss_aligned = torch.zeros((), device=v.device)
+        if self.use_aligned:
+            loss_aligned = aligned_triplet_loss(self.model, w[:b], w[b : 2 * b], w[2 * b :], cfg.aligned_margin)
+            loss = loss + cfg.aligned_weight * loss_aligned
         if not torch.isfinite(loss):
             raise OreosError(f"training diverged at step {self.global_step}: loss {float(loss)}")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
         return {"loss": float(loss.detach()), "loss_place": float(loss_place.detach()), "loss_yaw": float(loss_yaw.detach()),
-                "hard_fraction": batch.hard_fraction}
+                "loss_aligned": float(loss_aligned.detach()), "hard_fraction": batch.hard_fraction}
 
     # -- the loop
     def run(self, on_step: StepCallback | None = None, on_epoch: StepCallback | None = None,
@@ -537,7 +563,7 @@ class Trainer:
                 t0 = time.perf_counter()
                 rng = np.random.default_rng([cfg.seed, self.epoch, self.step])
                 batch = make_batch(self.data, self.sampler, rng, cfg.batch_size, hard, cfg.augment_yaw, self.device,
-                                   cfg.hard_negative_fraction)
+                                   cfg.hard_negative_fraction, damage=self.damage)
                 out = self.train_step(batch)
                 for k, val in out.items():
                     self.sums[k] += val
@@ -562,7 +588,7 @@ class Trainer:
         n = max(self.sums["n"], 1.0)
         row: dict[str, Any] = {"epoch": self.epoch + 1, "steps": self.global_step,
                                "lr": learning_rate(self.config, self.epoch)}
-        for k in ("loss", "loss_place", "loss_yaw", "hard_fraction"):
+        for k in ("loss", "loss_place", "loss_yaw", "loss_aligned", "hard_fraction"):
             row[k] = self.sums[k] / n
         t0 = time.perf_counter()
         if self.val:

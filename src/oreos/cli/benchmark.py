@@ -1,0 +1,68 @@
+"""``oreos benchmark``: the retrieval and localization benchmark, from data it makes itself."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+import typer
+
+from oreos.cli.common import console, handle_errors, progress
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("benchmark")
+    @handle_errors
+    def benchmark_cmd(
+        mode: str = typer.Option("quick", "--mode", help="quick (CI, minutes) or full (maps of 1,000-2,000 places, "
+                                 "400 queries a world)."),
+        data: Path = typer.Option(Path("data/benchmark"), "--data", help="Where the benchmark's worlds are simulated "
+                                  "(reused when the spec and the simulator are unchanged)."),
+        out: Path = typer.Option(Path("out/benchmark"), "--out", "-o", help="Folder for results.json, results.md, figures."),
+        docs: Path = typer.Option(None, "--docs", help="Also write the page here (e.g. docs/results.md), "
+                                  "figures in its img/ folder, the JSON beside it."),
+        weights: list[Path] = typer.Option([], "--weights", "-w", help="Weights to benchmark instead of the shipped "
+                                           "oreos-eq and oreos (repeatable; the first is the default model)."),
+        conditions: str = typer.Option(None, "--conditions", help="Comma-separated subset of the conditions."),
+        shared: Path = typer.Option(None, "--shared", help="Real data folder (default: ../shared/data or "
+                                    "$OREOS_SHARED_DATA, skipped when absent)."),
+        workers: int = typer.Option(2, "--workers", "-j", help="Processes simulating the worlds."),
+        no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
+    ) -> None:
+        """Simulate held-out worlds, damage the queries, rank the map with every model, its random control and Scan Context."""
+        import os
+
+        import torch
+
+        from oreos.evaluation.benchmark_report import targets, write_report
+        from oreos.evaluation.benchmark_run import git_commit, run_benchmark
+        from oreos.localize import load_model
+
+        torch.set_num_threads(1)
+        if weights:
+            models = {}
+            for p in weights:
+                m = load_model(p)
+                models[f"{m.config.arch} ({p.name})"] = m
+        else:
+            models = {"oreos-eq": load_model(arch="oreos-eq"), "oreos": load_model(arch="oreos")}
+        if shared is None:
+            env = os.environ.get("OREOS_SHARED_DATA")
+            shared = Path(env) if env else Path("..") / "shared" / "data"
+        with progress() as bar:
+            task = bar.add_task("benchmark", total=None, info="")
+
+            def cb(label: str, done: int, total: int) -> None:
+                bar.update(task, description=label, completed=done, total=total, info="")
+
+            result = run_benchmark(mode, data, models, shared=shared if shared.is_dir() else None,
+                                   conditions=conditions.split(",") if conditions else None, workers=workers,
+                                   localize=not no_localize, progress=cb)
+        result["commit"] = git_commit(Path(__file__).resolve().parents[3])
+        command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+        write_report(result, out, command, docs)
+        for t in targets(result):
+            mark = "[green]met[/]" if t["met"] else "[red]not met[/]"
+            console.print(f"{t['world']}: {t['target']}: {t['measured']} — {mark}", highlight=False)
+        console.print(f"wrote {out / 'results.md'}" + (f" and {docs}" if docs else ""), highlight=False)

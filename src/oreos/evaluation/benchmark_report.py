@@ -1,0 +1,216 @@
+"""The benchmark's report: ``results.json`` (every number), ``results.md`` and its figures.
+
+The Markdown is written from the JSON alone, so the page and the numbers
+cannot disagree. :func:`targets` checks the three goals of the learning issue
+on a result (the shipped default model against its random controls and Scan
+Context; yaw; latency) and the page says which are met.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oreos.atomic import atomic_write_json, atomic_write_text
+from oreos.evaluation.benchmark import SCANCONTEXT
+
+DEFAULT_RANKER = "rerank"
+"""The ranker of the default model that the localizer uses."""
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{100 * x:.1f}"
+
+
+def _num(x: float | None, nd: int = 2) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def mean_of(per_cond: dict[str, dict[str, float]], key: str = "recall_at_1") -> float:
+    vals = [float(m[key]) for m in per_cond.values() if m.get(key) is not None and math.isfinite(float(m[key]))]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def default_row(result: dict[str, Any], per_world: dict[str, Any]) -> str:
+    """Row name of the shipped default model with its best ranker present."""
+    label = result["default_model"]
+    name = f"{label} / {DEFAULT_RANKER}"
+    return name if name in per_world else f"{label} / v"
+
+
+def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """The issue's targets on this result, each with the measured numbers and whether it is met."""
+    out = []
+    label = result["default_model"]
+    for world, rows in result["retrieval"].items():
+        name = default_row(result, rows)
+        ranker = name.split(" / ")[1]
+        arch = result["models"][label]["arch"]
+        mine = mean_of(rows[name])
+        controls = [mean_of(v) for k, v in rows.items() if k.startswith(f"{arch} random-") and k.endswith(f"/ {ranker}")]
+        ctrl = float(np.mean(controls)) if controls else float("nan")
+        err_cut = 1.0 - (1.0 - mine) / max(1.0 - ctrl, 1e-9)
+        out.append({"world": world, "target": "recall@1 error cut by >= 50 % against the random control",
+                    "measured": f"{_pct(mine)} % vs control {_pct(ctrl)} %: error cut {100 * err_cut:.0f} %",
+                    "met": bool(err_cut >= 0.5)})
+        sc = rows.get(SCANCONTEXT, {})
+        gap = [rows[name][c]["recall_at_1"] - sc[c]["recall_at_1"] for c in rows[name] if c in sc]
+        mean_gap = mine - mean_of(sc)
+        out.append({"world": world, "target": "beats Scan Context on mean recall@1, never > 5 points below",
+                    "measured": f"mean {100 * mean_gap:+.1f} points, worst condition {100 * min(gap):+.1f} points",
+                    "met": bool(mean_gap > 0 and min(gap) >= -0.05)})
+        yaw = [rows[name][c]["yaw_err_median_deg"] for c in rows[name]]
+        yaw = [y for y in yaw if y is not None and math.isfinite(y)]
+        out.append({"world": world, "target": "yaw error before ICP <= 1 deg median in every condition",
+                    "measured": f"worst condition median {_num(max(yaw) if yaw else float('nan'))} deg",
+                    "met": bool(yaw and max(yaw) <= 1.0)})
+        loc = result.get("localization", {}).get(world, {}).get(label)
+        if loc:
+            med = max(v["latency_median_ms"] for v in loc.values())
+            out.append({"world": world, "target": "whole localization <= 15 ms median (one core)",
+                        "measured": f"worst condition median {_num(med, 1)} ms", "met": bool(med <= 15.0)})
+    return out
+
+
+def _retrieval_table(rows: dict[str, dict[str, dict[str, float]]], conds: list[str]) -> list[str]:
+    head = "| row | " + " | ".join(conds) + " | mean | R@5 | R@1% | F1 max | AUC | yaw med [deg] | search ms |"
+    lines = [head, "|" + "---|" * (len(conds) + 8)]
+    for name, per in rows.items():
+        cells = [_pct(per[c]["recall_at_1"]) for c in conds]
+        yaw = [per[c]["yaw_err_median_deg"] for c in conds if per[c]["yaw_err_median_deg"] is not None]
+        yaw = [y for y in yaw if math.isfinite(y)]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | **{_pct(mean_of(per))}** | {_pct(mean_of(per, 'recall_at_5'))}"
+                     f" | {_pct(mean_of(per, 'recall_at_1pct'))} | {_num(mean_of(per, 'f1_max'), 3)}"
+                     f" | {_num(mean_of(per, 'auc'), 3)} | {_num(float(np.median(yaw)) if yaw else float('nan'))}"
+                     f" | {_num(mean_of(per, 'ms_per_query_search'))} |")
+    return lines
+
+
+def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> str:
+    conds = list(result["conditions"])
+    m = result["machine"]
+    lines = [
+        "# Benchmark: retrieval and localization of every model, its random control and Scan Context",
+        "",
+        "This page is written by the command below, from the data it makes; nothing on it is typed by hand.",
+        "",
+        "```", command, "```", "",
+        f"- mode `{result['mode']}`, oreos {result['oreos_version']}, commit `{result.get('commit')}`, "
+        f"started {result['started_utc']} UTC, {result['seconds'] / 60:.1f} min in all",
+        f"- machine: {m['cpus']} CPUs ({m['cpu']}), Python {m['python']}, load average at the start "
+        f"{', '.join(f'{x:.2f}' for x in m['load_average'])}; torch uses 1 thread",
+        f"- simulator: SHA-256 of `src/oreos/sim/*.py` `{result['simulator_sha256'][:16]}...`",
+        f"- a retrieved place within {result['positive_radius_m']:g} m of the query is a true match; every query is "
+        "turned to a random heading (its own seed); `rerank`: the first "
+        f"{result['rerank']} places by `v`, re-ranked by the peak circular correlation of `w` (`oreos.retrieval`)",
+        "- rows: each shipped model, the same architecture at random initialisation (seeds 0 and 1: the control), "
+        "Scan Context (20 x 60, 10 ring-key candidates)",
+        "",
+        "## Conditions", "",
+    ]
+    lines += [f"- `{k}`: {v}" for k, v in result["conditions"].items()]
+    lines += ["", "## Worlds", "", "| world | seed | what | map places | queries (1 query =) | made in |", "|---|---|---|---|---|---|"]
+    for name, w in result["worlds"].items():
+        lines.append(f"| {name} | {w['spec']['seed']} | {w['description']} | {w['map_places']} | {w['queries']} "
+                     f"({100 / max(w['queries'], 1):.2f} points) | {w['seconds']:.0f} s |")
+    lines += ["", "Training and validation worlds of the shipped models (from their weights files): "]
+    for label, info in result["models"].items():
+        td = (info.get("weights") or {}).get("training_data") or {}
+        worlds = td.get("worlds") or td.get("train") or "see docs/training.md"
+        lines.append(f"- `{label}`: {_short(worlds)}")
+    lines += ["", "## Targets of the learning issue (shipped default model)", "", "| world | target | measured | met |",
+              "|---|---|---|---|"]
+    for t in targets(result):
+        lines.append(f"| {t['world']} | {t['target']} | {t['measured']} | {'yes' if t['met'] else '**no**'} |")
+    lines += ["", "## Retrieval (recall@1 at k = 1 per condition, %; means over conditions)", ""]
+    for world, rows in result["retrieval"].items():
+        lines += [f"### {world}", ""] + _retrieval_table(rows, conds) + [""]
+        if world in figures:
+            lines += [f"![recall@1 per condition, {world}]({figures[world]})", ""]
+    if result.get("localization"):
+        lines += ["## Verified localization (the whole `Localizer`, default k, ICP)", "",
+                  "Right: success within 1 m and 5 deg of the truth; wrong: success reported but outside that.", "",
+                  "| world | model | condition | queries | right % | wrong successes | median ms | p90 ms | max ms | ICP tries (median) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for world, per_model in result["localization"].items():
+            for label, per in per_model.items():
+                for c, s in per.items():
+                    lines.append(f"| {world} | {label} | {c} | {s['queries']} | {_pct(s['localized'])} | {s['wrong_success']} "
+                                 f"| {_num(s['latency_median_ms'], 1)} | {_num(s['latency_p90_ms'], 1)} "
+                                 f"| {_num(s['latency_max_ms'], 1)} | {_num(s['icp_tries_median'], 0)} |")
+        lines.append("")
+    for name, real in result.get("real", {}).items():
+        lines += [f"## Real frames: {name} (`../shared/data`)", "",
+                  f"Map: {real['map_places']} real frames (every other one); {real['queries']} queries (the others, "
+                  f"0.5-1 m from a map frame) at headings {', '.join(f'{h:g}' for h in real['headings_deg'])} deg: "
+                  f"{real['trials']} trials a condition (1 trial = {100 / max(real['trials'], 1):.0f} points).", ""]
+        lines += _retrieval_table(real["retrieval"], conds) + [""]
+    return "\n".join(lines) + "\n"
+
+
+def _short(x: Any) -> str:
+    s = str(x)
+    return s if len(s) < 300 else s[:297] + "..."
+
+
+def figure(result: dict[str, Any], world: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["retrieval"][world]
+    conds = list(result["conditions"])
+    fig, ax = plt.subplots(figsize=(10, 4))
+    width = 0.8 / max(len(rows), 1)
+    for j, (name, per) in enumerate(rows.items()):
+        ax.bar(np.arange(len(conds)) + j * width, [100 * per[c]["recall_at_1"] for c in conds], width, label=name)
+    ax.set_xticks(np.arange(len(conds)) + 0.4 - width / 2, conds)
+    ax.set_ylabel("recall@1 [%]")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{world}: recall@1 per condition ({result['mode']} mode)")
+    ax.legend(fontsize=6, ncol=2, loc="lower left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(result: dict[str, Any], out_dir: Path, command: str, docs: Path | None = None) -> dict[str, Path]:
+    """``out_dir/results.json``, ``results.md`` and figures; with ``docs``, the page (and figures beside it) there too."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out_dir / "results.json", _jsonable(result))
+    written = {"json": out_dir / "results.json"}
+    targets_dirs = [(out_dir, out_dir / "results.md", "")]
+    if docs is not None:
+        targets_dirs.append((docs.parent / "img", docs, "img/"))
+        atomic_write_json(docs.with_suffix(".json"), _jsonable(result))
+        written["docs_json"] = docs.with_suffix(".json")
+    for fig_dir, md_path, rel in targets_dirs:
+        figs = {}
+        for world in result["retrieval"]:
+            name = f"benchmark_{result['mode']}_{world}.png"
+            figure(result, world, fig_dir / name)
+            figs[world] = rel + name
+        atomic_write_text(md_path, markdown(result, command, figs))
+        written[str(md_path)] = md_path
+    return written
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, (str, int, bool)) or x is None:
+        return x
+    return str(x)

@@ -1,0 +1,70 @@
+"""Retrieval: the map places nearest a query's place descriptor, re-ranked by the aligned orientation descriptor.
+
+Stage ``descriptors -> map`` of the pipeline. The first stage ranks the map
+by the Euclidean distance of the place descriptors ``v`` (a kNN index, see
+:class:`oreos.mapping.DescriptorIndex`). A model with a yaw-equivariant
+orientation descriptor (``oreos-eq``: ``w`` is ``(C, cols)``, rolled by a
+yaw) can re-rank the first ``n`` candidates by their *aligned similarity*:
+the peak over every circular shift of the cross-correlation of ``w_query``
+and ``w_map`` (both zero-mean and unit-norm, so the peak lies in [-1, 1]).
+It is Scan Context's idea — compare two scans at their best relative yaw —
+on learned features instead of max heights, and the shift at the peak is the
+yaw estimate of that candidate for free.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from oreos.models.base import DescriptorModel
+
+
+def can_rerank(model: DescriptorModel) -> bool:
+    """Whether the model's ``w`` supports aligned re-ranking (it has a circular ``correlation``)."""
+    return callable(getattr(model, "correlation", None)) and hasattr(model, "deg_per_w_col")
+
+
+@dataclass(frozen=True)
+class Reranked:
+    """Candidates of one query, best first."""
+
+    indices: np.ndarray
+    """(n,) int64 map place indices."""
+    similarity: np.ndarray
+    """(n,) float64 aligned similarity (peak correlation) in [-1, 1]."""
+    delta_deg: np.ndarray
+    """(n,) float64 yaw of the query in each place's frame at the peak (whole columns)."""
+
+    @property
+    def distances(self) -> np.ndarray:
+        """``1 - similarity``: lower is more similar, like a descriptor distance."""
+        return 1.0 - self.similarity
+
+
+@torch.inference_mode()
+def aligned_similarity(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
+                       w_places: np.ndarray | torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """Peak correlation ``(n,)`` and the yaw at the peak ``(n,)`` of one query's ``w (C, cols)`` against ``(n, C, cols)``."""
+    wq = torch.as_tensor(w_query).float()
+    wm = torch.as_tensor(w_places).float()
+    if wm.shape[0] == 0:
+        return np.zeros(0), np.zeros(0)
+    corr = model.correlation(wq[None].expand(wm.shape[0], *wq.shape), wm)
+    peak, shift = corr.max(dim=-1)
+    delta = torch.remainder(shift.float() * model.deg_per_w_col + 180.0, 360.0) - 180.0
+    return peak.double().numpy(), delta.double().numpy()
+
+
+def rerank(model: DescriptorModel, w_query: np.ndarray | torch.Tensor, candidates: np.ndarray,
+           w_map: np.ndarray) -> Reranked:
+    """Order ``candidates`` (map indices from the ``v`` search) by aligned similarity, best first.
+
+    Ties keep the order of the ``v`` search (a stable sort).
+    """
+    candidates = np.asarray(candidates, dtype=np.int64)
+    sim, delta = aligned_similarity(model, w_query, np.asarray(w_map[candidates], dtype=np.float32))
+    order = np.argsort(-sim, kind="stable")
+    return Reranked(indices=candidates[order], similarity=sim[order], delta_deg=delta[order])

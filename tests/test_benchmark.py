@@ -1,0 +1,144 @@
+"""The benchmark: splits, rankings, metrics, the targets and the page, on small hand-made cases."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import synthetic_scan
+from oreos.datasets.base import ScanDataset
+from oreos.errors import DatasetError
+from oreos.evaluation.benchmark import (
+    Ranking,
+    damaged_query,
+    query_seed,
+    rank_by_v,
+    retrieval_metrics,
+)
+from oreos.evaluation.benchmark_report import markdown, targets
+from oreos.evaluation.benchmark_worlds import MODES, revisit_split, session_split, simulator_digest
+from oreos.evaluation.damage import CONDITIONS
+from oreos.geometry import se2_to_matrix
+
+
+class Drive(ScanDataset):
+    """Poses only: a drive along x and back along the same road, one frame a second."""
+
+    def __init__(self, xs: list[float], ys: list[float] | None = None, name: str = "drive") -> None:
+        n = len(xs)
+        self.name, self.sensor = name, "hdl64"
+        self.frame_ids = list(range(n))
+        self.paths = [Path(f"{name}/{i:06d}.bin") for i in range(n)]
+        ys = ys or [0.0] * n
+        self.poses = np.stack([se2_to_matrix(x, y, 0.0) for x, y in zip(xs, ys)])
+        self.times_s = np.arange(n, dtype=np.float64) * 10.0
+
+    def read_points(self, index: int) -> np.ndarray:
+        return synthetic_scan(200, seed=index)
+
+
+def test_revisit_split_hand_case():
+    # frames 0-4 at x = 0..40; frames 5-9 come back at x = 41, 31, 21, 11, 1 (1 m off the first visit)
+    ds = Drive([0, 10, 20, 30, 40, 41, 31, 21, 11, 1])
+    split = revisit_split(ds, radius_m=3.0, exclude_s=30.0)
+    # frame 5 (t=50 s) matches frame 4 (t=40 s) only 10 s earlier: excluded; 6..9 match frames >= 30 s older
+    assert [i for _, i in split.query_refs] == [6, 7, 8, 9]
+    assert [i for _, i in split.map_refs] == [0, 1, 2, 3, 4, 5]
+    assert split.candidate_queries == 4
+    with pytest.raises(DatasetError):
+        revisit_split(Drive([0, 10, 20]), radius_m=3.0)
+
+
+def test_session_split_and_query_cap():
+    a = Drive([float(x) for x in range(0, 100, 2)], name="s0")
+    b = Drive([float(x) + 0.5 for x in range(0, 200, 2)], name="s1")  # the second half has no map place
+    split = session_split([a, b], radius_m=3.0, max_queries=10)
+    assert len(split.map_refs) == 50
+    # x = 0.5 .. 100.5 lie within 3 m of a map place (100.5 is 2.5 m from 98), 102.5 on do not
+    assert split.selected_queries == 51 and len(split.query_refs) == 10
+    assert all(d == 1 for d, _ in split.query_refs)
+    assert split.query_poses[:, 0, 3].max() <= 100.5
+
+
+def test_rank_by_v_is_exact_knn():
+    rng = np.random.default_rng(0)
+    vm, vq = rng.normal(size=(50, 8)), rng.normal(size=(7, 8))
+    idx, dist = rank_by_v(vm, vq, 5)
+    brute = np.linalg.norm(vq[:, None] - vm[None], axis=2)
+    assert np.array_equal(idx, np.argsort(brute, axis=1)[:, :5])
+    assert np.allclose(dist, np.sort(brute, axis=1)[:, :5])
+
+
+def test_retrieval_metrics_hand_case():
+    map_xy = np.array([[0.0, 0], [10, 0], [20, 0], [30, 0]])
+    q_xy = np.array([[0.5, 0], [10.5, 0], [29, 0], [21, 0]])
+    # queries 0 and 2 right at rank 1, query 1 right at rank 2, query 3 wrong in both
+    ranking = Ranking(indices=np.array([[0, 1], [2, 1], [3, 0], [0, 1]]),
+                      distances=np.array([[0.1, 0.5], [0.2, 0.3], [0.3, 0.9], [0.05, 0.6]]),
+                      yaw_delta_deg=np.array([10.0, 0.0, -5.0, 3.0]))
+    m = retrieval_metrics(ranking, q_xy, map_xy, yaw_truth_deg=np.array([9.0, 0.0, -5.5, 0.0]), radius_m=3.0)
+    assert m["recall_at_1"] == 0.5
+    assert m["queries"] == 4 and m["k_1pct"] == 1
+    # yaw errors of the correct top-1s only: 1.0 and 0.5
+    assert m["yaw_err_median_deg"] == pytest.approx(0.75)
+    # the most confident query (0.05) is wrong: F1 max is below 1
+    assert m["f1_max"] < 1.0
+
+
+def test_damaged_queries_are_reproducible_and_seeded_per_query():
+    pts = synthetic_scan(5000, seed=0)
+    a, ha = damaged_query(pts, CONDITIONS["drop30"], query_seed("w", "drop30", 3))
+    b, hb = damaged_query(pts, CONDITIONS["drop30"], query_seed("w", "drop30", 3))
+    c, hc = damaged_query(pts, CONDITIONS["drop30"], query_seed("w", "drop30", 4))
+    assert np.array_equal(a, b) and ha == hb and ha != hc
+    fixed, h = damaged_query(pts, CONDITIONS["clean"], 1, heading_deg=90.0)
+    assert h == 90.0
+    assert np.allclose(fixed[:, 0], -pts[:, 1], atol=1e-4) and np.allclose(fixed[:, 1], pts[:, 0], atol=1e-4)
+
+
+def test_modes_use_seeds_of_their_own_and_enough_places():
+    seeds = [w.seed for m in MODES.values() for w in m.worlds]
+    assert len(seeds) == len(set(seeds))
+    assert not set(seeds) & (set(range(100, 156)) | {200, 201, 210, 300, 301, 0, 1} | set(range(160, 166)))
+    assert MODES["full"].max_queries >= 300
+    assert len(simulator_digest()) == 64
+
+
+def _result(mine: float, ctrl: float, sc: float, sc_worst: float, yaw: float = 0.5) -> dict:
+    def per(r1: list[float]) -> dict:
+        return {c: {"recall_at_1": r, "recall_at_5": r, "recall_at_1pct": r, "f1_max": r, "auc": r,
+                    "yaw_err_median_deg": yaw, "ms_per_query_search": 1.0, "queries": 10, "k_1pct": 1}
+                for c, r in zip(("clean", "sector90"), r1)}
+    return {
+        "default_model": "oreos-eq", "models": {"oreos-eq": {"arch": "oreos-eq", "weights": {}}},
+        "retrieval": {"w": {"oreos-eq / rerank": per([mine, mine]), "oreos-eq random-0 / rerank": per([ctrl, ctrl]),
+                            "oreos-eq random-1 / rerank": per([ctrl, ctrl]), "scancontext": per([sc, sc_worst])}},
+        "localization": {}, "mode": "quick", "oreos_version": "x", "commit": "c", "started_utc": "now",
+        "seconds": 60.0, "machine": {"cpus": 2, "cpu": "cpu", "python": "3.11", "load_average": [1.0, 1.0, 1.0]},
+        "simulator_sha256": "0" * 64, "positive_radius_m": 3.0, "rerank": 25,
+        "conditions": {"clean": "clean", "sector90": "sector"},
+        "worlds": {"w": {"spec": {"seed": 910}, "description": "d", "map_places": 100, "queries": 10, "seconds": 5}},
+        "real": {},
+    }
+
+
+def test_targets_error_cut_and_scan_context():
+    t = {x["target"]: x for x in targets(_result(mine=0.9, ctrl=0.6, sc=0.8, sc_worst=0.8))}
+    assert t["recall@1 error cut by >= 50 % against the random control"]["met"]  # 40 % -> 10 %: 75 % cut
+    assert t["beats Scan Context on mean recall@1, never > 5 points below"]["met"]
+    t = {x["target"]: x for x in targets(_result(mine=0.75, ctrl=0.6, sc=0.8, sc_worst=0.95))}
+    assert not t["recall@1 error cut by >= 50 % against the random control"]["met"]  # 40 % -> 25 %: 37.5 %
+    assert "error cut 38 %" in t["recall@1 error cut by >= 50 % against the random control"]["measured"]
+    assert not t["beats Scan Context on mean recall@1, never > 5 points below"]["met"]
+    t = {x["target"]: x for x in targets(_result(0.9, 0.6, 0.8, 0.8, yaw=1.5))}
+    assert not t["yaw error before ICP <= 1 deg median in every condition"]["met"]
+
+
+def test_page_is_written_from_the_result():
+    page = markdown(_result(0.9, 0.6, 0.8, 0.8), "oreos benchmark --mode quick", {"w": "img/x.png"})
+    assert "oreos benchmark --mode quick" in page
+    assert "| oreos-eq / rerank | 90.0 | 90.0 | **90.0** |" in page
+    assert "(10.00 points)" in page  # one query of ten is worth 10 points of recall
+    assert "![recall@1 per condition, w](img/x.png)" in page
