@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -74,16 +76,14 @@ def test_aligned_loss_hand_cases_and_margin(eq):
 
 
 def test_aligned_loss_has_gradients(eq):
-    eq.train()
+    eq = copy.deepcopy(eq).train()  # train mode moves the batch-norm statistics: keep the shared model as it is
     x = torch.from_numpy(np.stack([normalize_range(project(synthetic_scan(20000, seed=s), "hdl64"), 80.0)
                                    for s in range(6)]))[:, None]
     _v, w = eq(x)
     loss = aligned_triplet_loss(eq, w[:2], w[2:4], w[4:], 1.5)
     loss.backward()
-    eq.eval()
     grads = [p.grad for p in eq.orient_out.parameters()]
     assert loss.item() > 0 and all(g is not None and g.abs().sum() > 0 for g in grads)
-    eq.zero_grad(set_to_none=True)
 
 
 def test_oreos_eq_place_descriptor_is_normalised(eq):
@@ -91,3 +91,22 @@ def test_oreos_eq_place_descriptor_is_normalised(eq):
     with torch.inference_mode():
         v, _w = eq(x)
     assert torch.allclose(v.norm(dim=1), torch.ones(1), atol=1e-5)
+
+
+def test_localizer_verifies_the_reranked_candidates(eq):
+    from localize_helpers import StreetDataset, scan_at, street_world
+
+    from oreos.localize import Localizer, LocalizerConfig
+    from oreos.mapping import PlaceMap, describe_images, scan_to_input
+    from oreos.sensors import get_sensor
+
+    world = street_world()
+    pm = PlaceMap.build(StreetDataset(world, n=8), eq, every_m=None)
+    scan = scan_at(world, 47.0, 0.5, 30.0)
+    v, w = describe_images(eq, scan_to_input(scan, get_sensor("hdl64"), 80.0)[None])
+    by_v = np.argsort(np.linalg.norm(pm.v - v[0], axis=1), kind="stable")
+    plain = Localizer(pm, eq, LocalizerConfig(k=3, rerank=1)).localize(scan)
+    assert [c.index for c in plain.candidates] == by_v[:3].tolist()
+    want = rerank(eq, w[0], by_v[:6], pm.w).indices[:3]
+    ranked = Localizer(pm, eq, LocalizerConfig(k=3, rerank=6)).localize(scan)
+    assert [c.index for c in ranked.candidates] == want.tolist()

@@ -5,7 +5,10 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 1. ``project``: check the scan (points, NaN, count, does it fit the map's
    sensor), spherical projection, normalisation.
 2. ``describe``: the model's ``(v, w)`` of the scan.
-3. ``search``: the ``k`` nearest map places by ``v``.
+3. ``search``: the ``rerank`` nearest map places by ``v``; with a yaw-equivariant
+   ``w`` (``oreos-eq``) they are re-ranked by the peak circular correlation of
+   ``w`` (:mod:`oreos.retrieval`) and the first ``k`` are kept, else the
+   ``k`` nearest by ``v``.
 4. ``yaw``: the model's yaw of the query in each candidate's frame
    (``estimate_yaw``; convention of :mod:`oreos.projection`).
 5. ``icp``: the query is downsampled once; then for each yaw hypothesis
@@ -44,6 +47,7 @@ from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
 from oreos.localization_result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
 from oreos.mapping import PlaceMap, check_model_matches, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
+from oreos.retrieval import can_rerank, rerank
 from oreos.registration import PreparedTarget, RegistrationConfig, prepare_source, prepare_target, register
 from oreos.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
 
@@ -87,6 +91,9 @@ class LocalizerConfig:
     """Map places prepared for registration at load (the rest on first use, a few ms each)."""
     cache_size: int = 2000
     """Prepared places kept in memory (least recently used dropped)."""
+    rerank: int = 25
+    """Places of the ``v`` search re-ranked by the aligned correlation of ``w`` (models with an equivariant ``w``;
+    1: no re-ranking). ``oreos benchmark`` reports both: rows ``/ v`` and ``/ rerank`` of docs/results.md."""
     index: str = "auto"
     """kNN index over ``v``: ``exact`` (numpy), ``hnsw`` / ``ivf`` (faiss, approximate, for maps of
     hundreds of thousands of places), ``auto`` (exact below 200,000 places)."""
@@ -97,6 +104,8 @@ class LocalizerConfig:
 
         if self.k < 1:
             raise ConfigError(f"k must be >= 1, got {self.k}")
+        if self.rerank < 1:
+            raise ConfigError(f"rerank must be >= 1 (1: no re-ranking), got {self.rerank}")
         if not 0.0 <= self.min_fitness <= 1.0 or not 0.0 <= self.accept_fitness <= 1.0:
             raise ConfigError("min_fitness and accept_fitness must lie in [0, 1]")
 
@@ -162,6 +171,7 @@ class Localizer:
         check_model_sensor(model, place_map.sensor)
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
         self._index = place_map.index(self.config.index)
+        self._rerank = self.config.rerank > 1 and can_rerank(model)
         t0 = time.perf_counter()
         for i in range(min(len(place_map), self.config.preload, self.config.cache_size)):
             self._target(i)
@@ -214,7 +224,12 @@ class Localizer:
         v, w = describe_images(self.model, image[None])
         timer.lap("describe")
 
-        idx, dist = self._index.search(v[0], k)
+        if self._rerank:
+            pool, _ = self._index.search(v[0], max(k, min(cfg.rerank, len(self.map))))
+            ranked = rerank(self.model, w[0], pool, self.map.w)
+            idx, dist = ranked.indices[:k], ranked.distances[:k]
+        else:
+            idx, dist = self._index.search(v[0], k)
         timer.lap("search")
 
         with torch.inference_mode():
