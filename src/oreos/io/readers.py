@@ -157,8 +157,8 @@ def read_npy_array(path: Path, error: type[OreosError] = ScanReadError) -> np.nd
             version = np.lib.format.read_magic(fh)
             read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             shape, fortran, dtype = read_header(fh)
-        except (ValueError, EOFError, SyntaxError, TypeError) as exc:
-            raise error(f"{path}: not a readable .npy array (bad header: {str(exc)[:120]})") from None
+        except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, tokenize.TokenError...
+            raise error(f"{path}: not a readable .npy array (bad header: {' '.join(str(exc).split())[:120]})") from None
         if dtype.hasobject:
             raise error(f"{path}: holds Python objects (dtype {dtype}), which oreos never unpickles")
         count = math.prod(shape)

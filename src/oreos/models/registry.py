@@ -43,7 +43,7 @@ def model_class(arch: str) -> type[DescriptorModel]:
 
 OPTION_DEFAULTS: dict[str, str] = {"oreos": "DEFAULTS", "oreos-eq": "DEFAULT_EXTRA"}
 """Architecture name -> the name, in its module, of the dict of its ``ModelConfig.extra`` defaults."""
-MAX_MODEL_BYTES = 4 << 30
+MAX_MODEL_BYTES = 1 << 30
 """A config declaring a model of more parameters and buffers than this is refused before it is built."""
 
 
