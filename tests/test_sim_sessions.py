@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from oreos.cli.main import app
 from oreos.datasets.factory import open_dataset
 from oreos.datasets.kitti import KittiSequence, kitti_poses_in_lidar_frame, read_calib_tr, read_kitti_poses
-from oreos.errors import ConfigError, DatasetError
+from oreos.errors import ConfigError, DatasetError, SensorError
 from oreos.geometry import yaw_deg_of
 from oreos.sim.sessions import simulate
 from oreos.sim.trajectory import LoopSpec, kitti00, loop
@@ -111,8 +111,8 @@ def test_kitti00_replay_matches_the_real_poses(shared_data, tmp_path):
 
 
 def test_bad_inputs(tmp_path):
-    with pytest.raises(ConfigError, match="--sensor 'vlp16'"):
-        simulate(tmp_path / "x", sensor="vlp16", **FAST)
+    with pytest.raises(SensorError, match="unknown sensor 'hdl128'"):  # every preset and sensor file simulates
+        simulate(tmp_path / "x", sensor="hdl128", **FAST)
     with pytest.raises(ConfigError, match="--trajectory 'moon'"):
         simulate(tmp_path / "x", trajectory="moon")
     with pytest.raises(ConfigError, match="--change"):
@@ -137,5 +137,5 @@ def test_cli(tmp_path):
     assert r.exit_code == 0, r.output
     assert "wrote 1 sequences, 1 scans" in r.output
     assert (tmp_path / "o/sequences/00/velodyne/000000.bin").stat().st_size > 16 * 1000
-    r = CliRunner().invoke(app, ["simulate", "--out", str(tmp_path / "o"), "--sensor", "os1-64"])
-    assert r.exit_code == 1 and "error:" in r.output and "os1-64" in r.output
+    r = CliRunner().invoke(app, ["simulate", "--out", str(tmp_path / "o"), "--sensor", "hdl128"])
+    assert r.exit_code == 1 and "error:" in r.output and "unknown sensor 'hdl128'" in r.output

@@ -1,17 +1,34 @@
-"""Named LiDAR sensor presets.
+"""Named LiDAR sensor presets, and :func:`get_sensor` (a preset name or a YAML sensor file).
 
 A preset fixes the range image a scan is projected to (rows, columns, vertical
 field of view, maximum range) and, for the simulator, the real beam pattern of
-the sensor (beam elevations, azimuth samples per revolution, mount height).
+the sensor (beam elevations, azimuth samples per revolution, per-laser origin
+heights, mount height, range noise, the platform under it). A sensor of one's
+own is a YAML file, see :mod:`oreos.sensor_file`.
+
+Sources of the numbers (datasheets and manuals, cited per preset below):
+Velodyne HDL-32E user manual (63-9113, vertical angle table), VLP-16 user
+manual (63-9243, laser table), VLP-32C user manual (63-9325 Rev C, Table 9-6
+"azimuth offsets by elevation"), Ouster OS1 gen1 datasheet (range 0.8-120 m,
+repeatability +-1.5 / 3 / 10 cm at SNR 250 / 100 / 12, vertical field of view
++-16.6 deg for 64 beams and +-22.5 deg for 128, 512 / 1024 / 2048 columns) and
+the Ouster OS0 datasheet (90 deg vertical field of view, about 50 m at 80 %
+reflectivity). Mount heights are of the platforms, not of the sensors: KITTI's
+1.73 m, and for the Ouster OS1-64 the height of the real MulRan scans'
+ground (1.63-1.66 m, measured on ../shared/data/mulran).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from oreos.errors import SensorError
+
+PLATFORMS: tuple[str, ...] = ("car", "small", "none")
+"""The ego vehicle the simulator puts under the sensor: a station wagon, a small robot, nothing."""
 
 
 @dataclass(frozen=True)
@@ -36,6 +53,10 @@ class SensorPreset:
     mount_height_m: float = 1.73
     range_noise_m: float = 0.02
     description: str = ""
+    beam_z_offsets_m: tuple[float, ...] = field(default=(), repr=False)
+    """Height of each laser's origin above the sensor frame's origin (empty: all at the origin)."""
+    platform: str = "car"
+    """One of :data:`PLATFORMS`: the ego vehicle whose rays the simulator removes."""
 
     @property
     def fov_deg(self) -> float:
@@ -44,6 +65,10 @@ class SensorPreset:
     @property
     def deg_per_col(self) -> float:
         return 360.0 / self.cols
+
+    @property
+    def n_beams(self) -> int:
+        return len(self.beam_elevations_deg) or self.rows
 
     def beam_elevations(self) -> np.ndarray:
         """Beam elevations in degrees, top beam first, float32."""
@@ -60,8 +85,51 @@ def _hdl64_elevations() -> tuple[float, ...]:
     return tuple(float(x) for x in np.concatenate([upper, lower]))
 
 
+# the HDL-64E's lasers sit in two blocks above the frame origin (vertical offset corrections of the
+# S2 calibration: about 0.12-0.2 m; 0.14 m upper, 0.12 m lower block here, which matches the ring
+# spacing of the real KITTI frames at the block border)
+_HDL64_Z_OFFSETS: tuple[float, ...] = (0.14,) * 32 + (0.12,) * 32
+
+
 def _uniform(top: float, bottom: float, n: int) -> tuple[float, ...]:
     return tuple(float(x) for x in np.linspace(top, bottom, n))
+
+
+def rows_centred_fov(beams: tuple[float, ...], rows: int) -> tuple[float, float]:
+    """``(fov_up, fov_down)`` that put the top and bottom beams in the middle of the first and last rows.
+
+    With one row per beam each beam then sits half a row from its row's borders, so
+    per-unit calibration (a few hundredths of a degree) never moves a beam into its
+    neighbour's row.
+    """
+    top, bottom = max(beams), min(beams)
+    half = 0.5 * ((top - bottom) / (rows - 1) if rows > 1 and top > bottom else 1.0)
+    return round(top + half, 6), round(bottom - half, 6)
+
+
+# VLP-32C, Table 9-6 of its user manual (63-9325 Rev C): 32 lasers from +15 to -25 deg, 1/3 deg apart
+# around the horizon and sparse towards both ends
+_VLP32C = (15.0, 10.333, 7.0, 4.667, 3.333, 2.333, 1.667, 1.333, 1.0, 0.667, 0.333, 0.0,
+           -0.333, -0.667, -1.0, -1.333, -1.667, -2.0, -2.333, -2.667, -3.0, -3.333, -3.667, -4.0,
+           -4.667, -5.333, -6.148, -7.254, -8.843, -11.31, -15.639, -25.0)
+
+# The Ouster OS1-64 (gen1) of MulRan, measured: the 64 ring elevations of the 21 real KAIST03 scans in
+# ../shared/data/mulran (median elevation of each ring, seen from the frame origin). They span
+# +17.84..-15.65 deg, not the datasheet's +16.6..-16.6, with the 4-beam stagger of the gen1 optics.
+_MULRAN_OS1_64 = (
+    17.84, 17.217, 16.629, 16.073, 15.615, 15.012, 14.444, 13.91, 13.442, 12.852, 12.305, 11.751,
+    11.309, 10.734, 10.182, 9.633, 9.189, 8.63, 8.086, 7.54, 7.079, 6.535, 5.977, 5.443, 4.989, 4.442,
+    3.891, 3.338, 2.894, 2.346, 1.799, 1.246, 0.805, 0.262, -0.29, -0.842, -1.282, -1.84, -2.274,
+    -2.938, -3.382, -3.921, -4.478, -5.037, -5.47, -6.019, -6.575, -7.131, -7.574, -8.118, -8.664,
+    -9.239, -9.675, -10.224, -10.78, -11.347, -11.803, -12.337, -12.908, -13.489, -13.947, -14.497,
+    -15.062, -15.654)
+
+
+def _beam_preset(name: str, beams: tuple[float, ...], cols: int, **kw) -> SensorPreset:
+    """A preset with one image row per beam, rows centred on the beams (see :func:`rows_centred_fov`)."""
+    up, down = rows_centred_fov(beams, len(beams))
+    return SensorPreset(name=name, rows=len(beams), cols=cols, fov_up_deg=up, fov_down_deg=down,
+                        beam_elevations_deg=beams, **kw)
 
 
 SENSORS: dict[str, SensorPreset] = {
@@ -69,42 +137,78 @@ SENSORS: dict[str, SensorPreset] = {
         name="hdl64", rows=64, cols=900, fov_up_deg=2.0, fov_down_deg=-24.8,
         max_range_m=80.0, beam_elevations_deg=_hdl64_elevations(),
         azimuth_samples=2083, mount_height_m=1.73, range_noise_m=0.02,
-        description="Velodyne HDL-64E S2 (KITTI), 10 Hz",
+        description="Velodyne HDL-64E S2 (KITTI), 10 Hz", beam_z_offsets_m=_HDL64_Z_OFFSETS,
     ),
+    # HDL-32E user manual: 32 lasers +10.67..-30.67 deg, 1.33 deg apart; returns 5 cm - 100 m, +-2 cm
     "hdl32": SensorPreset(
         name="hdl32", rows=32, cols=900, fov_up_deg=10.67, fov_down_deg=-30.67,
         max_range_m=70.0, beam_elevations_deg=_uniform(10.67, -30.67, 32),
         azimuth_samples=1084, mount_height_m=1.2, range_noise_m=0.02,
-        description="Velodyne HDL-32E (NCLT Segway), 10 Hz",
+        description="Velodyne HDL-32E (NCLT Segway), 10 Hz", platform="small",
     ),
+    # VLP-16 user manual: 16 lasers +15..-15 deg, 2 deg apart; 100 m, +-3 cm; 0.2 deg at 10 Hz
     "vlp16": SensorPreset(
         name="vlp16", rows=16, cols=900, fov_up_deg=15.0, fov_down_deg=-15.0,
         max_range_m=100.0, beam_elevations_deg=_uniform(15.0, -15.0, 16),
         azimuth_samples=1800, mount_height_m=1.0, range_noise_m=0.03,
-        description="Velodyne VLP-16 Puck, 10 Hz",
+        description="Velodyne VLP-16 Puck, 10 Hz", platform="small",
     ),
+    # VLP-32C user manual: 200 m, +-3 cm; 0.2 deg at 10 Hz (1800 firings a turn); image 900 columns
+    # like the other Velodyne presets. Its dense middle beams share image rows (uniform rows).
+    "vlp32c": _beam_preset(
+        "vlp32c", _VLP32C, 900, max_range_m=200.0, azimuth_samples=1800, mount_height_m=1.73,
+        range_noise_m=0.03, description="Velodyne VLP-32C Ultra Puck, 10 Hz",
+    ),
+    # OS1 gen1 datasheet: +16.6..-16.6 deg, 0.8-120 m, +-3 cm at SNR 100; 1024 x 10 Hz
     "os1-64": SensorPreset(
         name="os1-64", rows=64, cols=1024, fov_up_deg=16.6, fov_down_deg=-16.6,
         max_range_m=120.0, beam_elevations_deg=_uniform(16.6, -16.6, 64),
-        azimuth_samples=1024, mount_height_m=1.8, range_noise_m=0.03,
-        description="Ouster OS1-64, 1024 x 10 Hz",
+        azimuth_samples=1024, mount_height_m=1.65, range_noise_m=0.03,
+        description="Ouster OS1-64 (gen1 datasheet), 1024 x 10 Hz",
+    ),
+    "os1-64-mulran": _beam_preset(
+        "os1-64-mulran", _MULRAN_OS1_64, 1024, max_range_m=120.0, min_range_m=0.8, azimuth_samples=1024,
+        mount_height_m=1.65, range_noise_m=0.03,
+        description="Ouster OS1-64 of MulRan (beam elevations measured on its scans), 1024 x 10 Hz",
+    ),
+    # OS1 gen1 datasheet, 128 beams: +22.5..-22.5 deg; Ouster's default mode 1024 x 10 Hz
+    "os1-128": _beam_preset(
+        "os1-128", _uniform(22.5, -22.5, 128), 1024, max_range_m=120.0, min_range_m=0.8,
+        azimuth_samples=1024, mount_height_m=1.73, range_noise_m=0.03,
+        description="Ouster OS1-128, 1024 x 10 Hz",
+    ),
+    # OS0 datasheet: 90 deg vertical field of view (+45..-45), about 50 m, +-3 cm; 1024 x 10 Hz
+    "os0-64": _beam_preset(
+        "os0-64", _uniform(45.0, -45.0, 64), 1024, max_range_m=50.0, min_range_m=0.3,
+        azimuth_samples=1024, mount_height_m=1.73, range_noise_m=0.03,
+        description="Ouster OS0-64 (ultra-wide), 1024 x 10 Hz",
     ),
     "overlapnet": SensorPreset(
         name="overlapnet", rows=64, cols=900, fov_up_deg=3.0, fov_down_deg=-25.0,
         max_range_m=50.0, beam_elevations_deg=_hdl64_elevations(),
-        azimuth_samples=2083, mount_height_m=1.73,
+        azimuth_samples=2083, mount_height_m=1.73, beam_z_offsets_m=_HDL64_Z_OFFSETS,
         description="PRBonn/OverlapNet's range-image convention for KITTI HDL-64E",
     ),
 }
 
 
-def get_sensor(name: str | SensorPreset) -> SensorPreset:
-    """Return the preset called ``name`` (a preset passes through)."""
+def is_sensor_file(name: str) -> bool:
+    """Whether ``--sensor name`` means a YAML sensor file rather than a preset name."""
+    return name.lower().endswith((".yaml", ".yml")) or "/" in name or "\\" in name or Path(name).is_file()
+
+
+def get_sensor(name: str | Path | SensorPreset) -> SensorPreset:
+    """The preset called ``name``, or the sensor of the YAML file ``name`` (a preset passes through)."""
     if isinstance(name, SensorPreset):
         return name
-    try:
-        return SENSORS[name]
-    except KeyError:
-        raise SensorError(
-            f"unknown sensor {name!r}; choose one of: {', '.join(SENSORS)}"
-        ) from None
+    key = str(name)
+    preset = SENSORS.get(key)
+    if preset is not None:
+        return preset
+    if isinstance(name, Path) or is_sensor_file(key):
+        from oreos.sensor_file import load_sensor_file
+
+        return load_sensor_file(key)
+    raise SensorError(
+        f"unknown sensor {key!r}; choose one of: {', '.join(SENSORS)}, or give a sensor .yaml file"
+    )

@@ -48,7 +48,8 @@ def register(app: typer.Typer) -> None:
     def project_cmd(
         scan: Path = typer.Argument(..., help="Scan file (.bin KITTI/NCLT, .pcd, .ply, .npy)."),
         out: Path = typer.Option(..., "--out", "-o", help="Output .npy (exact float32) or .png (picture)."),
-        sensor: str = typer.Option("hdl64", "--sensor", "-s", help=f"Sensor preset: {', '.join(SENSORS)}."),
+        sensor: str = typer.Option("hdl64", "--sensor", "-s",
+                                   help=f"Sensor preset ({', '.join(SENSORS)}) or a sensor .yaml file."),
         intensity: bool = typer.Option(False, "--intensity", help="Also store intensity (.npy becomes 2 x rows x cols)."),
     ) -> None:
         """Project a scan to a range image (nearest point per pixel, empty pixels -1)."""
@@ -65,5 +66,6 @@ def register(app: typer.Typer) -> None:
             save_range_png(out, image[0] if intensity else image, title=f"{scan.name} ({preset.name})")
         rng = image[0] if intensity else image
         filled = float((rng != EMPTY).mean())
+        rows_hit = int((rng != EMPTY).any(axis=1).sum())
         console.print(f"wrote {out}: {rng.shape[0]}x{rng.shape[1]} {preset.name} range image, "
-                      f"{len(points)} points, {filled:.1%} pixels filled")
+                      f"{len(points)} points, {filled:.1%} pixels filled, {rows_hit}/{rng.shape[0]} rows hold returns")

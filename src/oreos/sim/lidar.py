@@ -27,12 +27,13 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from oreos.errors import SensorError
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors import SENSORS, SensorPreset, get_sensor
 from oreos.sim.world import LOSS, MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to_mesh
 
 log = logging.getLogger(__name__)
 
-SIM_SENSORS: tuple[str, ...] = ("hdl64", "hdl32")
+SIM_SENSORS: tuple[str, ...] = tuple(n for n, s in SENSORS.items() if s.beam_elevations_deg and s.azimuth_samples)
+"""The presets the simulator can cast (besides any sensor file with a beam pattern)."""
 BLOCK_TILES = 2
 """The scene is rebuilt when the sensor enters another block of BLOCK_TILES x BLOCK_TILES tiles."""
 
@@ -60,28 +61,21 @@ class LidarParams:
 
     @staticmethod
     def from_sensor(sensor: str | SensorPreset, azimuth_samples: int | None = None) -> LidarParams:
+        """The simulated LiDAR of a preset or a sensor file: its beams, laser origins, platform, noise."""
         preset = get_sensor(sensor)
         if not preset.beam_elevations_deg or not preset.azimuth_samples:
             raise SensorError(f"sensor {preset.name!r} has no beam pattern to simulate")
         az = int(azimuth_samples or preset.azimuth_samples)
         if az < 8:
             raise SensorError(f"azimuth_samples must be >= 8, got {az}")
-        h = preset.mount_height_m
-        # a station wagon under a roof-mounted sensor (KITTI): body with hood / trunk, cabin;
-        # blocks the lowest beams to the front and back, not sideways (as in the real frames)
-        ego = ((-2.6, 2.2, -0.9, 0.9, -h - 0.2, -0.95), (-1.2, 0.4, -0.7, 0.7, -h - 0.2, -0.35))
-        if h < 1.5:  # a small platform (NCLT Segway): a small footprint
-            ego = ((-0.6, 0.5, -0.4, 0.4, -h - 0.2, -0.3),)
         n = len(preset.beam_elevations_deg)
-        # the HDL-64E's lasers sit in two blocks above the frame origin (vertical offset corrections of
-        # the S2 calibration: about 0.12-0.2 m; 0.14 m upper, 0.12 m lower block here, which
-        # matches the ring spacing of the real frames at the block border): near points then appear at
-        # other elevations than the beam's, which is what fills every row of KITTI's range images
-        offs = tuple([0.14] * (n // 2) + [0.12] * (n - n // 2)) if n == 64 else tuple([0.0] * n)
+        # near points of the HDL-64E appear at other elevations than their beam's (two laser blocks
+        # above the origin), which is what fills every row of KITTI's range images
+        offs = tuple(float(z) for z in preset.beam_z_offsets_m) or (0.0,) * n
         return LidarParams(preset.name, tuple(float(e) for e in preset.beam_elevations_deg), az,
                            float(preset.max_range_m), max(float(preset.min_range_m), 0.9),
-                           float(preset.mount_height_m), float(preset.range_noise_m), ego_boxes_m=ego,
-                           beam_z_offsets_m=offs)
+                           float(preset.mount_height_m), float(preset.range_noise_m),
+                           ego_boxes_m=ego_boxes(preset.platform, preset.mount_height_m), beam_z_offsets_m=offs)
 
     def randomized(self, rng: np.random.Generator) -> LidarParams:
         """The same sensor with per-session variation: height, noise, dropout (what real rigs vary)."""
@@ -116,6 +110,20 @@ class LidarParams:
         if self.beam_z_offsets_m:
             o[..., 2] = np.asarray(self.beam_z_offsets_m, np.float32)[:, None]
         return o.reshape(-1, 3)
+
+
+def ego_boxes(platform: str, mount_height_m: float) -> tuple[tuple[float, float, float, float, float, float], ...]:
+    """The vehicle under the sensor in the sensor frame, boxes x0 x1 y0 y1 z0 z1 (``platform``: car, small, none)."""
+    h = mount_height_m
+    if platform == "car":
+        # a station wagon under a roof-mounted sensor (KITTI): body with hood / trunk, cabin; blocks the
+        # lowest beams to the front and back, not sideways (as in the real frames)
+        return ((-2.6, 2.2, -0.9, 0.9, -h - 0.2, -0.95), (-1.2, 0.4, -0.7, 0.7, -h - 0.2, -0.35))
+    if platform == "small":  # a small platform (NCLT Segway): a small footprint
+        return ((-0.6, 0.5, -0.4, 0.4, -h - 0.2, -0.3),)
+    if platform == "none":
+        return ()
+    raise SensorError(f"platform {platform!r} unknown; choose one of: car, small, none")
 
 
 # --------------------------------------------------------------------------- scenes
