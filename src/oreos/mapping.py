@@ -56,6 +56,7 @@ from oreos.manifest import read_manifest as _read_manifest
 from oreos.models.base import DescriptorModel
 from oreos.projection import normalize_range, project
 from oreos.registration import downsample
+from oreos.sensor_file import sensor_from_record, sensor_record
 from oreos.sensors import SensorPreset, get_sensor
 
 log = logging.getLogger(__name__)
@@ -265,8 +266,7 @@ def _sha256_file(path: Path) -> str:
 
 
 def _sensor_dict(sensor: SensorPreset) -> dict[str, Any]:
-    return {"name": sensor.name, "rows": sensor.rows, "cols": sensor.cols, "fov_up_deg": sensor.fov_up_deg,
-            "fov_down_deg": sensor.fov_down_deg, "max_range_m": sensor.max_range_m}
+    return sensor_record(sensor)  # the whole definition: a map of a sensor file needs no file to load
 
 
 @dataclass
@@ -466,7 +466,7 @@ class PlaceMap:
         check_arrays(arrays, str(path))
         sensor_info = manifest["sensor"]
         try:
-            sensor = get_sensor(sensor_info["name"])
+            sensor = sensor_from_record(sensor_info, path / MANIFEST)
         except OreosError:
             raise MapError(f"{path / MANIFEST}: unknown sensor {sensor_info['name']!r}") from None
         if (sensor.rows, sensor.cols) != (sensor_info["rows"], sensor_info["cols"]):

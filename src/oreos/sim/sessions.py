@@ -37,7 +37,7 @@ from oreos import __version__
 from oreos.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
 from oreos.outputs import check_output, output_dir
-from oreos.sim.lidar import SIM_SENSORS, LidarParams, SceneCache, cast_scan
+from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
 from oreos.sim.trajectory import (
     MOUNT_HEIGHT_M,
     TRAJECTORIES,
@@ -228,8 +228,7 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
         raise ConfigError(f"--sessions must be >= 1, got {sessions}")
     if not 0.0 <= change <= 1.0:
         raise ConfigError(f"--change must be in [0, 1], got {change}")
-    if sensor not in SIM_SENSORS:
-        raise ConfigError(f"--sensor {sensor!r} cannot be simulated; choose one of: {', '.join(SIM_SENSORS)}")
+    LidarParams.from_sensor(sensor)  # SensorError unless a preset or sensor file with a beam pattern
     if trajectory not in TRAJECTORIES:
         raise ConfigError(f"--trajectory {trajectory!r} unknown; choose one of: {', '.join(TRAJECTORIES)}")
     if every < 1:
