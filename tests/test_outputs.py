@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -251,3 +252,32 @@ def test_loaders_ignore_hidden_leftovers(tmp_path):
     folder = scan_folder(tmp_path / "scans", n=3)
     (folder / ".000009.bin").write_bytes(b"junk")
     assert len(open_dataset(folder)) == 3
+
+
+@pytest.mark.parametrize("command", [
+    ["demo"], ["train", "--data", "DATA"], ["evaluate", "DATA", "--methods", "scancontext"], ["simulate"],
+])
+def test_every_output_command_refuses_a_users_folder(tmp_path, command):
+    data = scan_folder(tmp_path / "scans", n=3)
+    user = tmp_path / "u"
+    user.mkdir()
+    (user / "thesis.tex").write_text("x")
+    args = [str(data) if a == "DATA" else a for a in command]
+    one_error_line(run_cli(*args, "--out", str(user), "--force"), "thesis.tex")
+    assert sorted(p.name for p in user.iterdir()) == ["thesis.tex"]
+
+
+def test_demo_reuses_its_earlier_simulation_by_hard_links(tmp_path):
+    from oreos.cli.demo import DEMO_SEED, EVERY, LOOP_LENGTH_M, _simulate
+
+    earlier = tmp_path / "demo_out" / "sim"
+    (earlier / "sequences" / "00" / "velodyne").mkdir(parents=True)
+    scan = earlier / "sequences" / "00" / "velodyne" / "000000.bin"
+    scan.write_bytes(b"scan")
+    (earlier / "simulation.json").write_text(json.dumps({
+        "seed": DEMO_SEED, "trajectory": "loop", "sessions": 2, "sensor": "hdl64", "every": EVERY,
+        "world": {"route_m": LOOP_LENGTH_M}}))
+    new = tmp_path / "tmp" / "sim"
+    *_, reused = _simulate(new, DEMO_SEED, None, earlier)
+    assert reused and (new / "simulation.json").is_file()
+    assert (new / "sequences" / "00" / "velodyne" / "000000.bin").stat().st_ino == scan.stat().st_ino

@@ -37,6 +37,8 @@ TEMP_TAG = "oreos-tmp"
 OLD_TAG = "oreos-old"
 """The old folder during a two-rename replacement: ``.NAME.oreos-old-PID-TOKEN``."""
 
+_DEFERRED: set[str] = set()
+"""Temp folders being built: files in them are fsynced once, by :func:`fsync_tree` before the swap."""
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
 _NO_EXCHANGE = {errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV}
@@ -70,19 +72,27 @@ def fsync_tree(root: str | Path) -> None:
         fsync_dir(folder)
 
 
+def _deferred(path: Path) -> bool:
+    text = str(path)
+    return any(text.startswith(root + os.sep) for root in _DEFERRED)
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+    sync = not _deferred(path)
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
-        fsync_dir(path.parent)
+        if sync:
+            fsync_dir(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -163,6 +173,7 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     """
     path = Path(path)
     tmp = make_temp_dir(path)
+    _DEFERRED.add(str(tmp))
     try:
         yield tmp
         fsync_tree(tmp)
@@ -170,3 +181,5 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        _DEFERRED.discard(str(tmp))

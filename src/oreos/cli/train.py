@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
         inputs = [*data, *(val or []), config, init]
         check_output(out, "train", force=force, inputs=inputs)
         with claim(out, "train", force=force, inputs=inputs):
-            on_interrupt(f"{out} keeps the run up to its last checkpoint; run the same command to resume it")
+            on_interrupt(f"the run in {out} is kept up to its last checkpoint; run the same command to resume it")
             _train(cfg, data, val, out, cache or out / "cache", init)
 
 
