@@ -196,7 +196,7 @@ def test_stale_temp_folders_of_dead_runs_are_cleaned(tmp_path):
     out = tiny_map(5).save(tmp_path / "map")
     dead = _dead_pid()
     stale = tmp_path / f".map.oreos-tmp-{dead}-0badc0de"
-    legacy = tmp_path / ".map.k2j_x9aa.tmp"  # tempfile.mkdtemp of oreos 0.1
+    legacy = tmp_path / ".map.k2j_x9aa.tmp"  # tempfile.mkdtemp of an oreos without markers
     live = tmp_path / f".map.oreos-tmp-{os.getppid()}-0123abcd"  # a running process: not touched
     for d in (stale, legacy, live):
         d.mkdir()
@@ -206,7 +206,7 @@ def test_stale_temp_folders_of_dead_runs_are_cleaned(tmp_path):
 
 
 def test_an_old_map_stranded_by_a_kill_between_two_renames_is_put_back(tmp_path):
-    """The fallback where the filesystem cannot exchange, or oreos 0.1: the next run restores the old map."""
+    """The fallback where the filesystem cannot exchange, or an oreos without markers: the next run restores the old map."""
     out = tiny_map(5).save(tmp_path / "map")
     stranded = tmp_path / f".map.old-{_dead_pid()}"
     os.rename(out, stranded)

@@ -250,8 +250,8 @@ def _pid_alive(pid: int) -> bool:
 def clean_stale(path: str | Path) -> list[Path]:
     """Remove the temp folders that dead runs left beside ``path``; call it holding the lock.
 
-    An old folder stranded by a two-rename replacement (or by oreos before
-    0.2, ``.NAME.old-PID``) is put back when ``path`` is absent. Returns the
+    An old folder stranded by a two-rename replacement (or by an oreos
+    without markers, ``.NAME.old-PID``) is put back when ``path`` is absent. Returns the
     folders removed or restored.
     """
     target = Path(path).resolve()
@@ -260,7 +260,7 @@ def clean_stale(path: str | Path) -> list[Path]:
     name = re.escape(target.name)
     ours = re.compile(rf"\.{name}\.({TEMP_TAG}|{OLD_TAG})-(\d+)-[0-9a-f]+")
     legacy_old = re.compile(rf"\.{name}\.old-(\d+)")
-    legacy_tmp = re.compile(rf"\.{name}\.[a-z0-9_]{{8}}\.tmp")  # tempfile.mkdtemp of oreos <= 0.1
+    legacy_tmp = re.compile(rf"\.{name}\.[a-z0-9_]{{8}}\.tmp")  # tempfile.mkdtemp of an oreos without markers
     done = []
     for entry in sorted(target.parent.iterdir()):
         if not entry.is_dir() or entry.is_symlink():
