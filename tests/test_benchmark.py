@@ -142,3 +142,41 @@ def test_page_is_written_from_the_result():
     assert "| oreos-eq / rerank | 90.0 | 90.0 | **90.0** |" in page
     assert "(10.00 points)" in page  # one query of ten is worth 10 points of recall
     assert "![recall@1 per condition, w](img/x.png)" in page
+
+
+def test_docs_page_is_replaced_only_when_the_benchmark_wrote_it(tmp_path):
+    from oreos.errors import OutputError
+    from oreos.evaluation.benchmark_report import check_docs_page, write_report
+
+    page = tmp_path / "docs" / "results.md"
+    check_docs_page(page)  # absent: fine
+    page.parent.mkdir()
+    page.write_text("# My own notes\n")
+    with pytest.raises(OutputError, match="did not write"):
+        check_docs_page(page)
+    page.unlink()
+    write_report(_result(0.9, 0.6, 0.8, 0.8), None, "oreos benchmark", page)
+    check_docs_page(page)  # its own page may be replaced
+    assert (tmp_path / "docs" / "img" / "benchmark_quick_w.png").stat().st_size > 1000
+    assert '"kind": "oreos-benchmark"' in (tmp_path / "docs" / "results.json").read_text()
+    with pytest.raises(OutputError, match="folder"):
+        check_docs_page(tmp_path)
+
+
+def test_cli_refuses_a_users_folder_before_any_work(tmp_path):
+    from typer.testing import CliRunner
+
+    from oreos.cli.main import app
+
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("x")
+    res = CliRunner().invoke(app, ["benchmark", "--out", str(out), "--data", str(tmp_path / "data")])
+    assert res.exit_code == 1
+    assert "error:" in res.output and "thesis.tex" in res.output
+    assert (out / "thesis.tex").read_text() == "x" and not (tmp_path / "data").exists()
+    page = tmp_path / "notes.md"
+    page.write_text("# notes\n")
+    res = CliRunner().invoke(app, ["benchmark", "--out", str(tmp_path / "o"), "--docs", str(page),
+                                   "--data", str(tmp_path / "data")])
+    assert res.exit_code == 1 and "did not write" in res.output and page.read_text() == "# notes\n"

@@ -76,6 +76,8 @@ KINDS: dict[str, OutputKind] = {k.name: k for k in (
                                          "cache/*.json"), "checkpoint.json", ("format", "oreos-checkpoint")),
     OutputKind("evaluate", "evaluation output", ("results.md", "results.json", "*.png"), "results.json",
                ("format_version", FORMAT_VERSION)),
+    OutputKind("benchmark", "benchmark output", ("results.md", "results.json", "*.png"), "results.json",
+               ("kind", "oreos-benchmark")),
 )}
 
 

@@ -29,17 +29,22 @@ def register(app: typer.Typer) -> None:
                                     "$OREOS_SHARED_DATA, skipped when absent)."),
         workers: int = typer.Option(2, "--workers", "-j", help="Processes simulating the worlds."),
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
+        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
     ) -> None:
         """Simulate held-out worlds, damage the queries, rank the map with every model, its random control and Scan Context."""
         import os
 
         import torch
 
-        from oreos.evaluation.benchmark_report import targets, write_report
+        from oreos.evaluation.benchmark_report import check_docs_page, targets, write_report
         from oreos.evaluation.benchmark_run import git_commit, run_benchmark
         from oreos.localize import load_model
+        from oreos.outputs import check_output, output_dir
 
         torch.set_num_threads(1)
+        check_output(out, "benchmark", force=force, inputs=[data])
+        if docs is not None:
+            check_docs_page(docs)
         if weights:
             models = {}
             for p in weights:
@@ -61,7 +66,10 @@ def register(app: typer.Typer) -> None:
                                    localize=not no_localize, progress=cb)
         result["commit"] = git_commit(Path(__file__).resolve().parents[3])
         command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])
-        write_report(result, out, command, docs)
+        with output_dir(out, "benchmark", force=force, inputs=[data]) as work:
+            write_report(result, work, command)
+        if docs is not None:
+            write_report(result, None, command, docs)
         for t in targets(result):
             mark = "[green]met[/]" if t["met"] else "[red]not met[/]"
             console.print(f"{t['world']}: {t['target']}: {t['measured']} — {mark}", highlight=False)

@@ -8,13 +8,14 @@ Context; yaw; latency) and the page says which are met.
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from oreos.atomic import atomic_write_json, atomic_write_text
+from oreos.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from oreos.evaluation.benchmark import SCANCONTEXT
 
 DEFAULT_RANKER = "rerank"
@@ -93,7 +94,7 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
     conds = list(result["conditions"])
     m = result["machine"]
     lines = [
-        "# Benchmark: retrieval and localization of every model, its random control and Scan Context",
+        PAGE_TITLE,
         "",
         "This page is written by the command below, from the data it makes; nothing on it is typed by hand.",
         "",
@@ -174,30 +175,48 @@ def figure(result: dict[str, Any], world: str, path: Path) -> None:
     ax.set_title(f"{world}: recall@1 per condition ({result['mode']} mode)")
     ax.legend(fontsize=6, ncol=2, loc="lower left")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
 
 
-def write_report(result: dict[str, Any], out_dir: Path, command: str, docs: Path | None = None) -> dict[str, Path]:
-    """``out_dir/results.json``, ``results.md`` and figures; with ``docs``, the page (and figures beside it) there too."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out_dir / "results.json", _jsonable(result))
-    written = {"json": out_dir / "results.json"}
-    targets_dirs = [(out_dir, out_dir / "results.md", "")]
+PAGE_TITLE = "# Benchmark: retrieval and localization of every model, its random control and Scan Context"
+
+
+def check_docs_page(docs: Path) -> None:
+    """The page ``--docs`` replaces must be absent or an earlier benchmark page (never a user's own file)."""
+    from oreos.errors import OutputError
+
+    if docs.is_dir():
+        raise OutputError(f"--docs {docs}: is a folder; give the page's file name (e.g. docs/results.md)")
+    if docs.exists():
+        try:
+            first = docs.read_text(encoding="utf-8").splitlines()[:1]
+        except (OSError, UnicodeDecodeError) as exc:
+            raise OutputError(f"--docs {docs}: cannot read it ({exc}); refusing to replace it") from None
+        if first != [PAGE_TITLE]:
+            raise OutputError(f"--docs {docs}: holds a page oreos benchmark did not write; refusing to replace it")
+
+
+def write_report(result: dict[str, Any], out_dir: Path | None, command: str, docs: Path | None = None) -> None:
+    """``out_dir/results.json``, ``results.md`` and figures; with ``docs``, the page there, figures in its ``img/``."""
+    data = {"kind": "oreos-benchmark", **_jsonable(result)}
+    places = []
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out_dir / "results.json", data)
+        places.append((out_dir, out_dir / "results.md", ""))
     if docs is not None:
-        targets_dirs.append((docs.parent / "img", docs, "img/"))
-        atomic_write_json(docs.with_suffix(".json"), _jsonable(result))
-        written["docs_json"] = docs.with_suffix(".json")
-    for fig_dir, md_path, rel in targets_dirs:
+        atomic_write_json(docs.with_suffix(".json"), data)
+        places.append((docs.parent / "img", docs, "img/"))
+    for fig_dir, md_path, rel in places:
         figs = {}
         for world in result["retrieval"]:
             name = f"benchmark_{result['mode']}_{world}.png"
             figure(result, world, fig_dir / name)
             figs[world] = rel + name
         atomic_write_text(md_path, markdown(result, command, figs))
-        written[str(md_path)] = md_path
-    return written
 
 
 def _jsonable(x: Any) -> Any:
