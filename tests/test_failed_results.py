@@ -115,3 +115,14 @@ def test_evaluate_fpfh_error_names_the_option(tmp_path):
     assert r.exit_code == 1, r.output
     line = r.output.strip().splitlines()[-1]
     assert line.startswith("error:") and "--fpfh-place locnet++" in line, r.output
+
+
+def test_points_at_float32_max_are_not_called_nan():
+    from oreos.localize import LocalizerConfig
+    from oreos.scan_checks import check_scan
+    from oreos.sensors import get_sensor
+
+    big = np.full((5000, 4), np.finfo(np.float32).max, dtype=np.float32)
+    checked = check_scan(big, get_sensor("hdl64"), LocalizerConfig())
+    assert checked.points is None and checked.status == "bad_scan"
+    assert "NaN" not in checked.reason and "tiny scan" in checked.reason
