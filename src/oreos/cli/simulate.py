@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
         trajectory: str = typer.Option("kitti00", "--trajectory", "-t",
                                        help="kitti00 (the real KITTI 00 drive) or loop (a procedural loop)."),
         sessions: int = typer.Option(2, "--sessions", "-n", help="Drives through the same world (one sequence each)."),
-        sensor: str = typer.Option("hdl64", "--sensor", "-s", help="hdl64 (KITTI) or hdl32 (NCLT)."),
+        sensor: str = typer.Option("hdl64", "--sensor", "-s", help="Sensor preset (hdl64, hdl32, vlp16, vlp32c, os1-64, os1-64-mulran, os1-128, os0-64) or a YAML sensor file."),
         every: int = typer.Option(5, "--every", "-k", help="Render every K-th pose of the trajectory."),
         seed: int = typer.Option(0, "--seed", help="World seed (towns of different seeds differ)."),
         change: float = typer.Option(0.3, "--change", help="Long-term change between sessions, 0..1."),
