@@ -7,7 +7,7 @@ from pathlib import Path
 from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.errors import DatasetError
 
-DATASET_FORMATS = ("kitti", "nclt", "folder")
+DATASET_FORMATS = ("kitti", "nclt", "folder", "rosbag")
 
 
 def guess_dataset_format(path: Path) -> str:
@@ -24,16 +24,24 @@ def guess_dataset_format(path: Path) -> str:
 
 
 def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None = None, **kwargs) -> ScanDataset:
-    """Open a KITTI sequence, an NCLT session or a folder of scans.
+    """Open a KITTI sequence, an NCLT session, a folder of scans or a ROS bag.
 
     ``fmt`` forces a format (``kitti``, ``nclt``, ``folder``); ``sensor`` names
-    the sensor preset (defaults: hdl64 for KITTI, hdl32 for NCLT).
+    the sensor preset (defaults: hdl64 for KITTI, hdl32 for NCLT). A bag
+    (``.bag``, ``.mcap``, a rosbag2 folder) takes ``topic``, ``pose_topic``,
+    ``poses_file``: see :mod:`oreos.datasets.rosbag`.
     """
+    from oreos.datasets.rosbag import is_bag
+
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such dataset folder")
+    if fmt == "rosbag" or (fmt is None and is_bag(path)):
+        from oreos.datasets.rosbag import RosbagDataset
+
+        return RosbagDataset(path, sensor=sensor, **kwargs)
     if not path.is_dir():
-        raise DatasetError(f"{path}: a dataset is a folder (a KITTI sequence, an NCLT session or a folder of scans)")
+        raise DatasetError(f"{path}: a dataset is a folder (a KITTI sequence, an NCLT session or a folder of scans) or a ROS bag")
     fmt = fmt or guess_dataset_format(path)
     if fmt == "kitti":
         from oreos.datasets.kitti import KittiSequence
