@@ -28,6 +28,7 @@ _COMMANDS: tuple[str, ...] = (
     "train",
     "build_map",
     "localize",
+    "serve",
     "evaluate",
     "benchmark",
 )

@@ -1,0 +1,75 @@
+"""``oreos serve``: localization as an HTTP service (model and map loaded once)."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+from types import FrameType
+
+import typer
+
+from oreos.cli.common import err_console, handle_errors, on_interrupt
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("serve")
+    @handle_errors
+    def serve_cmd(
+        map_dir: Path = typer.Argument(..., help="Map folder made by `oreos build-map`."),
+        host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on; anything but loopback needs --token."),
+        port: int = typer.Option(8765, "--port", "-p", help="TCP port (0: any free port; the URL printed names it)."),
+        workers: int = typer.Option(2, "--workers", "-j", help="Threads running the localizer (torch at 1 thread each)."),
+        queue: int = typer.Option(8, "--queue", help="Requests that may wait for a worker; more get 503 + Retry-After."),
+        timeout_s: float = typer.Option(10.0, "--timeout-s", help="Deadline of a request, queue wait included (504 after it)."),
+        token: str = typer.Option(None, "--token", envvar="OREOS_SERVE_TOKEN",
+                                  help="Require 'Authorization: Bearer TOKEN' (16+ characters) on /localize and /map."),
+        k: int = typer.Option(5, "--k", "-k", min=1, help="Candidate places verified by ICP (a request may pass ?k=)."),
+        max_mb: float = typer.Option(64.0, "--max-mb", help="Largest scan accepted, in MiB (413 above)."),
+        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
+        index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf."),
+    ) -> None:
+        """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
+        JSON line of `oreos localize --json`), GET /health (200 once loaded) and GET /map.
+
+        At most WORKERS + QUEUE requests are admitted at once; more get 503 with
+        Retry-After. A payload that is no scan gets 400 with the reader's one-line
+        message. SIGTERM or Ctrl-C stops within about 1.5 s (requests still
+        waiting get 503). Exit status: 0 after SIGTERM, 1 if the map cannot be
+        loaded or the port cannot be had, 130 after Ctrl-C.
+        """
+        from oreos.mapping import PlaceMap
+        from oreos.service import require_extra
+
+        require_extra("fastapi", "uvicorn", "multipart")
+        from oreos.service.config import ServiceConfig
+        from oreos.service.engine import LocalizationService
+        from oreos.service.errors import ServiceError
+        from oreos.service.server import bind, serve, url_of
+
+        config = ServiceConfig(map_dir=map_dir, host=host, port=port, workers=workers, queue=queue,
+                               timeout_s=timeout_s, token=token, k=k, max_mb=max_mb, weights=weights, index=index)
+        PlaceMap.read_manifest(map_dir)  # a wrong folder fails here, before the port is taken
+        sock = bind(host, port)
+        url = url_of(sock)
+        on_interrupt(f"stopped serving {url}; nothing to keep")
+        terminated: list[int] = []
+
+        def on_term(sig: int, frame: FrameType | None) -> None:  # uvicorn re-raises SIGTERM after its shutdown
+            terminated.append(sig)
+
+        previous = signal.signal(signal.SIGTERM, on_term)
+        service = LocalizationService(config)
+        err_console.print(f"serving {map_dir} on {url} (pid {os.getpid()}; {workers} workers, queue {queue}; "
+                          f"loading the model and the map, GET {url}/health says when ready)",
+                          highlight=False, soft_wrap=True)
+        try:
+            serve(service, sock)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            sock.close()
+        if service.state == "failed":
+            raise ServiceError(f"{map_dir}: {service.error}")
+        st = service.stats()
+        done = f"{st.completed} localizations, {st.rejected} refused as busy" if st is not None else "nothing served"
+        err_console.print(f"stopped{' (SIGTERM)' if terminated else ''}: {done}", highlight=False, soft_wrap=True)

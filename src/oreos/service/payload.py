@@ -1,0 +1,111 @@
+"""A request's scan: its bytes and client-side file name, read by the same readers as ``oreos localize``.
+
+The bytes are written to a private temporary folder (``/dev/shm`` where it
+exists) under the file's own base name (``velodyne_sync/NAME.bin`` keeps its
+folder, which picks the NCLT reader), read with :func:`oreos.io.readers.read_scan`
+and deleted; every message names the client's file name, not the temporary
+path, so a bad payload gets the one-line message the CLI prints for that file.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from oreos.errors import OreosError
+from oreos.service.errors import BadRequest, ServiceError, UnreadableScan
+
+if TYPE_CHECKING:
+    from oreos.localization_result import LocalizationResult
+
+EXTENSIONS: tuple[str, ...] = (".bin", ".pcd", ".ply", ".npy")
+NCLT_FOLDER = "velodyne_sync"
+_MAX_NAME = 255
+_BAD_NAME = re.compile(r"[\x00-\x1f\x7f]")
+
+
+@dataclass(frozen=True)
+class ScanPayload:
+    """The scan of one request: its file name as the client gave it and its bytes."""
+
+    filename: str
+    data: bytes
+
+    def __post_init__(self) -> None:
+        safe_name(self.filename)  # a bad name is refused before the payload is queued
+
+
+def safe_name(filename: str | None) -> PurePosixPath:
+    """The relative path the payload is written to: its base name, under ``velodyne_sync/`` if it was in one.
+
+    :class:`~oreos.service.errors.BadRequest` for a missing name, one with control
+    characters, or an extension no reader knows (the message lists the supported ones).
+    """
+    if filename is None or not filename.strip():
+        raise BadRequest("no file name: send the scan's name in an X-Filename header (or as the multipart file's "
+                         f"filename); its extension picks the reader: {', '.join(EXTENSIONS)}")
+    if _BAD_NAME.search(filename) or len(filename) > 4 * _MAX_NAME:
+        raise BadRequest(f"file name {filename[:80]!r} holds control characters or is too long")
+    parts = [p for p in re.split(r"[\\/]+", filename) if p not in ("", ".", "..")]
+    if not parts:
+        raise BadRequest(f"file name {filename!r} names no file")
+    base = parts[-1][-_MAX_NAME:]
+    if PurePosixPath(base).suffix.lower() not in EXTENSIONS:
+        raise BadRequest(f"{filename}: unknown scan extension {PurePosixPath(base).suffix or '(none)'!r}; "
+                         "supported: .bin (KITTI, or NCLT under velodyne_sync/), .pcd, .ply, .npy")
+    nclt = base.lower().endswith(".bin") and NCLT_FOLDER in parts[:-1]
+    return PurePosixPath(NCLT_FOLDER, base) if nclt else PurePosixPath(base)
+
+
+def scratch_root() -> str | None:
+    """Where payloads are written: ``/dev/shm`` (memory) when writable, else the system's temp folder."""
+    shm = "/dev/shm"
+    return shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
+
+
+class ScratchDir:
+    """One worker's private temporary folder (removed by :meth:`close`)."""
+
+    def __init__(self) -> None:
+        self.path = Path(tempfile.mkdtemp(prefix="oreos-serve-", dir=scratch_root()))
+
+    def read(self, payload: ScanPayload) -> np.ndarray:
+        """The points of ``payload`` as :func:`~oreos.io.readers.read_scan` reads them from a file of its name.
+
+        :class:`~oreos.service.errors.UnreadableScan` with the reader's message (naming
+        ``payload.filename``) when the bytes are no scan.
+        """
+        from oreos.io.readers import read_scan
+
+        rel = safe_name(payload.filename)
+        path = self.path / rel
+        try:
+            path.parent.mkdir(exist_ok=True)
+            path.write_bytes(payload.data)
+            try:
+                return read_scan(path, min_points=1)
+            finally:
+                path.unlink(missing_ok=True)
+        except OreosError as exc:
+            raise UnreadableScan(str(exc).replace(str(path), payload.filename)) from None
+        except OSError as exc:  # the scratch folder itself: not the client's fault
+            raise ServiceError(f"cannot write the scan to {self.path}: {exc.strerror or exc}") from None
+
+    def close(self) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def json_line(result: LocalizationResult, scan: str) -> dict[str, Any]:
+    """The JSON object of ``oreos localize --json`` for ``result`` (every stage in ``timings_ms``)."""
+    from oreos.localize import STAGES
+
+    line = result.to_json_dict(scan)
+    line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in STAGES}
+    return line

@@ -1,0 +1,125 @@
+"""Running the app: uvicorn on a socket bound here, graceful shutdown on SIGTERM / Ctrl-C, or in a thread.
+
+On SIGTERM (or the first Ctrl-C) the service stops admitting, answers the
+requests still waiting for a worker with 503 at once, lets the running ones
+finish (at most :data:`GRACE_S`) and closes the connections: the process is
+gone within about 1.5 s. uvicorn then raises the signal again, so the
+caller's own handler (or Python's ``KeyboardInterrupt``) sees it.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+from types import FrameType
+from typing import Any
+
+import uvicorn
+
+from oreos.errors import ConfigError
+from oreos.service.app import create_app
+from oreos.service.engine import LocalizationService
+
+log = logging.getLogger(__name__)
+
+GRACE_S = 1.0
+"""How long running requests may take to finish after SIGTERM."""
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A socket listening on ``host:port`` (port 0: a free one); :class:`ConfigError` if it cannot be had."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except OSError as exc:
+        raise ConfigError(f"--host {host}: cannot resolve it ({exc.strerror or exc})") from None
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if family == socket.AF_INET6:
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
+        sock.bind(addr)
+        sock.listen(128)
+    except OSError as exc:
+        sock.close()
+        raise ConfigError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    sock.set_inheritable(True)
+    return sock
+
+
+def url_of(sock: socket.socket) -> str:
+    host, port = sock.getsockname()[:2]
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
+class _Server(uvicorn.Server):
+    """uvicorn's server, also stopping the service's admission the moment a signal arrives."""
+
+    def __init__(self, config: uvicorn.Config, service: LocalizationService) -> None:
+        super().__init__(config)
+        self._service = service
+        self._stopping = False
+
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+        if not self._stopping:  # in a thread: a signal handler must not wait for the pool's locks
+            self._stopping = True
+            threading.Thread(target=self._service.close, args=(GRACE_S,), name="oreos-stop", daemon=True).start()
+        super().handle_exit(sig, frame)
+
+
+def _uvicorn_config(service: LocalizationService, log_level: str) -> uvicorn.Config:
+    return uvicorn.Config(create_app(service), log_level=log_level, access_log=False, lifespan="on",
+                          timeout_graceful_shutdown=int(GRACE_S), timeout_keep_alive=5, server_header=False)
+
+
+def serve(service: LocalizationService, sock: socket.socket, *, log_level: str = "warning") -> None:
+    """Serve on ``sock`` until SIGTERM / Ctrl-C or until the map fails to load (then ``service.state`` is
+    ``failed``); starts loading the service first."""
+    server = _Server(_uvicorn_config(service, log_level), service)
+
+    def failed(message: str) -> None:
+        log.error("the map could not be loaded: %s", message)
+        server.should_exit = True
+
+    service.on_failed = failed
+    if service.state == "loading":
+        service.start()
+    server.run(sockets=[sock])
+
+
+class BackgroundServer:
+    """The service on a loopback port in a thread of this process (tests, embedding); no signal handling.
+
+    ``with BackgroundServer(service) as srv: OreosClient(srv.url)...``; the
+    service is loaded first (in this thread) unless it already is.
+    """
+
+    def __init__(self, service: LocalizationService, host: str = "127.0.0.1", port: int = 0,
+                 log_level: str = "warning") -> None:
+        self.service = service
+        self.sock = bind(host, port)
+        self.url = url_of(self.sock)
+        self._server = _Server(_uvicorn_config(service, log_level), service)
+        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self.sock]},
+                                        name="oreos-serve", daemon=True)
+
+    def start(self) -> BackgroundServer:
+        if self.service.state == "loading":
+            self.service.load_now()
+        self._thread.start()
+        while not self._server.started and self._thread.is_alive():
+            self._thread.join(0.01)
+        return self
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        self.service.close(GRACE_S)
+        self._server.should_exit = True
+        self._thread.join(timeout_s)
+        self.sock.close()
+
+    def __enter__(self) -> BackgroundServer:
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
