@@ -52,7 +52,7 @@ def aligned_similarity(model: DescriptorModel, w_query: np.ndarray | torch.Tenso
     wm = torch.as_tensor(w_places).float()
     if wm.shape[0] == 0:
         return np.zeros(0), np.zeros(0)
-    corr = model.correlation(wq[None].expand(wm.shape[0], *wq.shape), wm)
+    corr = model.correlation(wq[None], wm)  # the query broadcasts: its FFT is taken once, not once a place
     peak, shift = corr.max(dim=-1)
     delta = torch.remainder(shift.float() * model.deg_per_w_col + 180.0, 360.0) - 180.0
     return peak.double().numpy(), delta.double().numpy()

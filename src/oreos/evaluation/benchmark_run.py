@@ -173,6 +173,9 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
 
         raise ConfigError(f"unknown benchmark mode {mode!r}; choose {', '.join(MODES)}")
     spec = MODES[mode]
+    from oreos.localize import LocalizerConfig
+
+    rerank_n = spec.rerank or LocalizerConfig().rerank
     conds = get_conditions(conditions)
     rows = model_rows(models)
     default_label = next(iter(models))
@@ -180,7 +183,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
     result: dict[str, Any] = {
         "mode": mode, "oreos_version": __version__, "simulator_sha256": simulator_digest(),
         "started_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(t_start)),
-        "machine": machine_info(), "positive_radius_m": POSITIVE_RADIUS_M, "rerank": spec.rerank,
+        "machine": machine_info(), "positive_radius_m": POSITIVE_RADIUS_M, "rerank": rerank_n,
         "conditions": {c.name: c.description for c in conds}, "default_model": default_label,
         "models": {label: {"arch": m.config.arch, "weights": dict(getattr(m, "weights_info", {}) or {})}
                    for label, m in models.items()},
@@ -204,7 +207,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                              max_range_m=float(rows[0].model.config.max_range_m), sc=sc, world=w.name, on_step=step)
         if progress:
             progress(f"rank {w.name}", 0, 1)
-        result["retrieval"][w.name] = evaluate_world(split, data, rows, sc, conds, rerank_n=spec.rerank)
+        result["retrieval"][w.name] = evaluate_world(split, data, rows, sc, conds, rerank_n=rerank_n)
         del data
         result["worlds"][w.name] = {**info, "description": w.description, "map_places": len(split.map_refs),
                                     "queries": len(split.query_refs), "query_candidates": split.candidate_queries,
@@ -229,7 +232,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
             result["real"]["kitti00"] = {
                 "map_places": len(real.map_refs), "queries": real.selected_queries,
                 "trials": len(real.query_refs), "headings_deg": list(REAL_HEADINGS_DEG),
-                "retrieval": evaluate_world(real, data, rows, sc, conds, rerank_n=spec.rerank),
+                "retrieval": evaluate_world(real, data, rows, sc, conds, rerank_n=rerank_n),
             }
     result["seconds"] = round(time.time() - t_start, 1)
     return result

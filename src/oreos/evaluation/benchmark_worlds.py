@@ -75,7 +75,8 @@ class ModeSpec:
     localize_queries: int
     """Queries per world and condition run through the whole localizer (ICP verification)."""
     localize_conditions: tuple[str, ...]
-    rerank: int = 25
+    rerank: int | None = None
+    """Places re-ranked by the aligned correlation of ``w`` (None: the localizer's default, ``LocalizerConfig.rerank``)."""
 
 
 MODES: dict[str, ModeSpec] = {
