@@ -14,7 +14,8 @@ def register(app: typer.Typer) -> None:
     @app.command("build-map")
     @handle_errors
     def build_map_cmd(
-        data: Path = typer.Argument(..., help="Dataset with poses: a KITTI sequence folder (real or simulated), an NCLT session, a folder of scans."),
+        data: Path = typer.Argument(..., help="Dataset with poses: a KITTI sequence folder (real or simulated), an NCLT session, a folder of scans, "
+                                    "or a ROS bag (.bag, .mcap, a rosbag2 folder; needs pip install 'oreos[ros]')."),
         out: Path = typer.Option(..., "--out", "-o", help="Map folder to write: new, empty, or an oreos map (replaced whole). "
                                 "A folder holding files oreos did not make is refused."),
         frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000, 0-1000:5, 720,1500 (default: all)."),
@@ -25,14 +26,21 @@ def register(app: typer.Typer) -> None:
         voxel_m: float = typer.Option(0.75, "--voxel-m", help="Voxel size of the clouds kept for ICP."),
         force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a simulated "
                                    "root, a demo...); never a folder holding files oreos did not make."),
+        topic: str = typer.Option(None, "--topic", help="Bag only: the sensor_msgs/PointCloud2 topic of the scans "
+                                  "(default: the bag's only PointCloud2 topic)."),
+        pose_topic: str = typer.Option(None, "--pose-topic", help="Bag only: poses of the LiDAR from a nav_msgs/Odometry "
+                                       "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
+        poses: Path = typer.Option(None, "--poses", help="Poses file, TUM (t x y z qx qy qz qw, matched by time in a bag) "
+                                   "or KITTI (3x4, one line per scan or message); for a bag or a folder of scans."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
         from oreos.outputs import check_output, locked
 
-        check_output(out, "map", force=force, inputs=[data, weights])
+        check_output(out, "map", force=force, inputs=[data, weights, poses])
         kept_as_it_was(out)
+        source = dataset_options(data, topic, pose_topic, poses)
         with locked(out):
-            pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m)
+            pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m, source)
             pm.save(out, force=force)
         size = sum(p.stat().st_size for p in out.iterdir())
         console.print(
@@ -42,21 +50,49 @@ def register(app: typer.Typer) -> None:
         )
 
 
+def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses: Path | None) -> dict[str, Any]:
+    """The keyword arguments of ``open_dataset`` for the bag / poses options; refuses those that do not apply."""
+    from oreos.datasets.factory import guess_dataset_format
+    from oreos.datasets.rosbag import is_bag
+    from oreos.errors import ConfigError
+
+    bag = is_bag(data)
+    if not bag and (topic or pose_topic):
+        raise ConfigError(f"{data}: --topic and --pose-topic are for ROS bags (.bag, .mcap, a rosbag2 folder)")
+    if poses is not None and not bag and data.is_dir() and guess_dataset_format(data) != "folder":
+        raise ConfigError(f"{data}: --poses is for a bag or a folder of scans; KITTI and NCLT poses are found in their layout")
+    if bag and pose_topic and poses is not None:
+        raise ConfigError("give poses from a topic (--pose-topic) or a file (--poses), not both")
+    if bag:
+        return {"topic": topic, "pose_topic": pose_topic, "poses_file": poses}
+    return {} if poses is None else {"poses_file": poses}
+
+
 def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | None, frames: str | None,
-           every_m: float, voxel_m: float) -> tuple[Any, Any]:
+           every_m: float, voxel_m: float, source: dict[str, Any] | None = None) -> tuple[Any, Any]:
     """The place map of ``data`` (with a progress bar) and the dataset it came from."""
     from oreos.datasets.factory import open_dataset
     from oreos.localize import load_model
     from oreos.mapping import PlaceMap
 
     model = load_model(weights, arch)
-    dataset = open_dataset(data, sensor=sensor)
-    with progress() as bar:
-        task = bar.add_task("describing", total=None, info="")
+    dataset = open_dataset(data, sensor=sensor, **(source or {}))
+    try:
+        if dataset.poses is None and hasattr(dataset, "pose_topics"):  # a bag read without a pose source
+            from oreos.errors import DatasetError
 
-        def on_progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total, info=f"{done}/{total} places")
+            found = ", ".join(dataset.pose_topics()) or "none"
+            raise DatasetError(f"{data}: a map needs the pose of every scan; give --pose-topic TOPIC (pose topics in "
+                               f"the bag: {found}) or --poses FILE (TUM, matched by time)")
+        with progress() as bar:
+            task = bar.add_task("describing", total=None, info="")
 
-        pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
-                            cloud_voxel_m=voxel_m, on_progress=on_progress)
+            def on_progress(done: int, total: int) -> None:
+                bar.update(task, completed=done, total=total, info=f"{done}/{total} places")
+
+            pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
+                                cloud_voxel_m=voxel_m, on_progress=on_progress)
+    finally:
+        if hasattr(dataset, "close"):
+            dataset.close()
     return pm, dataset

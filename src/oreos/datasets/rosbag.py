@@ -255,10 +255,6 @@ def open_bag(path: str | Path) -> _AnyBag | _BareMcap:
         raise _bag_error(path, exc) from None
 
 
-def _topics(bag: Any, msgtype: str | None = None) -> list[str]:
-    return sorted({c.topic for c in bag.connections if msgtype is None or c.msgtype == msgtype})
-
-
 def _describe_topics(bag: Any) -> str:
     pairs = sorted({(c.topic, c.msgtype) for c in bag.connections})
     return ", ".join(f"{t} ({m.replace('/msg/', '/')})" for t, m in pairs) or "none"
@@ -399,6 +395,10 @@ class RosbagDataset(ScanDataset):
             raise DatasetError(f"{pf}: {len(poses)} KITTI poses for {len(self.refs)} messages of {self.topic} in "
                                f"{self.root}; a KITTI file needs one line per message (or use TUM, matched by time)")
         self.poses = poses
+
+    def pose_topics(self) -> list[str]:
+        """The bag's topics of a pose type (for a message that asks for ``--pose-topic``)."""
+        return sorted({c.topic for c in self._bag.connections if c.msgtype in POSE_TYPES}) if self._bag else []
 
     # ------------------------------------------------------------ reading
     def label(self, index: int) -> str:
