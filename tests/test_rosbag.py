@@ -445,3 +445,32 @@ def test_real_kitti_scans_through_a_bag(shared_data, tmp_path):
             for i in range(3):
                 np.testing.assert_array_equal(ds.read_points(i), scans[i])
             np.testing.assert_allclose(ds.poses, seq.poses[:3], atol=1e-9)
+
+
+def test_localize_a_bag_poses_out_stamps_are_the_header_stamps(street, bag_map, tmp_path):
+    out = tmp_path / "bag.tum"
+    r = runner.invoke(app, ["localize", str(bag_map), str(street["queries"]), "--k", "4", "--poses-out", str(out)])
+    assert r.exit_code == 3, r.output
+    rows = [ln.split() for ln in out.read_text().splitlines() if not ln.startswith("#")]
+    assert len(rows) == 1 and rows[0][0] == f"{T0_NS / 1e9:.9f}" == "1700000000.000000000"
+    assert "a bag message's header stamp" in out.read_text()
+
+
+def test_localize_shows_a_progress_bar_on_a_terminal_and_keeps_stdout_clean(street, bag_map, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    import oreos.cli.localize as cli_localize
+
+    term = io.StringIO()
+    monkeypatch.setattr(cli_localize, "err_console", Console(file=term, force_terminal=True, width=100))
+    r = runner.invoke(app, ["localize", str(bag_map), str(street["queries"]), "--k", "4", "--json"])
+    assert r.exit_code == 3
+    assert [json.loads(line)["scan"][-2:] for line in r.stdout.splitlines()] == ["#0", "#1"]  # only JSON on stdout
+    text = term.getvalue()
+    assert "localizing" in text and "1 localized" in text
+    assert "2 scans: 1 localized, 1 not localized, 0 unreadable" in text  # the summary line ends the run
+    assert cli_localize._show_progress(5, as_json=False) and not cli_localize._show_progress(1, as_json=False)
+    monkeypatch.setattr(cli_localize, "console", Console(file=io.StringIO(), force_terminal=True))
+    assert not cli_localize._show_progress(5, as_json=True)  # JSON lines to the terminal already show the progress

@@ -4,17 +4,24 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import typer
 
-from oreos.cli.common import console, err_console, handle_errors
+from oreos.cli.common import console, err_console, handle_errors, on_interrupt
 
 if TYPE_CHECKING:
+    import numpy as np
+    from rich.progress import Progress
+
     from oreos.localization_result import LocalizationResult
+    from oreos.localize import Localizer
 
 EXIT_UNREADABLE = 1
 """Some scan file could not be read (also: a bad map or option, with one ``error:`` line)."""
@@ -81,23 +88,164 @@ def table_row(name: str, res: LocalizationResult) -> list[str]:
     ]
 
 
+class PosesFormat(str, Enum):
+    """``--poses-format``: what evo reads."""
+
+    kitti = "kitti"
+    tum = "tum"
+
+
+@dataclass(frozen=True)
+class Query:
+    """One scan of a run: a file, or a message of a bag."""
+
+    name: str
+    """Its name in the table (short)."""
+    label: str
+    """Its name in the JSON and in messages: the file path, or ``BAG:TOPIC#I``."""
+    time_s: float | None
+    """Its time when known (a bag's header stamp, KITTI ``times.txt``, an NCLT file name), else None."""
+    localize: Callable[[], LocalizationResult]
+
+
+def file_time_s(path: Path, cache: dict[Path, Any]) -> float | None:
+    """The time of a scan file where its layout tells it: an NCLT ``velodyne_sync/<utime>.bin``, or a KITTI
+    ``velodyne/NNNNNN.bin`` with the sequence's ``times.txt``; None otherwise."""
+    import numpy as np
+
+    if not path.stem.isdigit():
+        return None
+    if path.parent.name == "velodyne_sync":
+        return int(path.stem) / 1e6
+    times_file = path.parent.parent / "times.txt"
+    if path.parent.name != "velodyne" or not times_file.is_file():
+        return None
+    if times_file not in cache:
+        try:
+            cache[times_file] = np.atleast_1d(np.loadtxt(times_file, dtype=np.float64))
+        except (OSError, ValueError):
+            cache[times_file] = None
+    times, frame = cache[times_file], int(path.stem)
+    return float(times[frame]) if times is not None and frame < len(times) else None
+
+
+def _unreadable(why: str, t0: float) -> LocalizationResult:
+    from oreos.localization_result import LocalizationResult
+    from oreos.localize import UNREADABLE_PREFIX
+
+    return LocalizationResult(False, UNREADABLE_PREFIX + why, status="unreadable",
+                              timings_ms={"total": 1e3 * (time.perf_counter() - t0)})
+
+
+def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
+    def run() -> LocalizationResult:
+        from oreos.errors import OreosError
+
+        t0 = time.perf_counter()
+        try:
+            points = bag.read_points(i)
+        except OreosError as exc:
+            return _unreadable(str(exc), t0)
+        return loc.localize(points)
+
+    return Query(f"{bag.root.stem}#{bag.frame_ids[i]}", bag.label(i), float(bag.times_s[i]), run)
+
+
+def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
+    """Every bag among ``paths`` opened on its PointCloud2 topic (before any scan is localized)."""
+    from oreos.datasets.rosbag import RosbagDataset, is_bag
+    from oreos.errors import ConfigError
+
+    bags: dict[Path, Any] = {}
+    try:
+        for p in paths:
+            if is_bag(p) and p not in bags:
+                bags[p] = RosbagDataset(p, topic=topic, min_points=1)
+    except BaseException:
+        for b in bags.values():
+            b.close()
+        raise
+    if topic and not bags:
+        raise ConfigError("--topic names the scans' topic in a ROS bag, and no bag is given (.bag, .mcap, a rosbag2 folder)")
+    return bags
+
+
+def queries(loc: Localizer, paths: list[Path], bags: dict[Path, Any]) -> Iterator[Query]:
+    """The scans of a run in order: a file is one, a bag is each message of its topic."""
+    cache: dict[Path, Any] = {}
+    for p in paths:
+        if p in bags:
+            for i in range(len(bags[p])):
+                yield _message_query(loc, bags[p], i)
+        else:
+            yield Query(p.name, str(p), file_time_s(p, cache), lambda p=p: loc.localize_file(p))
+
+
+def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
+    """A 4x4 pose as nested lists (rows), 9 decimals; None for no pose."""
+    if T is None:
+        return None
+    return [[round(float(v), 9) for v in row] for row in T]
+
+
+def poses_header(fmt: str, map_dir: Path, n_rows: int, n_scans: int, timed: bool) -> list[str]:
+    """The comment lines of a --poses-out file: what a row is."""
+    lines = [f"oreos localize in the map {map_dir}: the {n_rows} localized scans of {n_scans} (failures have no row), "
+             "in scan order; each pose is T_world_lidar, the scan's LiDAR frame in the map's world frame"]
+    if fmt == "kitti":
+        lines.append("format KITTI: r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz (3x4 row-major), no time column")
+    else:
+        lines.append("format TUM: t x y z qx qy qz qw (m, unit quaternion, qw >= 0)")
+        lines.append("t: the scan's time in seconds (a bag message's header stamp, KITTI times.txt, an NCLT file name)"
+                     if timed else "t: the scan's index in the run (0-based, failures counted), not a time: "
+                     "not every scan's time is known")
+    return lines
+
+
+def _show_progress(n: int, as_json: bool) -> bool:
+    """A bar on a terminal's stderr for more than one scan; not while JSON lines go to the same terminal."""
+    return n > 1 and err_console.is_terminal and not (as_json and console.is_terminal)
+
+
+def _progress_bar() -> Progress:
+    """The commands' bar, but stdout left alone: JSON lines go to stdout, the bar to stderr."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TimeRemainingColumn(), TextColumn("{task.fields[info]}"), console=err_console, transient=True,
+                    redirect_stdout=False, redirect_stderr=False)
+
+
 def register(app: typer.Typer) -> None:
     @app.command("localize")
     @handle_errors
     def localize_cmd(
         map_dir: Path = typer.Argument(..., help="Map folder made by `oreos build-map`."),
-        scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy)."),
+        scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy) and ROS bags "
+                                           "(.bag, .mcap, a rosbag2 folder: every message of --topic)."),
         k: int = typer.Option(5, "--k", "-k", min=1, help="Candidate places verified by ICP."),
         as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
         index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf (approximate, for huge maps)."),
         threads: int = typer.Option(1, "--threads", min=1, help="CPU threads of the network (1 measured fastest on a shared 2-core machine)."),
+        topic: str = typer.Option(None, "--topic", help="The sensor_msgs/PointCloud2 topic of the bags "
+                                  "(default: a bag's only PointCloud2 topic)."),
+        poses_out: Path = typer.Option(None, "--poses-out", help="Write the localized poses (successes only) to this "
+                                       "file for evo_ape / evo_traj; an existing file only with --force."),
+        poses_format: PosesFormat = typer.Option(None, "--poses-format", help="Format of --poses-out: tum "
+                                                 "(t x y z qx qy qz qw; default) or kitti (3x4, no time)."),
+        force: bool = typer.Option(False, "--force", help="Replace an existing --poses-out file."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
         Every scan gets a row (a JSON line with --json), also one that cannot be
         read or localized: its pose is '-' (null), its status and reason say why,
-        and the run goes on. A summary line ends the run (on stderr).
+        and the run goes on. A summary line ends the run (on stderr). A bag
+        gives one row per message of its PointCloud2 topic.
+
+        --poses-out writes one row per localized scan (TUM: t is the bag stamp
+        or the scan's time when known, else the scan's index; the file's
+        comment lines say which).
 
         Exit status: 0 every scan localized; 3 every file read but some scan not
         localized; 1 some file could not be read (or the map or an option is
@@ -107,35 +255,74 @@ def register(app: typer.Typer) -> None:
 
         import torch
 
+        from oreos.errors import ConfigError
+        from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
         from oreos.localize import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
 
         torch.set_num_threads(threads)
+        if poses_format is not None and poses_out is None:
+            raise ConfigError("--poses-format says the format of --poses-out; give --poses-out FILE")
+        fmt = (poses_format or PosesFormat.tum).value
+        if poses_out is not None:
+            check_trajectory_out(poses_out, force=force, inputs=[map_dir, *scans])
+            on_interrupt(f"--poses-out {poses_out} was not written (nothing half-written is kept)")
 
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
-        table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
-        table.add_column(TABLE_COLUMNS[0], overflow="ellipsis", max_width=24)  # numbers are never cut, the name is
-        for col in TABLE_COLUMNS[1:]:
-            table.add_column(col, justify="left" if col == "status" else "right", no_wrap=True, min_width=len(col))
-        results: list[LocalizationResult] = []
-        for path in scans:
-            res = loc.localize_file(path)
-            results.append(res)
-            if as_json:
-                line = res.to_json_dict(str(path))
-                line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in STAGES}
-                typer.echo(json.dumps(line))
-            else:
-                table.add_row(*table_row(path.name, res))
+        bags = open_bags(scans, topic)
+        try:
+            results, runs = _run(loc, scans, bags, as_json, STAGES)
+        finally:
+            for bag in bags.values():
+                bag.close()
         if not as_json:
+            table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
+            table.add_column(TABLE_COLUMNS[0], overflow="ellipsis", max_width=24)  # numbers are never cut, the name is
+            for col in TABLE_COLUMNS[1:]:
+                table.add_column(col, justify="left" if col == "status" else "right", no_wrap=True, min_width=len(col))
+            for q, res in zip(runs, results):
+                table.add_row(*table_row(q.name, res))
             console.print(table)
-            for path, res in zip(scans, results):
+            for q, res in zip(runs, results):
                 if res.status == "unreadable":  # the reader's message names the file
                     line = f"[yellow]unreadable:[/] {res.reason.removeprefix(UNREADABLE_PREFIX)}"
                 else:
-                    line = f"[yellow]not localized:[/] {path}: {res.reason}"
+                    line = f"[yellow]not localized:[/] {q.label}: {res.reason}"
                 if not res.success:
                     err_console.print(line, highlight=False, soft_wrap=True)
+        if poses_out is not None:
+            timed = all(q.time_s is not None for q in runs)
+            rows = [StampedPose(q.time_s if timed else float(i), res.T_world_scan)
+                    for i, (q, res) in enumerate(zip(runs, results)) if res.success and res.T_world_scan is not None]
+            write_trajectory(poses_out, rows, fmt, poses_header(fmt, map_dir, len(rows), len(runs), timed))
+            err_console.print(f"wrote {poses_out}: {len(rows)} poses ({fmt.upper()}"
+                              f"{'' if fmt == 'kitti' else ', t = ' + ('time' if timed else 'scan index')})",
+                              highlight=False, soft_wrap=True)
         summary = summarize(results)
         err_console.print(summary.line(), highlight=False, soft_wrap=True)
         if summary.exit_code:
             raise typer.Exit(code=summary.exit_code)
+
+
+def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool,
+         stages: tuple[str, ...]) -> tuple[list[LocalizationResult], list[Query]]:
+    """Localize every query in order (JSON lines as they come), with a progress bar where one helps."""
+    import contextlib
+
+    runs = list(queries(loc, scans, bags))
+    results: list[LocalizationResult] = []
+    show = _show_progress(len(runs), as_json)
+    with (_progress_bar() if show else contextlib.nullcontext()) as bar:
+        task = bar.add_task("localizing", total=len(runs), info="") if bar is not None else None
+        for q in runs:
+            res = q.localize()
+            results.append(res)
+            if as_json:
+                line = res.to_json_dict(q.label)
+                line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in stages}
+                line["T_world_scan"] = pose_matrix_json(res.T_world_scan if res.success else None)
+                line["time_s"] = q.time_s
+                typer.echo(json.dumps(line))
+            if bar is not None:
+                done = Counter(r.status for r in results)["ok"]
+                bar.update(task, advance=1, info=f"{done} localized")
+    return results, runs
