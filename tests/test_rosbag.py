@@ -452,7 +452,7 @@ def test_localize_a_bag_poses_out_stamps_are_the_header_stamps(street, bag_map, 
     r = runner.invoke(app, ["localize", str(bag_map), str(street["queries"]), "--k", "4", "--poses-out", str(out)])
     assert r.exit_code == 3, r.output
     rows = [ln.split() for ln in out.read_text().splitlines() if not ln.startswith("#")]
-    assert len(rows) == 1 and rows[0][0] == f"{T0_NS / 1e9:.9f}" == "1700000000.000000000"
+    assert len(rows) == 1 and rows[0][0] == "1700000000.000000"
     assert "a bag message's header stamp" in out.read_text()
 
 

@@ -3,7 +3,7 @@
 - KITTI: one line per pose, the 12 numbers of the 3x4 ``[R | t]`` row-major,
   no time (``evo_traj kitti``; ``evo_ape kitti`` pairs lines by position).
 - TUM: one line per pose, ``t x y z qx qy qz qw`` (Hamilton quaternion, ``qw``
-  last and made >= 0), ``t`` in seconds (``evo_ape tum`` pairs by time).
+  last and made >= 0), ``t`` in seconds to the microsecond (``evo_ape tum`` pairs by time).
 
 Both start with ``#`` comment lines saying what a row is (evo, and oreos'
 own poses reader, skip them). Files are written atomically
@@ -57,10 +57,11 @@ def kitti_line(T: np.ndarray) -> str:
 
 
 def tum_line(stamp: float, T: np.ndarray) -> str:
-    """``t x y z qx qy qz qw``: time to 9 decimals (a nanosecond), position to 6, quaternion to 9."""
+    """``t x y z qx qy qz qw``: time and position to 6 decimals (a microsecond: what float64 seconds hold of a
+    Unix time), quaternion to 9."""
     T = np.asarray(T, dtype=np.float64)
     q = rotation_to_quaternion(T[:3, :3])
-    return " ".join([_num(float(stamp), 9), *(_num(float(v), 6) for v in T[:3, 3]), *(_num(v, 9) for v in q)])
+    return " ".join([_num(float(stamp), 6), *(_num(float(v), 6) for v in T[:3, 3]), *(_num(v, 9) for v in q)])
 
 
 def format_trajectory(rows: Sequence[StampedPose], fmt: str, header: Sequence[str] = ()) -> str:
