@@ -474,3 +474,19 @@ def test_localize_shows_a_progress_bar_on_a_terminal_and_keeps_stdout_clean(stre
     assert cli_localize._show_progress(5, as_json=False) and not cli_localize._show_progress(1, as_json=False)
     monkeypatch.setattr(cli_localize, "console", Console(file=io.StringIO(), force_terminal=True))
     assert not cli_localize._show_progress(5, as_json=True)  # JSON lines to the terminal already show the progress
+
+
+def test_build_map_from_a_bag_with_a_tum_poses_file(street, tmp_path):
+    from oreos.io.trajectory_writers import StampedPose, write_trajectory
+    from oreos.mapping import PlaceMap
+
+    tum = tmp_path / "gt.tum"
+    write_trajectory(tum, [StampedPose((T0_NS + i * 100_000_000) / 1e9, T) for i, T in enumerate(street["ds"].poses)], "tum")
+    out = tmp_path / "m"
+    r = runner.invoke(app, ["build-map", str(street["bag"]), "--poses", str(tum), "--every-m", "0",
+                            "--weights", str(street["weights"]), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    np.testing.assert_allclose(PlaceMap.load(out, verify=False).poses, street["ds"].poses, atol=1e-5)
+    r = runner.invoke(app, ["build-map", str(street["bag"]), "--poses", str(tum), "--pose-topic", "/odom",
+                            "--weights", str(street["weights"]), "--out", str(tmp_path / "m2")])
+    assert r.exit_code == 1 and "not both" in r.output
