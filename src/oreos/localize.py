@@ -91,9 +91,11 @@ class LocalizerConfig:
     """Map places prepared for registration at load (the rest on first use, a few ms each)."""
     cache_size: int = 2000
     """Prepared places kept in memory (least recently used dropped)."""
-    rerank: int = 25
+    rerank: int = 50
     """Places of the ``v`` search re-ranked by the aligned correlation of ``w`` (models with an equivariant ``w``;
-    1: no re-ranking). ``oreos benchmark`` reports both: rows ``/ v`` and ``/ rerank`` of docs/results.md."""
+    1: no re-ranking). ``oreos benchmark`` reports both: rows ``/ v`` and ``/ rerank`` of docs/results.md. On the
+    validation world 210 (400 places, damaged queries) 50 gave 95.2 % mean recall@1 against 89.8 % with 25, for
+    about 1.6 ms a query (``benchmarks/val_retrieval.py --rerank``)."""
     index: str = "auto"
     """kNN index over ``v``: ``exact`` (numpy), ``hnsw`` / ``ivf`` (faiss, approximate, for maps of
     hundreds of thousands of places), ``auto`` (exact below 200,000 places)."""
