@@ -490,3 +490,26 @@ def test_build_map_from_a_bag_with_a_tum_poses_file(street, tmp_path):
     r = runner.invoke(app, ["build-map", str(street["bag"]), "--poses", str(tum), "--pose-topic", "/odom",
                             "--weights", str(street["weights"]), "--out", str(tmp_path / "m2")])
     assert r.exit_code == 1 and "not both" in r.output
+
+
+def test_pointcloud2_fuzz_decodes_or_says_why():
+    """Random layouts and bytes: an (h*w, 4) float32 array or one ScanReadError, nothing else."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    field = st.builds(pc2.Field, st.sampled_from(["x", "y", "z", "intensity", "t", "x"]), st.integers(-2, 40),
+                      st.integers(0, 10), st.integers(0, 3))
+
+    @settings(max_examples=200, deadline=None, derandomize=True, database=None)
+    @given(st.integers(0, 4), st.integers(0, 6), st.lists(field, max_size=6), st.booleans(), st.integers(0, 48),
+           st.integers(0, 300), st.binary(max_size=600))
+    def check(height, width, fields, big, step, row_step, data):
+        buf = pc2.CloudBuffer(height, width, tuple(fields), big, step, row_step, data)
+        try:
+            out = pc2.decode_pointcloud2(buf, "fuzz")
+        except ScanReadError as exc:
+            assert str(exc).startswith("fuzz: PointCloud2 ") and "\n" not in str(exc)
+            return
+        assert out.shape == (height * width, 4) and out.dtype == np.float32
+
+    check()
