@@ -330,6 +330,23 @@ def test_worker_pool_alone():
         pool.submit(lambda ctx: ctx)
 
 
+def test_worker_processes_answer_the_same_and_a_dead_one_is_restarted(street):
+    with BackgroundServer(LocalizationService(_config(street, processes=True, workers=1, queue=0))) as srv:
+        q = street["files"]["bin"]
+        line = _post(srv.url, q.read_bytes(), "q.bin", token=None).json()
+        assert set(line) == JSON_KEYS and _close_to(line, street["truth"])
+        bad = _post(srv.url, b"\x01\x02\x03", "bad.bin", token=None)
+        assert bad.status_code == 400 and bad.json()["error"].startswith("bad.bin: size 3 bytes")
+        child = srv.service.contexts[0]
+        first = child.pid
+        os.kill(first, signal.SIGKILL)
+        _wait_for(lambda: not child._proc.is_alive(), "the child died")
+        again = _post(srv.url, q.read_bytes(), "q.bin", token=None)
+        assert again.status_code == 200 and _close_to(again.json(), street["truth"])
+        assert child.pid != first
+        assert httpx.get(srv.url + "/map").json()["places"] == 6
+
+
 # ---------------------------------------------------------------------------- state, token, client, CLI
 def test_health_is_not_ready_while_loading_and_after_a_failed_load(street):
     loaded = threading.Event()

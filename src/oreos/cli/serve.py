@@ -28,6 +28,9 @@ def register(app: typer.Typer) -> None:
         max_mb: float = typer.Option(64.0, "--max-mb", help="Largest scan accepted, in MiB (413 above)."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
         index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf."),
+        processes: bool = typer.Option(False, "--processes/--threads",
+                                       help="One child process a worker (own localizer, the map's memory once a "
+                                            "worker): the localizer holds the GIL, so threads add no throughput."),
     ) -> None:
         """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
         JSON line of `oreos localize --json`), GET /health (200 once loaded) and GET /map.
@@ -48,7 +51,8 @@ def register(app: typer.Typer) -> None:
         from oreos.service.server import bind, serve, url_of
 
         config = ServiceConfig(map_dir=map_dir, host=host, port=port, workers=workers, queue=queue,
-                               timeout_s=timeout_s, token=token, k=k, max_mb=max_mb, weights=weights, index=index)
+                               timeout_s=timeout_s, token=token, k=k, max_mb=max_mb, weights=weights, index=index,
+                               processes=processes)
         PlaceMap.read_manifest(map_dir)  # a wrong folder fails here, before the port is taken
         sock = bind(host, port)
         url = url_of(sock)
@@ -60,7 +64,8 @@ def register(app: typer.Typer) -> None:
 
         previous = signal.signal(signal.SIGTERM, on_term)
         service = LocalizationService(config)
-        err_console.print(f"serving {map_dir} on {url} (pid {os.getpid()}; {workers} workers, queue {queue}; "
+        kind = "processes" if processes else "threads"
+        err_console.print(f"serving {map_dir} on {url} (pid {os.getpid()}; {workers} worker {kind}, queue {queue}; "
                           f"loading the model and the map, GET {url}/health says when ready)",
                           highlight=False, soft_wrap=True)
         try:

@@ -53,6 +53,9 @@ class ServiceConfig:
     index: str = "auto"
     retry_after_s: float = 1.0
     """``Retry-After`` of a 503."""
+    processes: bool = False
+    """Each worker thread drives a child process with its own localizer (the map's memory once a worker):
+    the localizer holds the GIL for much of its work, so threads do not add throughput."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:

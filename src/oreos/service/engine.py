@@ -3,7 +3,10 @@
 :class:`LocalizationService` loads the model and the map once, in a thread
 of its own, so that ``GET /health`` answers (not ready) while it loads. Each
 worker thread gets its own view of the :class:`~oreos.localize.Localizer`
-(see :func:`worker_view`) and its own scratch folder for payloads.
+(see :func:`worker_view`) and its own scratch folder for payloads; with
+``processes`` each worker thread drives a child process instead
+(:mod:`oreos.service.procs`), because the localizer holds the GIL for much
+of its work.
 """
 
 from __future__ import annotations
@@ -57,8 +60,16 @@ def worker_view(loc: Any) -> Any:
 
 @dataclass
 class _Worker:
+    """A worker thread's context: its localizer view and scratch folder (threads mode)."""
+
     localizer: Any
     scratch: ScratchDir
+
+    def run(self, payload: ScanPayload, k: int | None) -> dict[str, Any]:
+        return json_line(self.localizer.localize(self.scratch.read(payload), k), payload.filename)
+
+    def close(self) -> None:
+        self.scratch.close()
 
 
 def map_info(loc: Any, config: ServiceConfig) -> dict[str, Any]:
@@ -103,10 +114,14 @@ class LocalizationService:
         self._error = ""
         self._loaded = threading.Event()
         self._lock = threading.Lock()
-        self._pool: WorkerPool[_Worker] | None = None
+        self._pool: WorkerPool[Any] | None = None
         self._info: dict[str, Any] = {}
         self.load_s = float("nan")
         self.started_at = time.time()
+        self.load_started = False
+        """Whether :meth:`start` or :meth:`load_now` was called."""
+        self.contexts: list[Any] = []
+        """The workers' contexts (localizer views, or child processes with ``processes``)."""
 
     # ---------------------------------------------------------------- loading
     def _load_map(self) -> Any:
@@ -117,20 +132,26 @@ class LocalizationService:
 
     def start(self) -> None:
         """Load in a daemon thread (a SIGTERM during loading need not wait for it)."""
+        self.load_started = True
         threading.Thread(target=self.load_now, name="oreos-load", daemon=True).start()
 
     def load_now(self) -> None:
         """Load the localizer and start the workers here; on failure the state is ``failed`` with the message."""
         import torch
 
+        self.load_started = True
         t0 = time.perf_counter()
         try:
             torch.set_num_threads(1)  # one core a worker: measured fastest on a shared machine
-            loc = self._load()
-            info = map_info(loc, self.config) if hasattr(loc, "map") else {"map": str(self.config.map_dir)}
-            pool: WorkerPool[_Worker] = WorkerPool(
-                self.config.workers, self.config.queue, lambda i: _Worker(worker_view(loc), ScratchDir()),
-                lambda w: w.scratch.close(), retry_after_s=self.config.retry_after_s)
+            if self.config.processes:
+                contexts, info = self._start_children()
+            else:
+                loc = self._load()
+                info = map_info(loc, self.config) if hasattr(loc, "map") else {"map": str(self.config.map_dir)}
+                contexts = [_Worker(worker_view(loc), ScratchDir()) for _ in range(self.config.workers)]
+            self.contexts = contexts
+            pool: WorkerPool[Any] = WorkerPool(self.config.workers, self.config.queue, lambda i: contexts[i],
+                                               lambda w: w.close(), retry_after_s=self.config.retry_after_s)
         except Exception as exc:  # noqa: BLE001 - any failure is the service's state, told once
             msg = str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"
             if not isinstance(exc, OreosError):
@@ -152,6 +173,27 @@ class LocalizationService:
             log.info("map %s loaded in %.1f s: %s places; %d workers, queue %d", self.config.map_dir, self.load_s,
                      info.get("places", "?"), self.config.workers, self.config.queue)
         self._loaded.set()
+
+    def _start_children(self) -> tuple[list[Any], dict[str, Any]]:
+        """``--processes``: one child process a worker, all loading at once; the map's info read here."""
+        from types import SimpleNamespace
+
+        from oreos.mapping import PlaceMap
+        from oreos.service.procs import ChildLocalizer
+
+        cfg = self.config
+        children = [ChildLocalizer(cfg.map_dir, cfg.weights, cfg.k, cfg.index, f"oreos-worker-{i}")
+                    for i in range(cfg.workers)]
+        try:
+            info = map_info(SimpleNamespace(map=PlaceMap.load(cfg.map_dir, verify=False)), cfg)
+            info["index"] = cfg.index
+            for child in children:
+                child.wait_ready()
+        except BaseException:
+            for child in children:
+                child.close(0.5)
+            raise
+        return children, info
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
         self._loaded.wait(timeout_s)
@@ -186,7 +228,7 @@ class LocalizationService:
         return dict(self._info, workers=self.config.workers, queue=self.config.queue,
                     timeout_s=self.config.timeout_s, load_s=round(self.load_s, 3))
 
-    def require_ready(self) -> WorkerPool[_Worker]:
+    def require_ready(self) -> WorkerPool[Any]:
         pool = self._pool
         if self.state == "ready" and pool is not None:
             return pool
@@ -210,10 +252,9 @@ class LocalizationService:
             raise BadRequest(f"k must be in 1..{MAX_K}, got {k}")
         pool = self.require_ready()
 
-        def job(worker: _Worker) -> tuple[dict[str, Any], float, float]:
+        def job(worker: Any) -> tuple[dict[str, Any], float, float]:
             started = time.perf_counter()
-            points = worker.scratch.read(payload)
-            line = json_line(worker.localizer.localize(points, k), payload.filename)
+            line = worker.run(payload, k)
             return line, started, time.perf_counter()
 
         return pool.submit(job)

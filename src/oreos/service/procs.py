@@ -1,0 +1,131 @@
+"""Worker processes: each ``oreos serve --processes`` worker thread drives one child process of its own.
+
+The localizer holds Python's GIL for much of its work (measured on 2 cores:
+2 threads localize no faster than 1, 2 processes about twice as fast), so
+for throughput each worker thread hands its requests to a child process
+(``spawn``, its own model, map and prepared places: the map's memory once a
+worker) over a pipe and waits without the GIL. A child that dies fails only
+the request it was running (500) and is started again for the next one.
+Children exit when their pipe closes (the server stopped or was killed).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import signal
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from oreos.errors import OreosError
+from oreos.service.errors import ERRORS_BY_WORD, BadRequest, ServiceError
+from oreos.service.payload import ScanPayload, ScratchDir, json_line
+
+log = logging.getLogger(__name__)
+
+_CTX = mp.get_context("spawn")  # never fork a process with threads, torch and a running event loop
+
+
+def _child(conn: Connection, map_dir: str, weights: str | None, k: int, index: str) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the children
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    import torch
+
+    from oreos.localize import Localizer, LocalizerConfig
+
+    torch.set_num_threads(1)
+    try:
+        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
+    except Exception as exc:  # noqa: BLE001 - told to the parent, which refuses to start
+        conn.send(("failed", str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"))
+        return
+    scratch = ScratchDir()
+    conn.send(("ready", ""))
+    try:
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                return
+            if msg is None:
+                return
+            filename, data, kk = msg
+            try:
+                points = scratch.read(ScanPayload(filename, data))
+                conn.send(("ok", json_line(loc.localize(points, kk), filename)))
+            except ServiceError as exc:
+                conn.send(("error", exc.word, str(exc)))
+            except OreosError as exc:
+                conn.send(("error", BadRequest.word, str(exc)))
+            except Exception as exc:  # noqa: BLE001 - a bug: the request's 500, the child goes on
+                conn.send(("error", ServiceError.word, f"internal error ({type(exc).__name__}: {exc})"))
+    finally:
+        scratch.close()
+
+
+class ChildLocalizer:
+    """One worker thread's child process; :meth:`run` sends it a payload and waits for the JSON line."""
+
+    def __init__(self, map_dir: Path, weights: Path | None, k: int, index: str, name: str) -> None:
+        self._args = (str(map_dir), str(weights) if weights else None, k, index)
+        self._name = name
+        self._proc: Any = None
+        self._conn: Connection | None = None
+        self.start()
+
+    def start(self) -> None:
+        parent, child = _CTX.Pipe()
+        self._proc = _CTX.Process(target=_child, args=(child, *self._args), name=self._name, daemon=True)
+        self._proc.start()
+        child.close()
+        self._conn = parent
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+    def wait_ready(self) -> None:
+        """Block until the child loaded the map; its load error as a ServiceError."""
+        assert self._conn is not None
+        try:
+            state, message = self._conn.recv()
+        except (EOFError, OSError):
+            raise ServiceError(f"worker process {self._name} died while loading the map "
+                               f"(exit code {self._proc.exitcode if self._proc else '?'})") from None
+        if state != "ready":
+            raise ServiceError(message)
+
+    def run(self, payload: ScanPayload, k: int | None) -> dict[str, Any]:
+        if self._conn is None or not self._proc.is_alive():
+            log.warning("worker process %s is gone; starting a new one", self._name)
+            self.close()
+            self.start()
+            self.wait_ready()
+        assert self._conn is not None
+        try:
+            self._conn.send((payload.filename, payload.data, k))
+            reply = self._conn.recv()
+        except (EOFError, OSError, BrokenPipeError):
+            code = self._proc.exitcode if self._proc is not None else None
+            self.close()
+            raise ServiceError(f"the worker process died while localizing {payload.filename} (exit code {code}); "
+                               "it is restarted for the next request") from None
+        if reply[0] == "ok":
+            return reply[1]
+        _, word, message = reply
+        raise ERRORS_BY_WORD.get(word, ServiceError)(message)
+
+    def close(self, timeout_s: float = 1.0) -> None:
+        conn, proc, self._conn = self._conn, self._proc, None
+        if conn is not None:
+            try:
+                conn.send(None)
+            except (OSError, BrokenPipeError):
+                pass
+            conn.close()
+        if proc is not None:
+            proc.join(timeout_s)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout_s)
