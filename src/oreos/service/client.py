@@ -18,7 +18,7 @@ from oreos.service import require_extra
 require_extra("httpx")
 import httpx  # noqa: E402
 
-from oreos.service.errors import ERRORS_BY_WORD, Busy, NotReady, ServiceError
+from oreos.service.errors import ERRORS_BY_WORD, BadRequest, Busy, NotReady, ServiceError
 
 
 class OreosClient:
@@ -41,7 +41,7 @@ class OreosClient:
         (the extension picks the reader; a path under ``velodyne_sync/`` reads as NCLT)."""
         if isinstance(scan, bytes | bytearray | memoryview):
             if not filename:
-                raise ServiceError("localize(bytes) needs filename= (its extension picks the reader)")
+                raise BadRequest("localize(bytes) needs filename= (its extension picks the reader)")
             data = bytes(scan)
         else:
             path = Path(scan)

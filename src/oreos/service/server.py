@@ -83,7 +83,7 @@ def serve(service: LocalizationService, sock: socket.socket, *, log_level: str =
         server.should_exit = True
 
     service.on_failed = failed
-    if service.state == "loading":
+    if not service.load_started:
         service.start()
     server.run(sockets=[sock])
 
@@ -92,7 +92,7 @@ class BackgroundServer:
     """The service on a loopback port in a thread of this process (tests, embedding); no signal handling.
 
     ``with BackgroundServer(service) as srv: OreosClient(srv.url)...``; the
-    service is loaded first (in this thread) unless it already is.
+    service is loaded first (in this thread) unless its loading was started already.
     """
 
     def __init__(self, service: LocalizationService, host: str = "127.0.0.1", port: int = 0,
@@ -105,7 +105,7 @@ class BackgroundServer:
                                         name="oreos-serve", daemon=True)
 
     def start(self) -> BackgroundServer:
-        if self.service.state == "loading":
+        if not self.service.load_started:
             self.service.load_now()
         self._thread.start()
         while not self._server.started and self._thread.is_alive():
