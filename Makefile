@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install install-baselines bench clean
+.PHONY: demo test install install-baselines bench benchmark benchmark-quick clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,14 @@ demo: $(STAMP)
 
 test: $(VENV)/.baselines
 	$(BIN)/python -m pytest -q
+
+# The learning benchmark (docs/results.md): `benchmark` is the full run that writes the page,
+# `benchmark-quick` the few-minute check CI runs (its page stays in out/).
+benchmark: $(STAMP)
+	$(BIN)/oreos benchmark --mode full --data data/benchmark --out out/benchmark-full --docs docs/results.md
+
+benchmark-quick: $(STAMP)
+	$(BIN)/oreos benchmark --mode quick --data data/benchmark-quick --out out/benchmark-quick
 
 bench: $(STAMP)
 	for f in benchmarks/bench_*.py; do $(BIN)/python $$f || exit 1; done

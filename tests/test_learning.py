@@ -54,13 +54,17 @@ def recall_by_row(split, rows, world: str, headings=None) -> dict[str, float]:
 def test_shipped_weights_beat_random_init_on_simulated_damage(sim_world, rows):
     split = session_split(sim_world, max_queries=40, name="learn")
     r = recall_by_row(split, rows, "test-learning")
+    # measured: shipped 98 % (rerank) / 72 % (v), random 60-76 % / 13 %; 120 trials (one is 0.8 points)
     best_random = max(r["random-0 / rerank"], r["random-1 / rerank"])
     assert r["shipped / rerank"] >= best_random + 0.15, r
-    assert r["shipped / v"] >= max(r["random-0 / v"], r["random-1 / v"]) + 0.15, r
+    assert r["shipped / v"] >= max(r["random-0 / v"], r["random-1 / v"]) + 0.3, r
 
 
 def test_shipped_weights_beat_random_init_on_real_kitti(shared_data, rows):
     split = real_kitti_split(shared_data)
     headings = np.tile(np.asarray(REAL_HEADINGS_DEG), len(split.query_refs) // len(REAL_HEADINGS_DEG))
     r = recall_by_row(split, rows, "test-learning-real", headings)
-    assert r["shipped / rerank"] >= max(r["random-0 / rerank"], r["random-1 / rerank"]) + 0.1, r
+    # 6 real places, 5 queries x 4 headings x 3 damages = 60 trials (one is 1.7 points): random weights
+    # re-rank 87-93 % right, the shipped ones must do strictly better and reach 95 %
+    assert r["shipped / rerank"] > max(r["random-0 / rerank"], r["random-1 / rerank"]), r
+    assert r["shipped / rerank"] >= 0.95, r
