@@ -15,6 +15,7 @@ import pytest
 
 from oreos.mapping import PlaceMap
 from oreos.training.data import open_world
+from conftest import ROOT, synthetic_scan
 from test_outputs import scan_folder
 
 OREOS = Path(sys.executable).parent / "oreos"
@@ -110,3 +111,62 @@ def test_ctrl_c_stops_simulate_with_two_workers_cleanly(tmp_path):
     note = [ln for ln in err.splitlines() if ln.startswith("interrupted:")]
     assert len(note) == 1 and "left as it was" in note[0] and "run the same command again" in note[0], err
     assert not root.exists() and siblings(root) == []  # no temp root left, lock released
+
+
+def _interrupt(proc: subprocess.Popen, ready, timeout_s: float = 120.0) -> tuple[str, str]:
+    """Wait until ``ready()``, then Ctrl-C the process group; returns (stdout, stderr). A hang fails."""
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+        assert time.monotonic() - t0 < 20
+        return out, err
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _one_note(err: str) -> str:
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    notes = [ln for ln in err.splitlines() if ln.startswith("interrupted:")]
+    assert len(notes) == 1, err
+    return notes[0]
+
+
+def test_ctrl_c_stops_build_map_and_keeps_the_old_map(tmp_path):
+    data = scan_folder(tmp_path / "scans", n=60)
+    out = tmp_path / "map"
+    run_whole(["build-map", str(data), "--every-m", "0", "--frames", "0-2", "--out", str(out)], tmp_path)
+    proc = start(["build-map", str(data), "--every-m", "0", "--out", str(out)], tmp_path)
+    _out, err = _interrupt(proc, lambda: (tmp_path / f".{out.name}.oreos-lock").exists())
+    assert proc.returncode == 130, err
+    _one_note(err)
+    assert len(PlaceMap.load(out)) == 3  # the old map, whole
+    assert siblings(out) == []
+
+
+def test_ctrl_c_stops_train_and_the_run_resumes(tmp_path):
+    data = tmp_path / "scans"
+    data.mkdir()
+    rows = []
+    for i in range(12):  # 1 m apart: every scan has a positive within 1.5 m
+        (data / f"{i:06d}.bin").write_bytes(synthetic_scan(4000, seed=i).tobytes())
+        rows.append(" ".join(f"{v:.6f}" for v in [1, 0, 0, float(i), 0, 1, 0, 0, 0, 0, 1, 0]))
+    (data / "poses.txt").write_text("\n".join(rows) + "\n")
+    run = tmp_path / "run"
+    cmd = ["train", "--config", str(ROOT / "configs" / "tiny.yaml"), "--data", str(data), "--out", str(run),
+           "--epochs", "200"]
+    proc = start(cmd, tmp_path)
+    _out, err = _interrupt(proc, lambda: (run / "checkpoint.json").exists())
+    assert proc.returncode == 130, err
+    assert "resume" in _one_note(err)
+    step = json.loads((run / "checkpoint.json").read_text())["global_step"]
+    assert step >= 5
+    proc = start([*cmd[:-1], "2"], tmp_path)  # the same run, asked for fewer epochs: resumed, not restarted
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert json.loads((run / "checkpoint.json").read_text())["global_step"] >= step
