@@ -119,3 +119,28 @@ class StreetDataset(ScanDataset):
     def read_points(self, index: int) -> np.ndarray:
         T = self.poses[index]
         return scan_at(self.world, T[0, 3], T[1, 3], 0.0)
+
+
+def street_kitti_and_tiny_eq(root: Path) -> tuple[StreetDataset, Path, Path]:
+    """A 4-place street written in KITTI layout under ``root/kitti`` and an untrained tiny oreos-eq saved beside it.
+
+    Returns the dataset, the sequence folder and the weights file (CLI tests build maps from them).
+    """
+    from oreos.datasets.kitti import write_kitti_poses_text
+    from oreos.models.registry import build_model
+    from oreos.models.weights import save_weights
+
+    ds = StreetDataset(street_world(), n=4, step_m=15.0)
+    seq = root / "kitti" / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    for i in range(len(ds)):
+        ds.read_points(i).astype(np.float32).tofile(seq / "velodyne" / f"{i:06d}.bin")
+    (seq / "calib.txt").write_text("Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    (seq / "times.txt").write_text("".join(f"{t:.6e}\n" for t in ds.times_s))
+    (root / "kitti" / "poses").mkdir()
+    (root / "kitti" / "poses" / "00.txt").write_text(write_kitti_poses_text(ds.poses, np.eye(4)))
+    torch.manual_seed(0)
+    cfg = ModelConfig(arch="oreos-eq", place_dim=32, orient_dim=8,
+                      extra={"trunk_channels": [4, 8, 8, 8, 8], "place_hidden": 32, "orient_hidden": 8})
+    weights, _ = save_weights(build_model(cfg), root / "tiny_eq")
+    return ds, seq, weights

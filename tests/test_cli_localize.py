@@ -6,11 +6,10 @@ import json
 
 import numpy as np
 import pytest
-from localize_helpers import StreetDataset, street_world
+from localize_helpers import StreetDataset, street_kitti_and_tiny_eq, street_world
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
-from oreos.datasets.kitti import write_kitti_poses_text
 from oreos.geometry import rotate_points_yaw, wrap_deg, yaw_deg_of
 
 runner = CliRunner()
@@ -19,27 +18,8 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     """A 4-place street in KITTI layout and an untrained (but exactly yaw-equivariant) tiny oreos-eq."""
-    import torch
-
-    from oreos.models.base import ModelConfig
-    from oreos.models.registry import build_model
-    from oreos.models.weights import save_weights
-
     root = tmp_path_factory.mktemp("cli")
-    world = street_world()
-    ds = StreetDataset(world, n=4, step_m=15.0)
-    seq = root / "kitti" / "sequences" / "00"
-    (seq / "velodyne").mkdir(parents=True)
-    for i in range(len(ds)):
-        ds.read_points(i).astype(np.float32).tofile(seq / "velodyne" / f"{i:06d}.bin")
-    (seq / "calib.txt").write_text("Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n")
-    (seq / "times.txt").write_text("".join(f"{t:.6e}\n" for t in ds.times_s))
-    (root / "kitti" / "poses").mkdir()
-    (root / "kitti" / "poses" / "00.txt").write_text(write_kitti_poses_text(ds.poses, np.eye(4)))
-    torch.manual_seed(0)
-    cfg = ModelConfig(arch="oreos-eq", place_dim=32, orient_dim=8,
-                      extra={"trunk_channels": [4, 8, 8, 8, 8], "place_hidden": 32, "orient_hidden": 8})
-    weights, _ = save_weights(build_model(cfg), root / "tiny_eq")
+    ds, seq, weights = street_kitti_and_tiny_eq(root)
     # queries: map scan 2 turned by 90 deg (exactly 225 columns), a broken file, a missing one
     good = root / "good.bin"
     rotate_points_yaw(ds.read_points(2), 90.0).astype(np.float32).tofile(good)

@@ -8,13 +8,12 @@ import math
 
 import numpy as np
 import pytest
-from localize_helpers import StreetDataset, street_world
+from localize_helpers import StreetDataset, street_kitti_and_tiny_eq, street_world
 from typer.testing import CliRunner
 
 from oreos.cli.localize import file_time_s
 from oreos.cli.main import app
 from oreos.datasets.folder import read_poses_file
-from oreos.datasets.kitti import write_kitti_poses_text
 from oreos.errors import OutputError
 from oreos.geometry import rotate_points_yaw, se2_to_matrix, yaw_deg_of
 from oreos.io.trajectory_writers import (StampedPose, check_trajectory_out, format_trajectory, kitti_line,
@@ -103,26 +102,8 @@ def test_scan_times_from_the_layout(tmp_path):
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """A 4-place map of a street, and queries: map scans 1 and 2 turned (in a KITTI layout with times), another street."""
-    import torch
-
-    from oreos.models.base import ModelConfig
-    from oreos.models.registry import build_model
-    from oreos.models.weights import save_weights
-
     root = tmp_path_factory.mktemp("poses_out")
-    ds = StreetDataset(street_world(), n=4, step_m=15.0)
-    seq = root / "kitti" / "sequences" / "00"
-    (seq / "velodyne").mkdir(parents=True)
-    for i in range(len(ds)):
-        ds.read_points(i).astype(np.float32).tofile(seq / "velodyne" / f"{i:06d}.bin")
-    (seq / "calib.txt").write_text("Tr: 1 0 0 0 0 1 0 0 0 0 1 0\n")
-    (seq / "times.txt").write_text("".join(f"{t:.6e}\n" for t in ds.times_s))
-    (root / "kitti" / "poses").mkdir()
-    (root / "kitti" / "poses" / "00.txt").write_text(write_kitti_poses_text(ds.poses, np.eye(4)))
-    torch.manual_seed(0)
-    cfg = ModelConfig(arch="oreos-eq", place_dim=32, orient_dim=8,
-                      extra={"trunk_channels": [4, 8, 8, 8, 8], "place_hidden": 32, "orient_hidden": 8})
-    weights, _ = save_weights(build_model(cfg), root / "tiny_eq")
+    ds, seq, weights = street_kitti_and_tiny_eq(root)
     out = root / "map"
     r = runner.invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
     assert r.exit_code == 0, r.output
