@@ -69,9 +69,12 @@ class LocalizerConfig:
     """Extra yaw hypotheses (added to the estimate), tried in this order when no candidate reaches
     ``accept_fitness``: the reverse direction (the typical failure of a yaw head), then +-10 deg
     (VGICP converges from about +-8 deg on simulated scans, +-15 deg on the KITTI 08 pair)."""
-    min_fitness: float = 0.4
+    min_fitness: float = 0.55
     """Best fitness below this: ``success=False``. Measured on simulated HDL-64E pairs: a wrong place
-    reaches at most 0.27, a right one 0.57-0.91 (median 0.72); KITTI 08 720/1500: 0.81 right, <= 0.20 wrong."""
+    reaches at most 0.27, a right one 0.57-0.91 (median 0.72); KITTI 08 720/1500: 0.81 right, <= 0.20 wrong.
+    Damaged queries of the benchmark's change world (60 each, clean / crop30 / sector90 / rings_half):
+    right 0.68-0.97, wrong up to 0.50 (a scan cropped at 30 m: 0.43-0.48), which 0.4 let through as
+    successes (5 wrong poses in 100 cropped queries, ``docs/results.md`` before this change)."""
     accept_fitness: float = 0.55
     """A try reaching this fitness ends the search early."""
     max_correction_m: float = 20.0

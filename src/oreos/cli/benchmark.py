@@ -55,6 +55,7 @@ def register(app: typer.Typer) -> None:
         if shared is None:
             env = os.environ.get("OREOS_SHARED_DATA")
             shared = Path(env) if env else Path("..") / "shared" / "data"
+        commit = git_commit(Path(__file__).resolve().parents[3])  # the code this run uses
         with progress() as bar:
             task = bar.add_task("benchmark", total=None, info="")
 
@@ -64,7 +65,8 @@ def register(app: typer.Typer) -> None:
             result = run_benchmark(mode, data, models, shared=shared if shared.is_dir() else None,
                                    conditions=conditions.split(",") if conditions else None, workers=workers,
                                    localize=not no_localize, progress=cb)
-        result["commit"] = git_commit(Path(__file__).resolve().parents[3])
+        result["commit"] = commit
+        result["load_average_end"] = list(os.getloadavg())
         command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])
         with output_dir(out, "benchmark", force=force, inputs=[data]) as work:
             write_report(result, work, command)

@@ -102,7 +102,8 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         f"- mode `{result['mode']}`, oreos {result['oreos_version']}, commit `{result.get('commit')}`, "
         f"started {result['started_utc']} UTC, {result['seconds'] / 60:.1f} min in all",
         f"- machine: {m['cpus']} CPUs ({m['cpu']}), Python {m['python']}, load average at the start "
-        f"{', '.join(f'{x:.2f}' for x in m['load_average'])}; torch uses 1 thread",
+        f"{', '.join(f'{x:.2f}' for x in m['load_average'])}, at the end "
+        f"{', '.join(f'{x:.2f}' for x in result.get('load_average_end') or [])}; torch uses 1 thread",
         f"- simulator: SHA-256 of `src/oreos/sim/*.py` `{result['simulator_sha256'][:16]}...`",
         f"- a retrieved place within {result['positive_radius_m']:g} m of the query is a true match; every query is "
         "turned to a random heading (its own seed); `rerank`: the first "
