@@ -180,3 +180,25 @@ def test_cli_refuses_a_users_folder_before_any_work(tmp_path):
     res = CliRunner().invoke(app, ["benchmark", "--out", str(tmp_path / "o"), "--docs", str(page),
                                    "--data", str(tmp_path / "data")])
     assert res.exit_code == 1 and "did not write" in res.output and page.read_text() == "# notes\n"
+
+
+def test_rerank_narrower_than_k_keeps_the_v_order_for_the_rest():
+    import torch
+
+    from oreos.evaluation.benchmark import model_rankings
+    from oreos.models.base import ModelConfig
+    from oreos.models.oreos_eq import OreosEq
+
+    torch.manual_seed(0)
+    eq = OreosEq(ModelConfig(arch="oreos-eq", place_dim=8, orient_dim=2, cols=64, rows=8,
+                             extra={"trunk_channels": [4], "trunk_col_dilations": [1], "orient_hidden": 4,
+                                    "place_hidden": 8})).eval()
+    rng = np.random.default_rng(0)
+    v_map, v_q = rng.normal(size=(10, 8)), rng.normal(size=(3, 8))
+    w_map, w_q = rng.normal(size=(10, 2, 64)).astype(np.float16), rng.normal(size=(3, 2, 64)).astype(np.float32)
+    r = model_rankings(eq, v_map, w_map, v_q, w_q, k=6, rerank_n=3)
+    by_v = rank_by_v(v_map, v_q, 6)[0]
+    for q in range(3):
+        assert sorted(r["rerank"].indices[q, :3]) == sorted(by_v[q, :3])  # the first 3 by v, re-ordered
+        assert list(r["rerank"].indices[q, 3:]) == list(by_v[q, 3:])  # then the v order, never place 0 by default
+        assert (r["rerank"].distances[q, 3:] == 2.0).all()

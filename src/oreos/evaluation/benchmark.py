@@ -134,7 +134,9 @@ def model_rankings(model: DescriptorModel, v_map: np.ndarray, w_map: np.ndarray,
             r_idx[q, : len(top)] = cand[top]
             r_dist[q, : len(top)] = 1.0 - sim[top]
             r_yaw[q] = delta[order[0]]
-        # the rest of the first k (when rerank_n < k) keeps the v order
+            rest = idx[q, len(top):k]  # fewer re-ranked places than k: the rest keeps the v order, ranked last
+            r_idx[q, len(top):len(top) + len(rest)] = rest
+            r_dist[q, len(top):len(top) + len(rest)] = 2.0
         out["rerank"] = Ranking(r_idx, r_dist, r_yaw, ms_v + 1e3 * (time.perf_counter() - t0) / max(len(v_q), 1))
     return out
 
