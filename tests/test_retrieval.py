@@ -110,3 +110,8 @@ def test_localizer_verifies_the_reranked_candidates(eq):
     want = rerank(eq, w[0], by_v[:6], pm.w).indices[:3]
     ranked = Localizer(pm, eq, LocalizerConfig(k=3, rerank=6)).localize(scan)
     assert [c.index for c in ranked.candidates] == want.tolist()
+    # the yaw read from the re-ranking's correlation curves is the model's own estimate of each pair
+    w_m = torch.from_numpy(pm.w[want].astype(np.float32))
+    est, conf = eq.estimate_yaw(torch.from_numpy(w).expand(3, *w.shape[1:]), w_m)
+    assert [c.yaw_delta_deg for c in ranked.candidates] == pytest.approx(est.double().tolist(), abs=1e-4)
+    assert [c.yaw_confidence for c in ranked.candidates] == pytest.approx(conf.double().tolist(), abs=1e-5)

@@ -229,6 +229,7 @@ class Localizer:
         v, w = describe_images(self.model, image[None])
         timer.lap("describe")
 
+        ranked = None
         if self._rerank:
             pool, _ = self._index.search(v[0], max(k, min(cfg.rerank, len(self.map))))
             ranked = rerank(self.model, w[0], pool, self.map.w)
@@ -238,9 +239,12 @@ class Localizer:
         timer.lap("search")
 
         with torch.inference_mode():
-            w_q = torch.from_numpy(w).expand(len(idx), *w.shape[1:])
-            w_m = torch.from_numpy(self.map.w[idx].astype(np.float32))  # float16 in the map
-            delta_t, conf_t = self.model.estimate_yaw(w_q, w_m)
+            if ranked is not None:  # the re-ranking's correlation curves already hold the yaw
+                delta_t, conf_t = self.model.yaw_from_correlation(ranked.correlation[:k])
+            else:
+                w_q = torch.from_numpy(w).expand(len(idx), *w.shape[1:])
+                w_m = torch.from_numpy(self.map.w[idx].astype(np.float32))  # float16 in the map
+                delta_t, conf_t = self.model.estimate_yaw(w_q, w_m)
         deltas = delta_t.float().numpy().astype(np.float64)
         confs = conf_t.float().numpy().astype(np.float64)
         cands = [Candidate(int(i), int(self.map.frame_ids[i]), float(d), float(wrap_deg(float(dl))), float(c))

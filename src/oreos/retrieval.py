@@ -23,8 +23,9 @@ from oreos.models.base import DescriptorModel
 
 
 def can_rerank(model: DescriptorModel) -> bool:
-    """Whether the model's ``w`` supports aligned re-ranking (it has a circular ``correlation``)."""
-    return callable(getattr(model, "correlation", None)) and hasattr(model, "deg_per_w_col")
+    """Whether the model's ``w`` supports aligned re-ranking (a circular ``correlation`` and a yaw read from it)."""
+    return (callable(getattr(model, "correlation", None)) and callable(getattr(model, "yaw_from_correlation", None))
+            and hasattr(model, "deg_per_w_col"))
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,8 @@ class Reranked:
     """(n,) float64 aligned similarity (peak correlation) in [-1, 1]."""
     delta_deg: np.ndarray
     """(n,) float64 yaw of the query in each place's frame at the peak (whole columns)."""
+    correlation: torch.Tensor | None = None
+    """(n, cols') the correlation curves, in the same order (for the model's sub-column yaw and confidence)."""
 
     @property
     def distances(self) -> np.ndarray:
@@ -45,17 +48,28 @@ class Reranked:
 
 
 @torch.inference_mode()
-def aligned_similarity(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
-                       w_places: np.ndarray | torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-    """Peak correlation ``(n,)`` and the yaw at the peak ``(n,)`` of one query's ``w (C, cols)`` against ``(n, C, cols)``."""
+def correlations(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
+                 w_places: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """Correlation curves ``(n, cols')`` of one query's ``w (C, cols)`` against ``(n, C, cols)`` places."""
     wq = torch.as_tensor(w_query).float()
     wm = torch.as_tensor(w_places).float()
     if wm.shape[0] == 0:
+        return torch.zeros(0, wq.shape[-1])
+    return model.correlation(wq[None], wm)  # the query broadcasts: its FFT is taken once, not once a place
+
+
+def _peaks(model: DescriptorModel, corr: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    if corr.shape[0] == 0:
         return np.zeros(0), np.zeros(0)
-    corr = model.correlation(wq[None], wm)  # the query broadcasts: its FFT is taken once, not once a place
     peak, shift = corr.max(dim=-1)
     delta = torch.remainder(shift.float() * model.deg_per_w_col + 180.0, 360.0) - 180.0
     return peak.double().numpy(), delta.double().numpy()
+
+
+def aligned_similarity(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
+                       w_places: np.ndarray | torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """Peak correlation ``(n,)`` and the yaw at the peak ``(n,)`` of one query's ``w (C, cols)`` against ``(n, C, cols)``."""
+    return _peaks(model, correlations(model, w_query, w_places))
 
 
 def rerank(model: DescriptorModel, w_query: np.ndarray | torch.Tensor, candidates: np.ndarray,
@@ -65,6 +79,8 @@ def rerank(model: DescriptorModel, w_query: np.ndarray | torch.Tensor, candidate
     Ties keep the order of the ``v`` search (a stable sort).
     """
     candidates = np.asarray(candidates, dtype=np.int64)
-    sim, delta = aligned_similarity(model, w_query, np.asarray(w_map[candidates], dtype=np.float32))
+    corr = correlations(model, w_query, np.asarray(w_map[candidates], dtype=np.float32))
+    sim, delta = _peaks(model, corr)
     order = np.argsort(-sim, kind="stable")
-    return Reranked(indices=candidates[order], similarity=sim[order], delta_deg=delta[order])
+    return Reranked(indices=candidates[order], similarity=sim[order], delta_deg=delta[order],
+                    correlation=corr[torch.from_numpy(order)])

@@ -333,7 +333,11 @@ class OreosEq(DescriptorModel):
         as stored in a map is fine).
         """
         with torch.no_grad():
-            corr = self.correlation(w_query, w_map)
+            return self.yaw_from_correlation(self.correlation(w_query, w_map))
+
+    def yaw_from_correlation(self, corr: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`estimate_yaw` from correlation curves ``(B, cols')`` already computed (re-ranking has them)."""
+        with torch.no_grad():
             idx, offset = parabolic_peak(corr)
             delta = wrap_deg_t((idx.float() + offset) * self.deg_per_w_col)
             prob = torch.softmax(corr / self.temperature(), dim=-1)
