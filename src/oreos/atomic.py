@@ -183,3 +183,8 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
         raise
     finally:
         _DEFERRED.discard(str(tmp))
+
+
+def is_within(child: Path, parent: Path) -> bool:
+    """Whether resolved path ``child`` is ``parent`` or lies inside it."""
+    return child == parent or parent in child.parents

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION, OLD_TAG, TEMP_TAG, atomic_directory, atomic_write_json, fsync_dir
+from oreos.atomic import FORMAT_VERSION, OLD_TAG, TEMP_TAG, atomic_directory, atomic_write_json, fsync_dir, is_within
 from oreos.errors import OutputError
 
 log = logging.getLogger(__name__)
@@ -140,10 +140,6 @@ def inspect(path: str | Path) -> OutputState:
     return OutputState(True, kind.name if kind else None, _first_foreign(path, kind))
 
 
-def _inside(child: Path, parent: Path) -> bool:
-    return child == parent or parent in child.parents
-
-
 def check_output(path: str | Path, kind: str, *, force: bool = False, inputs: Iterable[str | Path | None] = (),
                  option: str = "--out") -> Path:
     """Refuse an output path that would lose data (see the module docstring); returns it resolved.
@@ -161,13 +157,13 @@ def check_output(path: str | Path, kind: str, *, force: bool = False, inputs: It
     if not target.name:
         raise OutputError(f"{where}: is the filesystem root; choose a new folder")
     cwd = Path.cwd().resolve()
-    if _inside(cwd, target):
+    if is_within(cwd, target):
         raise OutputError(f"{where}: is the working directory or holds it; choose a new folder beside or below it")
     for inp in inputs:
         if inp is None:
             continue
         src = Path(inp).resolve()
-        if _inside(src, target):
+        if is_within(src, target):
             same = "is" if src == target else "holds"
             raise OutputError(f"{where}: {same} the input {inp}; write the output to a folder outside the input")
     state = inspect(target)

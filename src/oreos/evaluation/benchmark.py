@@ -41,7 +41,7 @@ from oreos.evaluation.protocols import EvalSplit, rotated_query_pose
 from oreos.geometry import relative_yaw_deg, rotate_points_yaw, wrap_deg
 from oreos.mapping import describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
-from oreos.retrieval import aligned_similarity, can_rerank
+from oreos.retrieval import can_rerank, rerank
 from oreos.sensors import get_sensor
 
 log = logging.getLogger(__name__)
@@ -127,16 +127,14 @@ def model_rankings(model: DescriptorModel, v_map: np.ndarray, w_map: np.ndarray,
         r_dist = np.zeros((len(v_q), k))
         r_yaw = np.zeros(len(v_q))
         for q in range(len(v_q)):
-            cand = idx[q, :rerank_n]
-            sim, delta = aligned_similarity(model, w_q[q], w_map[cand].astype(np.float32))
-            order = np.argsort(-sim, kind="stable")
-            top = order[:k]
-            r_idx[q, : len(top)] = cand[top]
-            r_dist[q, : len(top)] = 1.0 - sim[top]
-            r_yaw[q] = delta[order[0]]
-            rest = idx[q, len(top):k]  # fewer re-ranked places than k: the rest keeps the v order, ranked last
-            r_idx[q, len(top):len(top) + len(rest)] = rest
-            r_dist[q, len(top):len(top) + len(rest)] = 2.0
+            ranked = rerank(model, w_q[q], idx[q, :rerank_n], w_map)  # the localizer's own re-ranking
+            top = min(k, len(ranked.indices))
+            r_idx[q, :top] = ranked.indices[:top]
+            r_dist[q, :top] = ranked.distances[:top]
+            r_yaw[q] = ranked.delta_deg[0]
+            rest = idx[q, top:k]  # fewer re-ranked places than k: the rest keeps the v order, ranked last
+            r_idx[q, top:top + len(rest)] = rest
+            r_dist[q, top:top + len(rest)] = 2.0
         out["rerank"] = Ranking(r_idx, r_dist, r_yaw, ms_v + 1e3 * (time.perf_counter() - t0) / max(len(v_q), 1))
     return out
 
@@ -274,8 +272,3 @@ def evaluate_world(split: EvalSplit, data: WorldData, rows: list[ModelRow], sc: 
                 record(f"{row.label} / {ranker}", c.name, ranking)
     return out
 
-
-def mean_over_conditions(per_condition: dict[str, dict[str, float]], key: str = "recall_at_1") -> float:
-    """The mean of one metric over the conditions of a row."""
-    vals = [m[key] for m in per_condition.values() if np.isfinite(m.get(key, np.nan))]
-    return float(np.mean(vals)) if vals else float("nan")

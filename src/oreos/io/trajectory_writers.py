@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.atomic import atomic_write_text
+from oreos.atomic import atomic_write_text, is_within
 from oreos.errors import ConfigError, OutputError
 
 POSE_FORMATS: tuple[str, ...] = ("kitti", "tum")
@@ -81,10 +81,6 @@ def write_trajectory(path: str | Path, rows: Sequence[StampedPose], fmt: str, he
     atomic_write_text(path, format_trajectory(rows, fmt, header))
 
 
-def _inside(child: Path, parent: Path) -> bool:
-    return child == parent or parent in child.parents
-
-
 def check_trajectory_out(path: str | Path, *, force: bool = False, inputs: Iterable[str | Path | None] = (),
                          option: str = "--poses-out") -> Path:
     """Refuse a poses output that would lose data; returns it resolved.
@@ -101,7 +97,7 @@ def check_trajectory_out(path: str | Path, *, force: bool = False, inputs: Itera
         if inp is None:
             continue
         src = Path(inp).resolve()
-        if _inside(target, src):
+        if is_within(target, src):
             what = "is the input" if target == src else "is inside the input"
             raise OutputError(f"{where}: {what} {inp}; write the poses outside the input")
     if os.path.lexists(path):
