@@ -23,6 +23,7 @@ $(VENV)/.baselines: $(STAMP)
 		|| echo "warning: could not apt-get install libusb-1.0-0; the fpfh baseline may be unavailable"; \
 	fi
 	$(BIN)/python -m pip install -q -e '.[baselines,dev]' || echo "warning: open3d-cpu not installed; fpfh tests will skip"
+	$(BIN)/python -m pip install -q -e '.[distributed]' || echo "warning: ray not installed; the ray build-map tests will skip"
 	touch $(VENV)/.baselines
 
 install-baselines: $(VENV)/.baselines
