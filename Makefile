@@ -35,11 +35,11 @@ test: $(VENV)/.baselines
 	$(BIN)/python -m pytest -q
 
 # The learning benchmark (docs/results.md): `benchmark` is the full run that writes the page,
-# `benchmark-quick` the few-minute check CI runs (its page stays in out/).
-benchmark: $(STAMP)
+# `benchmark-quick` the few-minute check CI runs (its page stays in out/). Both need the baselines extra (FPFH).
+benchmark: $(VENV)/.baselines
 	$(BIN)/oreos benchmark --mode full --data data/benchmark --out out/benchmark-full --docs docs/results.md
 
-benchmark-quick: $(STAMP)
+benchmark-quick: $(VENV)/.baselines
 	$(BIN)/oreos benchmark --mode quick --data data/benchmark-quick --out out/benchmark-quick
 
 bench: $(STAMP)
