@@ -43,7 +43,7 @@ MARKER = ".oreos-output.json"
 LOCK_TAG = "oreos-lock"
 
 _ANY = (MARKER, "*.tmp")  # the marker and atomic-write leftovers, in any folder of any kind
-_MAP = ("manifest.json", "*.npy")
+_MAP = ("manifest.json", "*.npy", "index.faiss")
 _SIM = ("simulation.json", "poses/*.txt", "sequences/*/velodyne/*.bin", "sequences/*/calib.txt",
         "sequences/*/times.txt", "sequences/*/simulation.json")
 
@@ -78,6 +78,7 @@ KINDS: dict[str, OutputKind] = {k.name: k for k in (
                ("format_version", FORMAT_VERSION)),
     OutputKind("benchmark", "benchmark output", ("results.md", "results.json", "*.png"), "results.json",
                ("kind", "oreos-benchmark")),
+    OutputKind("plots", "folder of localization pictures", ("*.png",), MARKER, ("kind", "plots")),
 )}
 
 
