@@ -75,3 +75,29 @@ def progress() -> Progress:
         console=err_console,
         transient=False,
     )
+
+
+def tidy_help() -> None:
+    """Help as users type commands: no ``<bool>`` after a flag, arguments as ``SCAN`` / ``[SCAN]`` in usage.
+
+    typer (0.2x) prints a type after every option, a flag's ``<bool>`` included, and a required
+    argument as ``{scan}``; both are patched once here, where typer has those methods.
+    """
+    from typer import core
+
+    option_type = getattr(core.TyperOption, "display_type_rich", None)
+    if option_type is not None and not getattr(option_type, "_oreos", False):
+        def display_type_rich(self: Any, ctx: Any) -> str | None:
+            return None if getattr(self, "is_flag", False) and self.metavar is None else option_type(self, ctx)
+
+        display_type_rich._oreos = True  # type: ignore[attr-defined]
+        core.TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+    usage = getattr(core.TyperArgument, "_usage_display_name", None)
+    if usage is not None and not getattr(usage, "_oreos", False):
+        def _usage_display_name(self: Any) -> str:
+            name = self.metavar or str(self.name).upper()
+            name = name if self.required else f"[{name}]"
+            return name + ("..." if self.nargs != 1 else "")
+
+        _usage_display_name._oreos = True  # type: ignore[attr-defined]
+        core.TyperArgument._usage_display_name = _usage_display_name  # type: ignore[method-assign]

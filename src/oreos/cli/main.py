@@ -11,6 +11,9 @@ import importlib
 import typer
 
 from oreos import __version__
+from oreos.cli.common import tidy_help
+
+tidy_help()
 
 app = typer.Typer(
     name="oreos",
@@ -18,6 +21,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},  # inherited by every sub-command
 )
 
 _COMMANDS: tuple[str, ...] = (
@@ -28,6 +32,7 @@ _COMMANDS: tuple[str, ...] = (
     "train",
     "build_map",
     "localize",
+    "sensor",
     "serve",
     "evaluate",
     "benchmark",

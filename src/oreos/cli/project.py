@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from oreos.cli.common import console, handle_errors
-from oreos.errors import ConfigError
+from oreos.cli.common import console, err_console, handle_errors
+from oreos.errors import ConfigError, OreosError, ScanReadError
 from oreos.io.readers import read_scan
 from oreos.projection import EMPTY, project
-from oreos.sensors import SENSORS, get_sensor
+from oreos.sensors import SENSORS, SensorPreset, get_sensor
 
 
 def save_range_png(path: Path, image: np.ndarray, title: str = "") -> None:
@@ -42,6 +42,41 @@ def save_range_png(path: Path, image: np.ndarray, title: str = "") -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}{'' if n == 1 else 's'}"
+
+
+def not_a_scan(path: Path) -> str:
+    """What ``path`` is when it is not one scan (a folder, a range image, a picture); ``""`` otherwise."""
+    if path.is_dir():
+        for sub in ("velodyne", "velodyne_sync"):
+            if (path / sub).is_dir():
+                scans = sorted(p.name for p in (path / sub).glob("*.bin"))
+                example = f", e.g. {path / sub / scans[0]}" if scans else ""
+                return (f"is a {'KITTI sequence' if sub == 'velodyne' else 'NCLT session'} folder "
+                        f"({_count(len(scans), 'scan')} in {sub}/); project one scan{example}")
+        if (path / "manifest.json").is_file():
+            return "is an oreos map folder, not a scan; project one of the scans it was built from"
+        if (path / "sequences").is_dir():
+            return "is a KITTI root folder; project one scan, e.g. sequences/00/velodyne/000000.bin"
+        scans = sorted(p.name for p in path.iterdir() if p.suffix.lower() in (".bin", ".pcd", ".ply", ".npy"))
+        example = f", e.g. {path / scans[0]}" if scans else ""
+        return f"is a folder ({_count(len(scans), 'scan file')}), not a scan; project one scan{example}"
+    if path.suffix.lower() in (".png", ".jpg", ".jpeg"):
+        return "is a picture (a range image oreos project wrote?), not a scan; project the scan file itself"
+    if path.suffix.lower() == ".npy" and path.is_file():
+        from oreos.io.readers import read_npy_array
+
+        try:
+            shape = read_npy_array(path).shape
+        except (OreosError, OSError):  # the reader names a malformed file itself
+            return ""
+        if len(shape) == 3 and shape[0] in (2, 3) or (len(shape) == 2 and shape[1] > 16 and shape[0] <= 2048):
+            return (f"is a range image ({' x '.join(map(str, shape))} array: rows x columns), not a scan of points "
+                    "(N x 3 or N x 4); project the scan file it was made from")
+    return ""
+
+
 def register(app: typer.Typer) -> None:
     @app.command("project")
     @handle_errors
@@ -56,6 +91,9 @@ def register(app: typer.Typer) -> None:
         preset = get_sensor(sensor)
         if out.suffix.lower() not in (".npy", ".png"):
             raise ConfigError(f"--out {out}: the extension must be .npy or .png")
+        what = not_a_scan(scan)
+        if what:
+            raise ScanReadError(f"{scan}: {what}")
         points = read_scan(scan)
         image = project(points, preset, with_intensity=intensity)
         if out.suffix.lower() == ".npy":
@@ -68,4 +106,20 @@ def register(app: typer.Typer) -> None:
         filled = float((rng != EMPTY).mean())
         rows_hit = int((rng != EMPTY).any(axis=1).sum())
         console.print(f"wrote {out}: {rng.shape[0]}x{rng.shape[1]} {preset.name} range image, "
-                      f"{len(points)} points, {filled:.1%} pixels filled, {rows_hit}/{rng.shape[0]} rows hold returns")
+                      f"{len(points)} points, {filled:.1%} pixels filled, {rows_hit}/{rng.shape[0]} rows hold returns",
+                      highlight=False, soft_wrap=True)
+        if rows_hit < 0.9 * rng.shape[0] or outside_fov_share(points, preset) > 0.05:
+            from oreos.cli.sensor import fitting_preset_hint
+
+            hint = fitting_preset_hint(points, preset, str(scan))
+            if hint:
+                err_console.print(f"[yellow]warning:[/] {hint}", highlight=False, soft_wrap=True)
+
+
+def outside_fov_share(points: np.ndarray, sensor: SensorPreset) -> float:
+    """Share of the points (beyond 0.5 m) above or below ``sensor``'s vertical field of view by more than 1 deg."""
+    xyz = points[:, :3].astype(np.float64)
+    rho = np.hypot(xyz[:, 0], xyz[:, 1])
+    far = np.hypot(rho, xyz[:, 2]) > 0.5
+    el = np.degrees(np.arctan2(xyz[far, 2], rho[far]))
+    return float(((el > sensor.fov_up_deg + 1.0) | (el < sensor.fov_down_deg - 1.0)).mean()) if far.any() else 0.0

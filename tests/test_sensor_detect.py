@@ -1,0 +1,113 @@
+"""`oreos sensor detect`: rings, field of view and columns of real scans; the YAML it writes loads back;
+a scan of another sensor says which preset fits (project, localize)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from oreos.cli.main import app
+from oreos.io.readers import read_scan
+from oreos.sensor_detect import best_preset, detect_sensor, detected_sensor, rank_presets, ring_ids_of_file
+from oreos.sensor_file import load_sensor_file
+from oreos.sensors import SENSORS
+
+runner = CliRunner()
+
+# scan, the preset of its sensor, what tells the rings, the preset's azimuth samples or the sensor's
+REAL = [
+    ("kitti/sequences/00/velodyne/000000.bin", "hdl64", "point ordering"),
+    ("kitti/sequences/08/velodyne/001500.bin", "hdl64", "point ordering"),
+    ("mulran/KAIST03/Scans/000000.pcd", "os1-64-mulran", "elevation histogram"),
+    ("hdl32_pair/251370668.pcd", "hdl32", "elevation histogram"),
+    ("nclt/2012-01-15/velodyne_sync/1326652795280148.bin", "hdl32", "laser ids"),
+]
+
+
+def _detect(path):
+    return detect_sensor(read_scan(path, min_points=1), ring_ids_of_file(path))
+
+
+@pytest.mark.parametrize(("rel", "preset", "source"), REAL, ids=[r[0].split("/")[0] for r in REAL])
+def test_real_scans_fit_their_preset(shared_data, rel, preset, source):
+    det = _detect(shared_data / rel)
+    p = SENSORS[preset]
+    assert det.rings == p.n_beams and det.ring_source == source
+    # the beams, top and bottom within a degree of the preset's (NCLT: after its 1 m origin offset is found)
+    assert abs(det.fov_up_deg - max(p.beam_elevations())) < 1.0
+    assert abs(det.fov_down_deg - min(p.beam_elevations())) < 1.6
+    best = best_preset(det)
+    assert best is not None and best.name == preset
+    yaml_sensor = detected_sensor(det, "mine")
+    assert (yaml_sensor.rows, yaml_sensor.cols) == (p.rows, p.cols)
+
+
+def test_azimuth_resolution_of_real_scans(shared_data):
+    # HDL-64E of KITTI: 0.17-0.18 deg (preset 2083 a turn); OS1-64: 1024 columns exactly; HDL-32E at 10 Hz: ~0.16 deg
+    assert abs(_detect(shared_data / REAL[0][0]).azimuth_samples / SENSORS["hdl64"].azimuth_samples - 1) < 0.06
+    assert _detect(shared_data / REAL[2][0]).azimuth_samples == 1024
+    assert 2000 <= _detect(shared_data / REAL[3][0]).azimuth_samples <= 2300
+
+
+def test_nclt_origin_offset(shared_data):
+    det = _detect(shared_data / REAL[4][0])
+    assert -1.2 < det.origin_height_m < -0.9  # the points are in a frame about 1 m above the HDL-32E
+    assert _detect(shared_data / REAL[3][0]).origin_height_m == 0.0
+
+
+def test_uniform_simulated_beams_and_shuffled_order():
+    """A 16-ring scan with no preset of its own beam pattern (+10..-20 deg), points shuffled: the histogram
+    tells its rings, no preset fits, and the YAML sensor has its 16 beams."""
+    g = np.random.default_rng(0)
+    beams = np.linspace(10.0, -20.0, 16)
+    az = np.radians(np.arange(0, 360, 0.4))
+    el, a = np.meshgrid(np.radians(beams), az, indexing="ij")
+    r = g.uniform(5.0, 40.0, el.shape)
+    pts = np.stack([r * np.cos(el) * np.cos(a), r * np.cos(el) * np.sin(a), r * np.sin(el)], -1).reshape(-1, 3)
+    pts = pts[g.permutation(len(pts))].astype(np.float32)
+    det = detect_sensor(pts)
+    assert det.rings == 16 and det.ring_source == "elevation histogram"
+    assert np.allclose(det.ring_elevations_deg, beams, atol=0.02)
+    assert det.azimuth_samples == 900
+    assert best_preset(det) is None and rank_presets(det)[0].ring_difference == 0  # vlp16 has 16 rings, other beams
+    s = detected_sensor(det, "mine")
+    assert (s.rows, s.cols) == (16, 900) and s.max_range_m == 40.0
+
+
+def test_cli_writes_a_sensor_file_that_loads(shared_data, tmp_path):
+    scan = shared_data / REAL[3][0]
+    out = tmp_path / "my_lidar.yaml"
+    r = runner.invoke(app, ["sensor", "detect", str(scan), "--out", str(out), "--name", "pair32"])
+    assert r.exit_code == 0, r.output
+    assert "32 rings" in r.output and "best fit: preset hdl32" in r.output
+    s = load_sensor_file(out)
+    assert (s.name, s.rows, s.cols) == ("pair32", 32, 900)
+    assert abs(s.beam_elevations()[0] - 10.67) < 0.1 and abs(s.beam_elevations()[-1] + 30.67) < 0.1
+    # the file works with --sensor
+    r = runner.invoke(app, ["project", str(scan), "--sensor", str(out), "--out", str(tmp_path / "x.npy")])
+    assert r.exit_code == 0 and "32/32 rows hold returns" in r.output
+    # an existing file only with --force; a bad name is one error line
+    r = runner.invoke(app, ["sensor", "detect", str(scan), "--out", str(out)])
+    assert r.exit_code == 1 and "exists; pass --force" in r.output
+    r = runner.invoke(app, ["sensor", "detect", str(scan), "--out", str(tmp_path / "b.yaml"), "--name", "hdl32"])
+    assert r.exit_code == 1 and "preset's name" in r.output and not (tmp_path / "b.yaml").exists()
+
+
+def test_project_says_which_preset_fits(shared_data, tmp_path):
+    r = runner.invoke(app, ["project", str(shared_data / REAL[3][0]), "--sensor", "hdl64", "--out",
+                            str(tmp_path / "x.npy")])
+    assert r.exit_code == 0
+    assert "not hdl64: preset hdl32 fits (--sensor hdl32)" in r.output
+    r = runner.invoke(app, ["project", str(shared_data / REAL[0][0]), "--sensor", "hdl64", "--out",
+                            str(tmp_path / "y.npy")])
+    assert r.exit_code == 0 and "fits" not in r.output
+
+
+def test_detect_errors_are_one_line(tmp_path):
+    few = tmp_path / "few.npy"
+    np.save(few, np.ones((50, 3), np.float32))
+    r = runner.invoke(app, ["sensor", "detect", str(few)])
+    assert r.exit_code == 1 and "error:" in r.output and "too few" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["sensor", "detect", str(tmp_path)])
+    assert r.exit_code == 1 and "is a folder" in r.output
