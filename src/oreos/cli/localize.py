@@ -106,6 +106,8 @@ class Query:
     time_s: float | None
     """Its time when known (a bag's header stamp, KITTI ``times.txt``, an NCLT file name), else None."""
     localize: Callable[[], LocalizationResult]
+    read: Callable[[], np.ndarray]
+    """Its points again (for a picture or a sensor hint); may raise an OreosError."""
 
 
 def file_time_s(path: Path, cache: dict[Path, Any]) -> float | None:
@@ -148,7 +150,8 @@ def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
             return _unreadable(str(exc), t0)
         return loc.localize(points)
 
-    return Query(f"{bag.root.stem}#{bag.frame_ids[i]}", bag.label(i), float(bag.times_s[i]), run)
+    return Query(f"{bag.root.stem}#{bag.frame_ids[i]}", bag.label(i), float(bag.times_s[i]), run,
+                 lambda: bag.read_points(i))
 
 
 def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
@@ -178,7 +181,33 @@ def queries(loc: Localizer, paths: list[Path], bags: dict[Path, Any]) -> Iterato
             for i in range(len(bags[p])):
                 yield _message_query(loc, bags[p], i)
         else:
-            yield Query(p.name, str(p), file_time_s(p, cache), lambda p=p: loc.localize_file(p))
+            yield Query(p.name, str(p), file_time_s(p, cache), lambda p=p: loc.localize_file(p),
+                        lambda p=p: read_scan_file(p))
+
+
+def read_scan_file(path: Path) -> np.ndarray:
+    from oreos.io.readers import read_scan
+
+    return read_scan(path, min_points=1)
+
+
+def expand_folders(paths: list[Path]) -> list[Path]:
+    """``paths`` with each folder of scans replaced by its scans in name order (a KITTI sequence's
+    ``velodyne/``, an NCLT session's ``velodyne_sync/``, or the scan files of a folder); bags, and folders
+    without scans, stay."""
+    from oreos.datasets.base import visible
+    from oreos.datasets.folder import SCAN_EXTENSIONS
+    from oreos.datasets.rosbag import is_bag
+
+    out: list[Path] = []
+    for p in paths:
+        if not p.is_dir() or is_bag(p):
+            out.append(p)
+            continue
+        inner = next((p / d for d in ("velodyne", "velodyne_sync") if (p / d).is_dir()), p)
+        files = [f for f in visible(inner.iterdir()) if f.suffix.lower() in SCAN_EXTENSIONS and f.is_file()]
+        out.extend(files or [p])  # a folder with no scans gets its row: unreadable, "is a folder"
+    return out
 
 
 def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
@@ -235,6 +264,9 @@ def register(app: typer.Typer) -> None:
         poses_format: PosesFormat = typer.Option(None, "--poses-format", help="Format of --poses-out: tum "
                                                  "(t x y z qx qy qz qw; default) or kitti (3x4, no time)."),
         force: bool = typer.Option(False, "--force", help="Replace an existing --poses-out file."),
+        plot: Path = typer.Option(None, "--plot", help="Write pictures to this folder: per scan a bird's-eye view of "
+                                  "it aligned on its map place (and the first candidates); for several scans also "
+                                  "trajectory.png, the localized poses on the map."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
@@ -267,10 +299,26 @@ def register(app: typer.Typer) -> None:
             check_trajectory_out(poses_out, force=force, inputs=[map_dir, *scans])
             on_interrupt(f"--poses-out {poses_out} was not written (nothing half-written is kept)")
 
+        scans = expand_folders(scans)
+        if plot is not None:
+            from oreos.outputs import check_output
+
+            check_output(plot, "plots", inputs=[map_dir, *scans], option="--plot")
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
         bags = open_bags(scans, topic)
         try:
-            results, runs = _run(loc, scans, bags, as_json, STAGES)
+            if plot is None:
+                results, runs = _run(loc, scans, bags, as_json, STAGES)
+            else:
+                from oreos.cli.localize_plots import run_with_pictures
+
+                on_interrupt(f"--plot {plot} was left as it was (nothing half-written is kept)")
+                results, runs = run_with_pictures(plot, loc, map_dir, [map_dir, *scans], lambda on_result: _run(
+                    loc, scans, bags, as_json, STAGES, on_result))
+                err_console.print(f"wrote {plot}: {len(runs)} scan picture{'s' if len(runs) != 1 else ''}"
+                                  + (" and trajectory.png" if len(runs) > 1 else ""), highlight=False, soft_wrap=True)
+            hints = {i: _sensor_hint(q, loc) for i, (q, res) in enumerate(zip(runs, results))
+                     if res.status == "other_sensor"}
         finally:
             for bag in bags.values():
                 bag.close()
@@ -289,6 +337,9 @@ def register(app: typer.Typer) -> None:
                     line = f"[yellow]not localized:[/] {q.label}: {res.reason}"
                 if not res.success:
                     err_console.print(line, highlight=False, soft_wrap=True)
+        for hint in hints.values():
+            if hint:
+                err_console.print(f"[yellow]hint:[/] {hint}", highlight=False, soft_wrap=True)
         if poses_out is not None:
             timed = all(q.time_s is not None for q in runs)
             rows = [StampedPose(q.time_s if timed else float(i), res.T_world_scan)
@@ -303,9 +354,22 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(code=summary.exit_code)
 
 
-def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool,
-         stages: tuple[str, ...]) -> tuple[list[LocalizationResult], list[Query]]:
-    """Localize every query in order (JSON lines as they come), with a progress bar where one helps."""
+def _sensor_hint(q: Query, loc: Localizer) -> str:
+    """For a scan of another sensor: which preset it fits (``""`` if none can be told)."""
+    from oreos.cli.sensor import fitting_preset_hint
+    from oreos.errors import OreosError
+
+    try:
+        return fitting_preset_hint(q.read(), loc.map.sensor, q.label)
+    except OreosError:
+        return ""
+
+
+def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool, stages: tuple[str, ...],
+         on_result: Callable[[int, Query, LocalizationResult], None] | None = None,
+         ) -> tuple[list[LocalizationResult], list[Query]]:
+    """Localize every query in order (JSON lines as they come), with a progress bar where one helps;
+    ``on_result(i, query, result)`` after each."""
     import contextlib
 
     runs = list(queries(loc, scans, bags))
@@ -316,6 +380,8 @@ def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool
         for q in runs:
             res = q.localize()
             results.append(res)
+            if on_result is not None:
+                on_result(len(results) - 1, q, res)
             if as_json:
                 line = res.to_json_dict(q.label)
                 line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in stages}

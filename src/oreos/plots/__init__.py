@@ -1,0 +1,1 @@
+"""Pictures for people: localization results (:mod:`oreos.plots.localization`)."""
