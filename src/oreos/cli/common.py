@@ -10,6 +10,7 @@ from typing import Any, TypeVar
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from oreos.errors import OreosError
@@ -46,7 +47,8 @@ def handle_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except OreosError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            # the message is text, not markup: "pip install 'oreos[pcap]'" keeps its brackets
+            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(code=1) from None
         except KeyboardInterrupt:
             err_console.print(f"[bold yellow]interrupted:[/] {_interrupt_note[0]}", highlight=False, soft_wrap=True)

@@ -155,7 +155,9 @@ def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
 
 
 def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
-    """Every bag among ``paths`` opened on its PointCloud2 topic (before any scan is localized)."""
+    """Every bag among ``paths`` opened on its PointCloud2 topic, and every Velodyne pcap (before any scan is
+    localized): each message or turn is a scan."""
+    from oreos.datasets.pcap import VelodynePcapDataset, is_pcap
     from oreos.datasets.rosbag import RosbagDataset, is_bag
     from oreos.errors import ConfigError
 
@@ -164,11 +166,13 @@ def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
         for p in paths:
             if is_bag(p) and p not in bags:
                 bags[p] = RosbagDataset(p, topic=topic, min_points=1)
+            elif is_pcap(p) and p not in bags:
+                bags[p] = VelodynePcapDataset(p, min_points=1)
     except BaseException:
         for b in bags.values():
             b.close()
         raise
-    if topic and not bags:
+    if topic and not any(is_bag(p) for p in bags):
         raise ConfigError("--topic names the scans' topic in a ROS bag, and no bag is given (.bag, .mcap, a rosbag2 folder)")
     return bags
 
@@ -250,8 +254,9 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def localize_cmd(
         map_dir: Path = typer.Argument(..., help="Map folder made by `oreos build-map`."),
-        scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy) and ROS bags "
-                                           "(.bag, .mcap, a rosbag2 folder: every message of --topic)."),
+        scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy), folders of "
+                                           "them, ROS bags (.bag, .mcap, a rosbag2 folder: every message of --topic) "
+                                           "and Velodyne .pcap captures (every turn; pip install 'oreos[pcap]')."),
         k: int = typer.Option(5, "--k", "-k", min=1, help="Candidate places verified by ICP."),
         as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),

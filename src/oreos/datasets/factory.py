@@ -7,7 +7,7 @@ from pathlib import Path
 from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.errors import DatasetError
 
-DATASET_FORMATS = ("kitti", "nclt", "folder", "rosbag")
+DATASET_FORMATS = ("kitti", "nclt", "folder", "rosbag", "pcap")
 
 
 def guess_dataset_format(path: Path) -> str:
@@ -24,12 +24,13 @@ def guess_dataset_format(path: Path) -> str:
 
 
 def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None = None, **kwargs) -> ScanDataset:
-    """Open a KITTI sequence, an NCLT session, a folder of scans or a ROS bag.
+    """Open a KITTI sequence, an NCLT session, a folder of scans, a ROS bag or a Velodyne pcap.
 
     ``fmt`` forces a format (``kitti``, ``nclt``, ``folder``); ``sensor`` names
     the sensor preset (defaults: hdl64 for KITTI, hdl32 for NCLT). A bag
     (``.bag``, ``.mcap``, a rosbag2 folder) takes ``topic``, ``pose_topic``,
-    ``poses_file``: see :mod:`oreos.datasets.rosbag`.
+    ``poses_file``: see :mod:`oreos.datasets.rosbag`; a Velodyne ``.pcap`` takes ``model``,
+    ``poses_file``: see :mod:`oreos.datasets.pcap`.
     """
     from oreos.datasets.rosbag import is_bag
 
@@ -40,6 +41,12 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
         from oreos.datasets.rosbag import RosbagDataset
 
         return RosbagDataset(path, sensor=sensor, **kwargs)
+    from oreos.datasets.pcap import is_pcap
+
+    if fmt == "pcap" or (fmt is None and is_pcap(path)):
+        from oreos.datasets.pcap import VelodynePcapDataset
+
+        return VelodynePcapDataset(path, sensor=sensor, **kwargs)
     if not path.is_dir():
         raise DatasetError(f"{path}: a dataset is a folder (a KITTI sequence, an NCLT session or a folder of scans) or a ROS bag")
     fmt = fmt or guess_dataset_format(path)
