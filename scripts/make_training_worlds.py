@@ -1,6 +1,6 @@
 """Simulate the training and validation worlds of the shipped oreos-eq weights (issue 12).
 
-Seeds: training 160-165, validation 210. None is used by the benchmark
+Seeds: training 160-165, validation 210 and 220. None is used by the benchmark
 (900-902 full, 910-912 quick) or by any earlier training (100-155) or
 validation (200-201) or test (300-301) world.
 
@@ -24,7 +24,9 @@ TRAIN = [  # seed, loop length m, change, density
     (164, 600.0, 0.3, 1.2),
     (165, 500.0, 0.4, 1.0),
 ]
-VAL = [(210, 400.0, 0.4, 1.2)]
+VAL = [(210, 400.0, 0.4, 1.2), (220, 1000.0, 0.5, 1.4)]
+"""210: model selection of the first robust weights; 220: a harder one (a 1 km loop, change 0.5 between
+sessions, maps of 1,000+ places) for choices after it (the range-image gap filling, LocNet)."""
 
 
 def main() -> None:

@@ -51,6 +51,7 @@ from torch import nn
 
 from oreos.errors import ConfigError
 from oreos.models.base import DescriptorModel, ModelConfig
+from oreos.models.gaps import fill_vertical_gaps
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +78,9 @@ DEFAULT_EXTRA: dict[str, Any] = {
     # Standard deviation, in columns, of the soft label of yaw_loss.
     "label_sigma_cols": 1.0,
     "yaw_loss_weight": 1.0,
+    # Vertical gaps of the input filled before the trunk (oreos.models.gaps): the farthest row an empty pixel
+    # takes a return from (0: none). 2 closes missing rings and dropped returns; older weights have 0.
+    "fill_gaps": 0,
 }
 
 
@@ -172,6 +176,8 @@ class OreosEq(DescriptorModel):
 
     column_stride: int = 1
     """Columns of the input per column of ``w``; 1, so any integer roll is exact."""
+    preprocessing_options: tuple[str, ...] = ("fill_gaps",)
+    """Options of ``config.extra`` that change only the input's preprocessing, no weight (fine-tuning may set them)."""
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -222,6 +228,9 @@ class OreosEq(DescriptorModel):
         self.log_temperature = nn.Parameter(torch.tensor(math.log(float(extra["temperature"]))))
         self.label_sigma_cols = float(extra["label_sigma_cols"])
         self.yaw_loss_weight = float(extra["yaw_loss_weight"])
+        self.fill_gaps = int(extra["fill_gaps"])
+        if not 0 <= self.fill_gaps < config.rows:
+            raise ConfigError(f"fill_gaps must be in 0..{config.rows - 1} rows, got {self.fill_gaps}")
 
     # ------------------------------------------------------------------ forward
     @property
@@ -276,6 +285,7 @@ class OreosEq(DescriptorModel):
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """Trunk features ``(B, C, rows', cols)``: equivariant to column rolls."""
         self._check_images(images)
+        images = fill_vertical_gaps(images, self.fill_gaps)
         if self._fast_path():
             # Eval mode: batch norm is affine, so one halo on the input is exactly the
             # same as circular padding at every layer, and cheaper.

@@ -472,6 +472,10 @@ class Trainer:
         """Start from the weights of an earlier run (fine-tuning); a fresh optimizer and lr schedule."""
         init = load_weights(path, arch=self.config.arch, for_inference=False)
         own, theirs = self.model.config.to_dict(), init.config.to_dict()
+        # options of the input's preprocessing (no weight depends on them) may change in a fine-tuning
+        free = set(getattr(self.model, "preprocessing_options", ()))
+        own["extra"] = {k: v for k, v in own["extra"].items() if k not in free}
+        theirs["extra"] = {k: v for k, v in (theirs.get("extra") or {}).items() if k not in free}
         differ = [k for k in own if own[k] != theirs.get(k)]
         if differ:
             raise ConfigError(
