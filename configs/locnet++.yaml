@@ -1,6 +1,6 @@
 # LocNet++ (the OREOS paper): the LocNet input and network trained with the triplet loss and hard negatives.
 # oreos train --data WORLD... --val VAL --out RUN --config configs/locnet++.yaml
-# Budget-sized for this 2-core machine (a few minutes); see docs/results.md.
+# Budget-sized for this 2-core machine (about 10 minutes); see docs/training.md, "LocNet and LocNet++".
 arch: locnet
 sensor: hdl64
 arch_options: {bins: 80, width: 32, hidden: 256}
@@ -9,13 +9,13 @@ margin: 0.5
 yaw_weight: 0.0            # LocNet has no yaw
 positive_radius_m: 1.5
 hard_negative_ring_m: [2.0, 5.0]
-stage2_start_epoch: 5     # stage 2 (hard negatives from the 2-5 m ring) for the last 3 of 8 epochs
+stage2_start_epoch: 12     # stage 2 (hard negatives from the 2-5 m ring) for the last 8 of 20 epochs
 cross_session_prob: 0.5
 augment_yaw: true          # histograms are yaw-invariant; harmless
 batch_size: 16
-lr: 0.001
+lr: 0.0003             # 0.001 collapsed every descriptor to one point (loss = margin) by epoch 2
 seed: 0
-epochs: 8
+epochs: 20
 steps_per_epoch: 50
 checkpoint_every_steps: 25
 threads: 1

@@ -1,6 +1,6 @@
 # LocNet (base), Yin et al.: ring range histograms + small CNN, Siamese, contrastive loss, no hard negatives.
 # oreos train --data WORLD... --val VAL --out RUN --config configs/locnet.yaml
-# Budget-sized for this 2-core machine (a few minutes); see docs/results.md.
+# Budget-sized for this 2-core machine (about 10 minutes); see docs/training.md, "LocNet and LocNet++".
 arch: locnet
 sensor: hdl64
 arch_options: {bins: 80, width: 32, hidden: 256}
@@ -15,7 +15,7 @@ augment_yaw: true          # histograms are yaw-invariant; harmless
 batch_size: 16
 lr: 0.001
 seed: 0
-epochs: 8
+epochs: 20
 steps_per_epoch: 50
 checkpoint_every_steps: 25
 threads: 1
