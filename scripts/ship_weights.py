@@ -1,8 +1,9 @@
 """Ship a training run's weights as a packaged model, keeping their lineage.
 
     .venv/bin/python scripts/ship_weights.py RUN_WEIGHTS.safetensors --arch oreos-eq --note "why these"
+    .venv/bin/python scripts/ship_weights.py RUN/best.safetensors --arch locnet --name locnet++ --note "..."
 
-Writes ``src/oreos/weights/ARCH.safetensors`` + ``.json``: the same tensors, the run's ``training_data``
+Writes ``src/oreos/weights/NAME.safetensors`` + ``.json`` (NAME: the architecture, or the method's name): the same tensors, the run's ``training_data``
 (worlds, config, steps, and ``init_weights``: the chain of weights it was fine-tuned from), and a ``shipped``
 entry with the source file's SHA-256 and the note.
 """
@@ -22,12 +23,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("weights", type=Path)
     ap.add_argument("--arch", required=True)
+    ap.add_argument("--name", default=None, help="File name in the package (default: the architecture).")
     ap.add_argument("--note", default="")
     args = ap.parse_args()
     model = load_weights(args.weights, arch=args.arch, for_inference=False)
     info = read_sidecar(args.weights)
     source_sha = hashlib.sha256(args.weights.read_bytes()).hexdigest()
-    out = ROOT / "src" / "oreos" / "weights" / args.arch
+    out = ROOT / "src" / "oreos" / "weights" / (args.name or args.arch)
     st, js = save_weights(model, out, {"training": info.get("training_data"),
                                        "shipped": {"source": str(args.weights), "source_sha256": source_sha,
                                                    "note": args.note}})

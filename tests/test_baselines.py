@@ -145,7 +145,8 @@ def test_fpfh_without_open3d_is_a_clear_error(monkeypatch):
         make_method("fpfh", fpfh_place="scancontext")
 
 
-def test_method_names_and_weights_are_checked():
+def test_method_names_and_weights_are_checked(monkeypatch):
+    monkeypatch.setattr("oreos.baselines.factory.is_shipped", lambda name: name not in ("locnet", "locnet++"))
     assert parse_methods("oreos, scancontext") == ["oreos", "scancontext"]
     with pytest.raises(ConfigError, match="unknown method.*pointnet"):
         parse_methods("oreos,pointnet")
@@ -154,7 +155,7 @@ def test_method_names_and_weights_are_checked():
     with pytest.raises(ConfigError, match="METHOD=PATH"):
         parse_weights(["locnet"])
     with pytest.raises(WeightsError, match="--weights locnet\\+\\+=PATH"):
-        make_method("locnet++")
+        make_method("locnet++")  # a checkout without the baselines' weights
     with pytest.raises(WeightsError, match="not found"):
         make_method("locnet", weights=parse_weights(["locnet=/nonexistent/x.safetensors"]))
 

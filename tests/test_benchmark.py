@@ -101,7 +101,7 @@ def test_damaged_queries_are_reproducible_and_seeded_per_query():
 def test_modes_use_seeds_of_their_own_and_enough_places():
     seeds = [w.seed for m in MODES.values() for w in m.worlds]
     assert len(seeds) == len(set(seeds))
-    assert not set(seeds) & (set(range(100, 156)) | {200, 201, 210, 300, 301, 0, 1} | set(range(160, 166)))
+    assert not set(seeds) & (set(range(100, 156)) | {200, 201, 210, 220, 300, 301, 0, 1} | set(range(160, 166)))
     assert MODES["full"].max_queries >= 300
     assert len(simulator_digest()) == 64
 

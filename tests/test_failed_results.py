@@ -95,16 +95,18 @@ def test_fill_check_names_the_pixels_not_the_rows():
 
 
 # ------------------------------------------------------------------ evaluate --methods fpfh
-def test_fpfh_blames_its_place_option():
+def test_fpfh_blames_its_place_option(monkeypatch):
+    monkeypatch.setattr("oreos.baselines.factory.is_shipped", lambda name: name not in ("locnet", "locnet++"))
     with pytest.raises(WeightsError, match=r"--fpfh-place locnet\+\+.*no shipped weights.*another --fpfh-place "
                                            r"\(oreos, oreos-eq, scancontext\)"):
-        make_method("fpfh")  # the default place method, locnet++, has no shipped weights
+        make_method("fpfh")  # the default place method, locnet++, without its shipped weights
     for bad in ("fpfh", "bogus"):
         with pytest.raises(ConfigError, match=f"--fpfh-place '{bad}'.*choose from"):
             make_method("fpfh", fpfh_place=bad)
 
 
-def test_evaluate_fpfh_error_names_the_option(tmp_path):
+def test_evaluate_fpfh_error_names_the_option(tmp_path, monkeypatch):
+    monkeypatch.setattr("oreos.baselines.factory.is_shipped", lambda name: name not in ("locnet", "locnet++"))
     from eval_world import WorldDataset, box_world, write_kitti_layout
 
     world = box_world(1)

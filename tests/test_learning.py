@@ -15,7 +15,7 @@ import torch
 from oreos.baselines.scancontext import ScanContextMethod
 from oreos.evaluation.benchmark import ModelRow, evaluate_world, prepare_world, random_control
 from oreos.evaluation.benchmark_report import mean_of
-from oreos.evaluation.benchmark_run import REAL_HEADINGS_DEG, real_kitti_split
+from oreos.evaluation.benchmark_real import REAL_HEADINGS_DEG, real_cases
 from oreos.evaluation.benchmark_worlds import session_split
 from oreos.evaluation.damage import get_conditions
 from oreos.localize import load_model
@@ -61,7 +61,7 @@ def test_shipped_weights_beat_random_init_on_simulated_damage(sim_world, rows):
 
 
 def test_shipped_weights_beat_random_init_on_real_kitti(shared_data, rows):
-    split = real_kitti_split(shared_data)
+    split = next(c.split for c in real_cases(shared_data) if c.name == "kitti00")
     headings = np.tile(np.asarray(REAL_HEADINGS_DEG), len(split.query_refs) // len(REAL_HEADINGS_DEG))
     r = recall_by_row(split, rows, "test-learning-real", headings)
     # 6 real places, 5 queries x 4 headings x 3 damages = 60 trials (one is 1.7 points): random weights

@@ -11,8 +11,9 @@ from oreos.errors import ConfigError, WeightsError
 METHOD_NAMES: tuple[str, ...] = ("oreos", "oreos-eq", "locnet", "locnet++", "fpfh", "scancontext")
 
 _ARCH = {"oreos": "oreos", "oreos-eq": "oreos-eq", "locnet": "locnet", "locnet++": "locnet"}
-_NOT_SHIPPED = ("locnet", "locnet++")
-"""Learned methods without shipped weights (they need --weights NAME=PATH)."""
+_BASELINES = ("locnet", "locnet++")
+"""Learned baselines: their shipped weights are ``src/oreos/weights/<name>.safetensors`` (trained by
+``configs/<name>.yaml``, see docs/training.md); without that file they need --weights NAME=PATH."""
 
 
 def parse_methods(spec: str) -> list[str]:
@@ -44,17 +45,26 @@ def parse_weights(items: list[str]) -> dict[str, Path]:
 
 def load_model(name: str, weights: dict[str, Path]):
     """The model of a learned method: the given weights file, else the shipped default."""
-    from oreos.models.weights import load_default, load_weights
+    from oreos.models.weights import default_weights_path, load_default, load_weights
 
     arch = _ARCH[name]
     if name in weights:
         return load_weights(weights[name], arch=arch)
-    if name in _NOT_SHIPPED:
-        raise WeightsError(
-            f"method {name!r} has no shipped weights; train it (oreos train, arch locnet) and pass "
-            f"--weights {name}=PATH.safetensors"
-        )
+    if name in _BASELINES:
+        if not is_shipped(name):
+            raise WeightsError(
+                f"method {name!r} has no shipped weights here; train it (oreos train --config configs/{name}.yaml) "
+                f"and pass --weights {name}=PATH.safetensors"
+            )
+        return load_weights(default_weights_path(name), arch=arch)
     return load_default(arch)
+
+
+def is_shipped(name: str) -> bool:
+    """Whether the method ``name`` has weights in the package."""
+    from oreos.models.weights import default_weights_path
+
+    return name not in _ARCH or default_weights_path(name).is_file()
 
 
 def make_method(name: str, *, weights: dict[str, Path] | None = None, fpfh_place: str = "locnet++",
@@ -88,6 +98,6 @@ def fpfh_place_method(fpfh_place: str, weights: dict[str, Path]) -> Method:
     try:
         return make_method(place, weights=weights)
     except WeightsError as exc:
-        usable = [n for n in others if n != place and (n not in _NOT_SHIPPED or n in weights)]
+        usable = [n for n in others if n != place and (is_shipped(n) or n in weights)]
         raise WeightsError(f"--methods fpfh takes its places from --fpfh-place {place}, which cannot be loaded: {exc}; "
                            f"or choose another --fpfh-place ({', '.join(usable)})") from None

@@ -31,7 +31,8 @@ def register(app: typer.Typer) -> None:
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
         force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
     ) -> None:
-        """Simulate held-out worlds, damage the queries, rank the map with every model, its random control and Scan Context."""
+        """Simulate held-out worlds, damage the queries, rank the map with every model, its random control, LocNet,
+        LocNet++ and Scan Context; poses from the true place (with FPFH + RANSAC); the real frames."""
         import os
 
         import torch
@@ -52,6 +53,10 @@ def register(app: typer.Typer) -> None:
                 models[f"{m.config.arch} ({p.name})"] = m
         else:
             models = {"oreos-eq": load_model(arch="oreos-eq"), "oreos": load_model(arch="oreos")}
+        from oreos.baselines.factory import is_shipped
+        from oreos.baselines.factory import load_model as load_method_model
+
+        baselines = {n: load_method_model(n, {}) for n in ("locnet", "locnet++") if is_shipped(n)}
         if shared is None:
             env = os.environ.get("OREOS_SHARED_DATA")
             shared = Path(env) if env else Path("..") / "shared" / "data"
@@ -64,7 +69,7 @@ def register(app: typer.Typer) -> None:
 
             result = run_benchmark(mode, data, models, shared=shared if shared.is_dir() else None,
                                    conditions=conditions.split(",") if conditions else None, workers=workers,
-                                   localize=not no_localize, progress=cb)
+                                   localize=not no_localize, progress=cb, baselines=baselines)
         result["commit"] = commit
         result["load_average_end"] = list(os.getloadavg())
         command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])

@@ -109,7 +109,9 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         "turned to a random heading (its own seed); `rerank`: the first "
         f"{result['rerank']} places by `v`, re-ranked by the peak circular correlation of `w` (`oreos.retrieval`)",
         "- rows: each shipped model, the same architecture at random initialisation (seeds 0 and 1: the control), "
-        "Scan Context (20 x 60, 10 ring-key candidates)",
+        + (", ".join(f"`{k}`" for k in result.get("baselines", {})) + " (baselines, shipped weights), "
+           if result.get("baselines") else "")
+        + "Scan Context (20 x 60, 10 ring-key candidates)",
         "",
         "## Conditions", "",
     ]
@@ -123,6 +125,10 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         td = (info.get("weights") or {}).get("training_data") or {}
         worlds = td.get("worlds") or td.get("train") or "see docs/training.md"
         lines.append(f"- `{label}`: {_short(worlds)}")
+    for label, info in result.get("baselines", {}).items():
+        td = (info.get("weights") or {}).get("training_data") or {}
+        worlds = td.get("worlds") or td.get("train") or "see docs/training.md"
+        lines.append(f"- `{label}` (baseline): {_short(worlds)}")
     lines += ["", "## Targets of the learning issue (shipped default model)", "", "| world | target | measured | met |",
               "|---|---|---|---|"]
     for t in targets(result):
@@ -132,6 +138,8 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         lines += [f"### {world}", ""] + _retrieval_table(rows, conds) + [""]
         if world in figures:
             lines += [f"![recall@1 per condition, {world}]({figures[world]})", ""]
+    if result.get("poses"):
+        lines += _pose_lines(result)
     if result.get("localization"):
         lines += ["## Verified localization (the whole `Localizer`, default k, ICP)", "",
                   "Right: success within 1 m and 5 deg of the truth; wrong: success reported but outside that.", "",
@@ -146,11 +154,31 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         lines.append("")
     for name, real in result.get("real", {}).items():
         lines += [f"## Real frames: {name} (`../shared/data`)", "",
-                  f"Map: {real['map_places']} real frames (every other one); {real['queries']} queries (the others, "
-                  f"0.5-1 m from a map frame) at headings {', '.join(f'{h:g}' for h in real['headings_deg'])} deg: "
-                  f"{real['trials']} trials a condition (1 trial = {100 / max(real['trials'], 1):.0f} points).", ""]
+                  f"{real.get('description', '')}. Map: {real['map_places']} real frames; {real['queries']} "
+                  f"queries at headings {', '.join(f'{h:g}' for h in real['headings_deg'])} deg: "
+                  f"{real['trials']} trials a condition (1 trial = {100 / max(real['trials'], 1):.1f} points).", ""]
         lines += _retrieval_table(real["retrieval"], conds) + [""]
     return "\n".join(lines) + "\n"
+
+
+def _pose_lines(result: dict[str, Any]) -> list[str]:
+    sub = result.get("pose_subset", {})
+    lines = ["## Pose from the true place (a subset; retrieval left out)", "",
+             f"{sub.get('queries')} queries a world and condition, each against its true nearest map place, at its "
+             "random heading: the default model's yaw from the correlation of `w` (before ICP), Scan Context's from "
+             "its column shift, FPFH + RANSAC's whole transform (Open3D; the map place's features untimed). "
+             "Right: yaw within 5 deg (FPFH: and within 1 m)."
+             + ("" if sub.get("fpfh", True) else " **Open3D is not installed here: no FPFH + RANSAC row.**"), "",
+             "| world | method | condition | trials | estimated % | right % | yaw med [deg] | yaw p90 [deg] "
+             "| t med [m] | ms median | ms p90 |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for world, per_method in result["poses"].items():
+        for method, per in per_method.items():
+            for c, s in per.items():
+                right = s.get("within_1m_5deg", s["within_5deg"])
+                lines.append(f"| {world} | {method} | {c} | {s['trials']} | {_pct(s['estimated'])} | {_pct(right)} "
+                             f"| {_num(s['yaw_err_median_deg'])} | {_num(s['yaw_err_p90_deg'])} "
+                             f"| {_num(s.get('t_err_median_m'))} | {_num(s['ms_median'], 1)} | {_num(s['ms_p90'], 1)} |")
+    return lines + [""]
 
 
 def _short(x: Any) -> str:

@@ -1,11 +1,14 @@
-"""One benchmark run, end to end: worlds, rows, retrieval, verified localization, the real frames.
+"""One benchmark run, end to end: worlds, rows, retrieval, poses, verified localization, the real frames.
 
 :func:`run_benchmark` makes (or reuses) the mode's worlds, evaluates every
-row on every condition (:mod:`oreos.evaluation.benchmark`), runs the whole
-localizer of the default model and its random control on a subset, and the
-real KITTI 00 frames of ``../shared/data`` with the same damage at four
-headings. It returns one JSON-ready dict; :mod:`oreos.evaluation.benchmark_report`
-writes it out.
+row on every condition (:mod:`oreos.evaluation.benchmark`): each shipped model,
+its random controls, the baselines (LocNet, LocNet++ with their shipped weights)
+and Scan Context; the pose estimation from the true place on a subset
+(:mod:`oreos.evaluation.benchmark_pose`, with FPFH + RANSAC); the whole
+localizer of the default model and its random control on a subset; and the
+real-frame cases of ``../shared/data`` (:mod:`oreos.evaluation.benchmark_real`)
+with the same damage at four headings. It returns one JSON-ready dict;
+:mod:`oreos.evaluation.benchmark_report` writes it out.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from oreos.evaluation.benchmark import (
     query_seed,
     random_control,
 )
+from oreos.evaluation.benchmark_pose import fpfh_available, pose_table
+from oreos.evaluation.benchmark_real import REAL_HEADINGS_DEG, real_cases
 from oreos.evaluation.benchmark_worlds import MODES, POSITIVE_RADIUS_M, ensure_world, simulator_digest, world_split
 from oreos.evaluation.damage import Condition, get_conditions
 from oreos.evaluation.protocols import EvalSplit, rotated_query_pose
@@ -43,19 +48,20 @@ CONTROL_SEEDS: tuple[int, ...] = (0, 1)
 LOCALIZED_M = 1.0
 LOCALIZED_DEG = 5.0
 """A successful localization is right when within this position and yaw error of the truth (else: a wrong pose)."""
-REAL_HEADINGS_DEG: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
 
 Progress = Callable[[str, int, int], None]
 
 
-def model_rows(models: dict[str, Any]) -> list[ModelRow]:
-    """Each shipped model and its architecture at random initialisation, one row per seed."""
+def model_rows(models: dict[str, Any], baselines: dict[str, Any] | None = None) -> list[ModelRow]:
+    """Each shipped model and its architecture at random initialisation (one row per seed), then the baselines."""
     rows = []
     for label, model in models.items():
         rows.append(ModelRow(label, model.config.arch, model, control=False))
         for seed in CONTROL_SEEDS:
             rows.append(ModelRow(f"{model.config.arch} random-{seed}", model.config.arch,
                                  random_control(model, seed), control=True))
+    for label, model in (baselines or {}).items():
+        rows.append(ModelRow(label, model.config.arch, model, control=False))
     return rows
 
 
@@ -110,29 +116,6 @@ def localize_world(split: EvalSplit, row: ModelRow, conditions: list[Condition],
     return out
 
 
-# ----------------------------------------------------------------------------- real frames
-
-
-def real_kitti_split(shared: Path) -> EvalSplit | None:
-    """Real KITTI 00 frames of ``shared``: map = every other frame, queries = the others with a map frame within 3 m."""
-    from oreos.datasets.factory import open_dataset
-    from oreos.datasets.sampling import nearest_within
-
-    seq = shared / "kitti" / "sequences" / "00"
-    if not seq.is_dir():
-        return None
-    ds = open_dataset(seq)
-    order = np.argsort(ds.frame_ids)
-    map_idx, cand = order[0::2], order[1::2]
-    xy = ds.poses[:, :2, 3]
-    q_idx = cand[nearest_within(xy[cand], xy[map_idx], POSITIVE_RADIUS_M) >= 0]
-    reps = len(REAL_HEADINGS_DEG)
-    q_rep = np.repeat(q_idx, reps)
-    return EvalSplit(name="real KITTI 00", datasets=[ds], map_refs=[(0, int(i)) for i in map_idx],
-                     query_refs=[(0, int(i)) for i in q_rep], map_poses=ds.poses[map_idx],
-                     query_poses=ds.poses[q_rep], candidate_queries=len(cand), selected_queries=len(q_idx))
-
-
 # ----------------------------------------------------------------------------- the run
 
 
@@ -163,8 +146,9 @@ def git_commit(repo: Path) -> str | None:
 
 def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared: Path | None = None,
                   conditions: list[str] | None = None, workers: int = 2, localize: bool = True,
-                  progress: Progress | None = None) -> dict[str, Any]:
-    """Every number of one benchmark run (see the module docstring); ``models``: label -> shipped model."""
+                  progress: Progress | None = None, baselines: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Every number of one benchmark run (see the module docstring); ``models``: label -> shipped model (the
+    first is the default), ``baselines``: label -> a learned baseline (a row without random controls)."""
     import torch
 
     torch.set_num_threads(1)
@@ -177,8 +161,9 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
 
     rerank_n = spec.rerank or LocalizerConfig().rerank
     conds = get_conditions(conditions)
-    rows = model_rows(models)
+    rows = model_rows(models, baselines)
     default_label = next(iter(models))
+    with_fpfh = fpfh_available()
     t_start = time.time()
     result: dict[str, Any] = {
         "mode": mode, "oreos_version": __version__, "simulator_sha256": simulator_digest(),
@@ -187,7 +172,10 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
         "conditions": {c.name: c.description for c in conds}, "default_model": default_label,
         "models": {label: {"arch": m.config.arch, "weights": dict(getattr(m, "weights_info", {}) or {})}
                    for label, m in models.items()},
-        "worlds": {}, "retrieval": {}, "localization": {}, "real": {},
+        "baselines": {label: {"arch": m.config.arch, "weights": dict(getattr(m, "weights_info", {}) or {})}
+                      for label, m in (baselines or {}).items()},
+        "pose_subset": {"queries": spec.pose_queries, "conditions": list(spec.pose_conditions), "fpfh": with_fpfh},
+        "worlds": {}, "retrieval": {}, "poses": {}, "localization": {}, "real": {},
     }
     for w in spec.worlds:
         t0 = time.time()
@@ -209,6 +197,12 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
             progress(f"rank {w.name}", 0, 1)
         result["retrieval"][w.name] = evaluate_world(split, data, rows, sc, conds, rerank_n=rerank_n)
         del data
+        pose_conds = [c for c in conds if c.name in spec.pose_conditions]
+        if pose_conds and spec.pose_queries:
+            if progress:
+                progress(f"poses {w.name}", 0, 1)
+            result["poses"][w.name] = pose_table(split, models[default_label], default_label, pose_conds,
+                                                 spec.pose_queries, w.name, with_fpfh=with_fpfh)
         result["worlds"][w.name] = {**info, "description": w.description, "map_places": len(split.map_refs),
                                     "queries": len(split.query_refs), "query_candidates": split.candidate_queries,
                                     "queries_with_match": split.selected_queries}
@@ -222,17 +216,19 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                     result["localization"][w.name][row.label] = localize_world(split, row, loc_conds,
                                                                                spec.localize_queries, w.name)
         result["worlds"][w.name]["seconds"] = round(time.time() - t0, 1)
-    if shared is not None:
-        real = real_kitti_split(shared)
-        if real is not None:
-            sc = ScanContextMethod()
-            headings = np.tile(np.asarray(REAL_HEADINGS_DEG), len(real.query_refs) // len(REAL_HEADINGS_DEG))
-            data = prepare_world(real, conds, sensor="hdl64", max_range_m=float(rows[0].model.config.max_range_m),
-                                 sc=sc, world="real-kitti00", headings_deg=headings)
-            result["real"]["kitti00"] = {
-                "map_places": len(real.map_refs), "queries": real.selected_queries,
-                "trials": len(real.query_refs), "headings_deg": list(REAL_HEADINGS_DEG),
-                "retrieval": evaluate_world(real, data, rows, sc, conds, rerank_n=rerank_n),
-            }
+    for case in real_cases(shared) if shared is not None else []:
+        real = case.split
+        if progress:
+            progress(f"real {case.name}", 0, 1)
+        sc = ScanContextMethod()
+        headings = np.tile(np.asarray(REAL_HEADINGS_DEG), len(real.query_refs) // len(REAL_HEADINGS_DEG))
+        data = prepare_world(real, conds, sensor=rows[0].model.config.sensor,
+                             max_range_m=float(rows[0].model.config.max_range_m), sc=sc, world=f"real-{case.name}",
+                             headings_deg=headings)
+        result["real"][case.name] = {
+            "description": case.description, "map_places": len(real.map_refs), "queries": real.selected_queries,
+            "trials": len(real.query_refs), "headings_deg": list(REAL_HEADINGS_DEG),
+            "retrieval": evaluate_world(real, data, rows, sc, conds, rerank_n=rerank_n),
+        }
     result["seconds"] = round(time.time() - t_start, 1)
     return result

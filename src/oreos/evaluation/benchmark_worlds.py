@@ -75,6 +75,9 @@ class ModeSpec:
     localize_queries: int
     """Queries per world and condition run through the whole localizer (ICP verification)."""
     localize_conditions: tuple[str, ...]
+    pose_queries: int = 0
+    """Queries per world and condition in the pose table (the true place given; FPFH + RANSAC among the rows)."""
+    pose_conditions: tuple[str, ...] = ()
     rerank: int | None = None
     """Places re-ranked by the aligned correlation of ``w`` (None: the localizer's default, ``LocalizerConfig.rerank``)."""
 
@@ -93,6 +96,7 @@ MODES: dict[str, ModeSpec] = {
         ),
         max_queries=400, localize_queries=100, localize_conditions=("clean", "drop30", "sector90", "rings_half",
                                                                      "noise3cm", "crop30"),
+        pose_queries=30, pose_conditions=("clean", "rings_half", "crop30"),
     ),
     "quick": ModeSpec(
         name="quick",
@@ -105,6 +109,7 @@ MODES: dict[str, ModeSpec] = {
                       2, 0.3, loop_length_m=400.0, density=1.6),
         ),
         max_queries=100, localize_queries=20, localize_conditions=("clean", "sector90"),
+        pose_queries=5, pose_conditions=("clean",),
     ),
 }
 """``full``: maps of 1,000-2,000 places, 400 queries a world. ``quick``: a few hundred places, 100 queries (CI)."""
