@@ -90,7 +90,7 @@ def test_a_scan_of_somewhere_else_is_not_a_success(localizer):
         res = localizer.localize(scan_at(other, x, 0.3, 90.0))
         assert not res.success, (res.fitness, res.best_guess)
         assert "no candidate verified" in res.reason and res.status == "not_verified"
-        assert res.icp_tries == localizer.config.k * (1 + len(localizer.config.yaw_offsets_deg))  # all tried
+        assert 1 < res.icp_tries <= localizer.config.max_icp_tries  # tried until the budget, then failed
         # no pose as the answer; ICP's best try only under best_guess (its place a diagnostic)
         assert math.isnan(res.x_m) and math.isnan(res.y_m) and math.isnan(res.yaw_deg) and res.T_world_scan is None
         guess = res.best_guess

@@ -243,7 +243,7 @@ def test_nan_or_inf_in_poses_or_descriptors_refused_at_load_and_build(tmp_path, 
 
     rewrite_manifest(out, resign)
     with pytest.raises(MapError, match=f"map: {name} of 1 of 5 places hold NaN or inf"):
-        PlaceMap.load(out)
+        PlaceMap.load(out, verify=True)  # a full check: the cheap one at load reads no array
     good = tiny_map()
     with pytest.raises(MapError, match=f"{name} of 1 of 5 places hold NaN or inf"):
         dataclasses.replace(good, **{name: arr})

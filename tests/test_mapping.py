@@ -161,16 +161,18 @@ def test_save_replaces_an_existing_map(tmp_path):
 def test_exception_mid_write_leaves_old_map(tmp_path, monkeypatch):
     old = tiny_map(5)
     old.save(tmp_path / "map")
-    calls = {"n": 0}
-    real_save = np.save
+    from oreos.map_store import NpyWriter
 
-    def failing_save(*args, **kwargs):
+    calls = {"n": 0}
+    real_write = NpyWriter.write
+
+    def failing_write(self, rows):  # the third array written fails
         calls["n"] += 1
         if calls["n"] == 3:
             raise OSError("disk full (simulated)")
-        return real_save(*args, **kwargs)
+        return real_write(self, rows)
 
-    monkeypatch.setattr(np, "save", failing_save)
+    monkeypatch.setattr(NpyWriter, "write", failing_write)
     with pytest.raises(OSError, match="disk full"):
         tiny_map(9, seed=2).save(tmp_path / "map")
     monkeypatch.undo()
@@ -186,16 +188,16 @@ def test_process_killed_mid_write_leaves_old_map(tmp_path):
     here = Path(__file__).resolve().parent
     script = textwrap.dedent(f"""
         import os
-        import numpy as np
+        from oreos.map_store import NpyWriter
         from test_mapping import tiny_map
-        real = np.save
+        real = NpyWriter.write
         n = [0]
-        def dying_save(*a, **k):
+        def dying_write(self, rows):
             n[0] += 1
             if n[0] == 3:
                 os._exit(9)
-            return real(*a, **k)
-        np.save = dying_save
+            return real(self, rows)
+        NpyWriter.write = dying_write
         tiny_map(9, seed=3).save({str(tmp_path / "map")!r})
     """)
     env = {**os.environ, "PYTHONPATH": str(here)}  # so the child can import this test module
@@ -210,8 +212,9 @@ def test_checksum_failure_names_the_file(tmp_path):
     data = bytearray((out / "v.npy").read_bytes())
     data[-1] ^= 0xFF
     (out / "v.npy").write_bytes(bytes(data))
+    PlaceMap.load(out)  # the cheap check at load sees sizes, not contents
     with pytest.raises(MapError, match=r"v\.npy: checksum mismatch"):
-        PlaceMap.load(out)
+        PlaceMap.load(out, verify=True)
 
 
 def test_unreadable_maps_give_clear_errors(tmp_path):

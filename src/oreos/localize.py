@@ -16,8 +16,13 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
    +180 deg, the typical failure of a yaw head, then -10 and +10 deg) and
    each candidate, VGICP from ``(0, 0, yaw)`` in the candidate's frame. The
    first alignment whose fitness reaches ``accept_fitness`` ends the search;
-   otherwise the best fitness over all tries wins. The map places' clouds
-   are prepared (covariances, voxel maps, kd-trees) at map load.
+   otherwise the best fitness over all tries wins. The tries are budgeted
+   (``max_icp_tries``; a candidate whose yaw the re-ranking is sure of gets
+   no extra hypotheses, ``confident_yaw``; one far behind the best aligned
+   similarity is not tried, ``max_similarity_gap``), so a hopeless query
+   ends in a bounded time, as a failure. A map place's cloud is read from
+   disk and prepared (covariances, voxel map, kd-tree) on its first use and
+   kept in a cache bounded in megabytes (``cache_mb``).
 
 The result is a success when the best fitness (share of query points within
 ``inlier_distance_m`` of the map place's cloud) reaches ``min_fitness``, ICP
@@ -48,7 +53,14 @@ from oreos.localization_result import STATUSES, BestGuess, Candidate, Localizati
 from oreos.mapping import PlaceMap, check_model_matches, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.retrieval import can_rerank, rerank
-from oreos.registration import PreparedTarget, RegistrationConfig, prepare_source, prepare_target, register
+from oreos.registration import (
+    PreparedTarget,
+    RegistrationConfig,
+    limit_heap_fragmentation,
+    prepare_source,
+    prepare_target,
+    register,
+)
 from oreos.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
@@ -90,10 +102,29 @@ class LocalizerConfig:
     """The scan must fill at least this share of the image pixels that the map's scans fill (median,
     recorded at build time): else another sensor. Real and simulated HDL-64E scans fill about 0.75-0.8
     of a 64x900 image; a real NCLT HDL-32E scan fills 0.12 of it."""
-    preload: int = 1000
-    """Map places prepared for registration at load (the rest on first use, a few ms each)."""
-    cache_size: int = 2000
-    """Prepared places kept in memory (least recently used dropped)."""
+    preload: int = 0
+    """Map places prepared for registration at load (within ``cache_mb``); the others on first use (5-10 ms
+    each). 0: start-up reads no cloud (measured: 1,000 places took 9 s and 1.5 GB at start-up)."""
+    cache_mb: float = 200.0
+    """Prepared places kept in memory, in megabytes (estimated, :attr:`PreparedTarget.nbytes`, about 1.8 MB a
+    place of a simulated HDL-64E map: about 110 places); the least recently used are dropped. 200 keeps a
+    localizer under 600 MB RSS with torch (about 240 MB) and a 10^6-place index (docs/scale.md)."""
+    cache_size: int = 1_000_000
+    """At most this many prepared places as well (the bound that counts is ``cache_mb``)."""
+    max_icp_tries: int = 12
+    """ICP alignments per query at most (was 4 hypotheses x k = 20 for a query that fails), tried candidates
+    first, then hypotheses: then the query fails, never a success by a lowered bar. On the 1,000-place
+    simulated map (500 revisit queries) every success came from the first try; the 15 failures used all 20
+    (up to 322 ms), docs/scale.md."""
+    max_icp_tries_without_yaw: int = 36
+    """The same for a model without a yaw estimate (12 guesses a candidate: 3 candidates' worth)."""
+    confident_yaw: float = 0.95
+    """A candidate whose yaw confidence reaches this gets only its yaw estimate and the first offset (+180 deg,
+    a yaw head's typical confident mistake) tried, not the +-10 deg ones: on that map the first candidates of successes had 0.98-1.0 (5th percentile 0.98), those of
+    failures 0.32-0.78. > 1: every candidate gets every hypothesis."""
+    max_similarity_gap: float = 1.0
+    """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
+    verified (1: all ``k`` are)."""
     rerank: int = 50
     """Places of the ``v`` search re-ranked by the aligned correlation of ``w`` (models with an equivariant ``w``;
     1: no re-ranking). ``oreos benchmark`` reports both: rows ``/ v`` and ``/ rerank`` of docs/results.md. On the
@@ -113,6 +144,8 @@ class LocalizerConfig:
             raise ConfigError(f"rerank must be >= 1 (1: no re-ranking), got {self.rerank}")
         if not 0.0 <= self.min_fitness <= 1.0 or not 0.0 <= self.accept_fitness <= 1.0:
             raise ConfigError("min_fitness and accept_fitness must lie in [0, 1]")
+        if not self.cache_mb >= 0 or min(self.max_icp_tries, self.max_icp_tries_without_yaw) < 1 or self.preload < 0:
+            raise ConfigError("cache_mb must be >= 0, max_icp_tries(_without_yaw) >= 1 and preload >= 0")
 
 
 class _Timer:
@@ -174,13 +207,22 @@ class Localizer:
                 f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
             )
         check_model_sensor(model, place_map.sensor)
+        limit_heap_fragmentation()  # evicted places must give their memory back (see its docstring)
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
+        self._target_bytes = 0
         self._index = place_map.index(self.config.index)
         self._rerank = self.config.rerank > 1 and can_rerank(model)
         t0 = time.perf_counter()
         for i in range(min(len(place_map), self.config.preload, self.config.cache_size)):
             self._target(i)
+            if self._target_bytes >= self.config.cache_mb * 1e6:
+                break
         self.prepare_s = time.perf_counter() - t0
+
+    @property
+    def cache_bytes(self) -> int:
+        """Estimated bytes of the prepared places held now (at most ``cache_mb`` MB, or one place)."""
+        return sum(t.nbytes for t in self._targets.values())
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -194,14 +236,20 @@ class Localizer:
         return cls(PlaceMap.load(map_dir), model, config)
 
     def _target(self, i: int) -> PreparedTarget:
+        """Place ``i`` prepared for registration: from the cache, else read from the map and prepared; the
+        least recently used places are dropped while the cache holds more than ``cache_mb`` (or
+        ``cache_size`` places), the newest always kept."""
         t = self._targets.get(i)
         if t is not None:
             self._targets.move_to_end(i)
             return t
         t = prepare_target(self.map.cloud(i), self.config.registration, downsampled=True)
         self._targets[i] = t
-        if len(self._targets) > self.config.cache_size:
-            self._targets.popitem(last=False)
+        self._target_bytes = getattr(self, "_target_bytes", 0) + t.nbytes
+        limit = self.config.cache_mb * 1e6
+        while len(self._targets) > 1 and (self._target_bytes > limit or len(self._targets) > self.config.cache_size):
+            _, old = self._targets.popitem(last=False)
+            self._target_bytes -= old.nbytes
         return t
 
     # ---------------------------------------------------------------- localization
@@ -211,6 +259,7 @@ class Localizer:
         k = max(1, min(int(k or cfg.k), len(self.map)))
         timer = _Timer()
         sensor = self.map.sensor
+        self.map.check_files()  # a map file truncated or rewritten since the load: MapError, not garbage
 
         checked = check_scan(points, sensor, cfg)
         pts, notes = checked.points, checked.notes
@@ -232,33 +281,39 @@ class Localizer:
         ranked = None
         if self._rerank:
             pool, _ = self._index.search(v[0], max(k, min(cfg.rerank, len(self.map))))
-            ranked = rerank(self.model, w[0], pool, self.map.w)
-            idx, dist = ranked.indices[:k], ranked.distances[:k]
+            ranked = rerank(self.model, w[0], pool, self.map.w_places)
+            keep = ranked.similarity[:k] >= ranked.similarity[0] - cfg.max_similarity_gap
+            keep[0] = True
+            idx, dist = ranked.indices[:k][keep], ranked.distances[:k][keep]
         else:
             idx, dist = self._index.search(v[0], k)
         timer.lap("search")
 
         with torch.inference_mode():
             if ranked is not None:  # the re-ranking's correlation curves already hold the yaw
-                delta_t, conf_t = self.model.yaw_from_correlation(ranked.correlation[:k])
+                delta_t, conf_t = self.model.yaw_from_correlation(ranked.correlation[:k][torch.from_numpy(keep)])
             else:
                 w_q = torch.from_numpy(w).expand(len(idx), *w.shape[1:])
-                w_m = torch.from_numpy(self.map.w[idx].astype(np.float32))  # float16 in the map
+                w_m = torch.from_numpy(self.map.w_of(idx).astype(np.float32))  # float16 in the map
                 delta_t, conf_t = self.model.estimate_yaw(w_q, w_m)
         deltas = delta_t.float().numpy().astype(np.float64)
         confs = conf_t.float().numpy().astype(np.float64)
-        cands = [Candidate(int(i), int(self.map.frame_ids[i]), float(d), float(wrap_deg(float(dl))), float(c))
-                 for i, d, dl, c in zip(idx, dist, deltas, confs)]
+        fids = np.asarray(self.map.frame_ids[np.asarray(idx, dtype=np.int64)])
+        cands = [Candidate(int(i), int(f), float(d), float(wrap_deg(float(dl))), float(c))
+                 for i, f, d, dl, c in zip(idx, fids, dist, deltas, confs)]
         timer.lap("yaw")
 
         source = prepare_source(pts, cfg.registration)
         best: tuple[Any, Candidate, float] | None = None
         tries = 0
-        hyps = [self._hypotheses(c.yaw_delta_deg) for c in cands]
+        hyps = [self._hypotheses(c.yaw_delta_deg)[:2 if c.yaw_confidence >= cfg.confident_yaw else None]
+                for c in cands]
+        no_yaw = any(not math.isfinite(c.yaw_delta_deg) for c in cands)
+        budget = cfg.max_icp_tries_without_yaw if no_yaw else cfg.max_icp_tries
         done = False
         for h in range(max(len(x) for x in hyps)):
             for cand, cand_hyps in zip(cands, hyps):
-                if h >= len(cand_hyps):
+                if h >= len(cand_hyps) or tries >= budget:
                     continue
                 yaw0 = cand_hyps[h]
                 res = register(self._target(cand.index), source, rot_z(yaw0), cfg.registration)
@@ -275,7 +330,7 @@ class Localizer:
         timer.lap("icp")
         assert best is not None
         res, cand, yaw0 = best
-        T_place = self.map.poses[cand.index]
+        T_place = np.asarray(self.map.poses[cand.index], dtype=np.float64)
         T_world = T_place @ res.T_target_source
         correction = float(np.hypot(*res.T_target_source[:2, 3]))
         reason = judge_alignment(res.fitness, correction, T_world, cand.index, tries, cfg)

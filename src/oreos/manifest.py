@@ -32,7 +32,14 @@ MANIFEST = "manifest.json"
 DIGEST_FIELD = "manifest_sha256"
 ARRAY_DTYPES: dict[str, str] = {"poses": "float64", "frame_ids": "int64", "v": "float32", "w": "float16",
                                 "cloud_offsets": "int64", "cloud_cm": "int16"}
-"""The map's arrays and their dtypes, in the order they are written."""
+"""The map's arrays every map holds and their dtypes, in the order they are written."""
+OPTIONAL_DTYPES: dict[str, str] = {"session": "int32", "place_scan": "int64"}
+"""Arrays of layout 2 (:data:`MAP_LAYOUT`): each place's session id, and the scan (row of ``w`` and of the
+clouds) each place uses when places share scans (absent: place i uses scan i)."""
+MAP_LAYOUT = 2
+"""Layout 1: the six arrays, the index rebuilt at load. Layout 2: sessions, an optional place -> scan table
+and a persistent search index (``index.faiss``); layout-1 maps still load (one session, an index in memory)."""
+INDEX_KINDS = ("exact", "ivf", "hnsw")
 
 Count = Annotated[int, Field(ge=0, le=1 << 40)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -46,6 +53,21 @@ class ArrayEntry(BaseModel):
     sha256: Sha256
     shape: list[Count] = Field(max_length=8)
     dtype: str
+
+
+class IndexEntry(BaseModel):
+    model_config = ConfigDict(strict=True, extra="allow")
+    kind: Literal["exact", "ivf", "hnsw"]
+    file: FileName | None = None
+    sha256: Sha256 | None = None
+    size: Count | None = None
+
+
+class SessionEntry(BaseModel):
+    model_config = _STRICT
+    id: Annotated[int, Field(ge=0, le=(1 << 31) - 1)]
+    name: str
+    num_places: Count
 
 
 class SensorEntry(BaseModel):
@@ -87,6 +109,9 @@ class Manifest(BaseModel):
     cloud: CloudEntry
     arrays: dict[str, ArrayEntry]
     build: BuildEntry = Field(default_factory=BuildEntry)
+    layout: Annotated[int, Field(ge=1, le=MAP_LAYOUT)] = 1
+    sessions: list[SessionEntry] | None = None
+    index: IndexEntry | None = None
 
     @model_validator(mode="after")
     def _arrays_fit(self) -> Manifest:
@@ -94,19 +119,25 @@ class Manifest(BaseModel):
         if missing:
             raise ValueError(f"lists no arrays {missing}")
         n = self.num_places
+        shared = "place_scan" in self.arrays
+        s_w = self.arrays["w"].shape
+        scans = s_w[0] if shared and s_w else n  # places sharing scans: w and the clouds are per scan
+        what = "num_scans" if shared else "num_places"
         want = {"poses": "(num_places, 4, 4)", "frame_ids": "(num_places,)", "v": "(num_places, D)",
-                "w": "(num_places, ...)", "cloud_offsets": "(num_places + 1,)", "cloud_cm": "(M, 3)"}
+                "w": f"({what}, ...)", "cloud_offsets": f"({what} + 1,)", "cloud_cm": "(M, 3)",
+                "session": "(num_places,)", "place_scan": "(num_places,)"}
+        dtypes = {**ARRAY_DTYPES, **OPTIONAL_DTYPES}
         for name, entry in self.arrays.items():
-            if name not in ARRAY_DTYPES:
+            if name not in dtypes:
                 continue
             s = entry.shape
             fits = {"poses": s == [n, 4, 4], "frame_ids": s == [n], "v": len(s) == 2 and s[0] == n and s[1] >= 1,
-                    "w": len(s) >= 2 and s[0] == n, "cloud_offsets": s == [n + 1],
-                    "cloud_cm": len(s) == 2 and s[1] == 3}[name]
+                    "w": len(s) >= 2 and s[0] == scans, "cloud_offsets": s == [scans + 1],
+                    "cloud_cm": len(s) == 2 and s[1] == 3, "session": s == [n], "place_scan": s == [n]}[name]
             if not fits:
                 raise ValueError(f"array {name!r} has shape {tuple(s)}, a map of {n} places needs {want[name]}")
-            if entry.dtype != ARRAY_DTYPES[name]:
-                raise ValueError(f"array {name!r} has dtype {entry.dtype!r}, a map stores {ARRAY_DTYPES[name]}")
+            if entry.dtype != dtypes[name]:
+                raise ValueError(f"array {name!r} has dtype {entry.dtype!r}, a map stores {dtypes[name]}")
         return self
 
 
@@ -153,14 +184,20 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
     return manifest
 
 
-def check_arrays(arrays: dict[str, np.ndarray], source: str) -> None:
-    """Refuse NaN/inf in poses and descriptors and cloud offsets that do not index the clouds."""
+def check_arrays(arrays: dict[str, Any], source: str) -> None:
+    """Refuse NaN/inf in poses and descriptors and cloud offsets that do not index the clouds
+    (reads every array in full: at build and by ``oreos map verify``, not at every load)."""
     for name in ("poses", "v", "w"):
-        arr = arrays[name]
+        arr = np.asarray(arrays[name])
         if arr.size and not np.isfinite(arr).all():
             bad = int((~np.isfinite(arr.reshape(len(arr), -1))).any(axis=1).sum())
             raise MapError(f"{source}: {name} of {bad} of {len(arr)} places hold NaN or inf; "
                            "a map needs finite poses and descriptors")
-    offsets, n_points = arrays["cloud_offsets"], len(arrays["cloud_cm"])
+    offsets, n_points = np.asarray(arrays["cloud_offsets"]), len(arrays["cloud_cm"])
     if len(offsets) and (offsets[0] != 0 or offsets[-1] != n_points or (np.diff(offsets) < 0).any()):
         raise MapError(f"{source}: cloud_offsets do not run from 0 up to the {n_points} cloud points")
+    scan = arrays.get("place_scan")
+    if scan is not None:
+        scan = np.asarray(scan)
+        if len(scan) and (scan.min() < 0 or scan.max() >= len(offsets) - 1):
+            raise MapError(f"{source}: place_scan refers to scans outside the map's {len(offsets) - 1} scans")

@@ -9,35 +9,36 @@ version.
 
 On disk a map is a folder::
 
-    MAP/manifest.json     format, version, sensor, model identity, arrays + SHA-256, build info
+    MAP/manifest.json     format, layout, sensor, model identity, sessions, index, arrays + SHA-256, build info
     MAP/poses.npy         (N, 4, 4) float64  T_world_sensor of each place
     MAP/frame_ids.npy     (N,) int64          frame number in the source dataset
+    MAP/session.npy       (N,) int32          the session each place came from (layout 2)
     MAP/v.npy             (N, Dv) float32     place descriptors (L2-normalised)
-    MAP/w.npy             (N, ...) float16    orientation descriptors
-    MAP/cloud_offsets.npy (N + 1,) int64      place i's points are rows offsets[i]:offsets[i+1]
+    MAP/w.npy             (S, ...) float16    orientation descriptors, one a scan
+    MAP/cloud_offsets.npy (S + 1,) int64      scan j's points are rows offsets[j]:offsets[j+1]
     MAP/cloud_cm.npy      (M, 3) int16        downsampled clouds, centimetres
+    MAP/place_scan.npy    (N,) int64          optional: the scan of each place (absent: place i is scan i)
+    MAP/index.faiss       the search index over v (IVF / HNSW maps; exact search needs none)
 
-written through :func:`oreos.atomic.atomic_directory` (a crash mid-write
-leaves the old map or none). :meth:`PlaceMap.load` checks the format,
-version, every checksum and, given a model, that it is the one the map was
-built with; anything else is a :class:`~oreos.errors.MapError` naming the file.
+written through :func:`oreos.outputs.output_dir` (a crash mid-write leaves
+the old map or none), each array hashed while it is written.
+:meth:`PlaceMap.load` reads only the manifest and the arrays' headers (a
+cheap check: format, layout, the manifest's own checksum, shapes, dtypes and
+file sizes) and opens the arrays without reading them (:mod:`oreos.map_store`:
+``v`` memory-mapped, the rest read a few rows at a time); ``verify=True`` (and
+``oreos map verify``) also checks every file's SHA-256 and that poses and
+descriptors are finite. Anything wrong is a :class:`~oreos.errors.MapError`
+naming the file, at load or at the first use of a file changed since.
 
-Search over ``v`` (:class:`DescriptorIndex`): exact brute force in numpy,
-chosen by measurement over a faiss flat index (batch 1, 2 cores, median:
-5,000 x 64: 0.044 vs 0.036 ms; 5,000 x 256: 0.12 vs 0.22 ms; 20,000 x 64:
-0.16 vs 0.36 ms; 100,000 x 64: 0.77 vs 2.6 ms; 100,000 x 256: 8.2 vs 12.9 ms),
-or an approximate faiss IVF / HNSW index for large maps (``index="ivf"``,
-automatic from :data:`AUTO_APPROX_MIN_PLACES` places); see
-``benchmarks/bench_localize.py`` for their speed and recall against exact
-search at 1,000,000 places.
+Search over ``v``: :class:`~oreos.map_index.DescriptorIndex`, saved with the
+map and loaded, not rebuilt. Sessions, adding, merging and removing them:
+:mod:`oreos.map_ops`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
-import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -45,16 +46,25 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from oreos import __version__
 from oreos.atomic import FORMAT_VERSION
-from oreos.errors import ConfigError, MapError, OreosError, SensorError
-from oreos.io.readers import read_npy_array
-from oreos.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, check_arrays, with_digest
+from oreos.errors import ConfigError, MapError, OreosError
+from oreos.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, MAP_LAYOUT, check_arrays, with_digest
 from oreos.manifest import read_manifest as _read_manifest
+from oreos.map_describe import (  # noqa: F401 (re-exported: the names were first defined here)
+    check_model_sensor,
+    describe_images,
+    image_fill,
+    model_identity,
+    parse_frames,
+    same_model,
+    scan_to_input,
+    select_frames,
+)
+from oreos.map_index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
+from oreos.map_store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
 from oreos.models.base import DescriptorModel
-from oreos.projection import normalize_range, project
 from oreos.registration import downsample
 from oreos.sensor_file import sensor_from_record, sensor_record
 from oreos.sensors import SensorPreset, get_sensor
@@ -63,256 +73,122 @@ log = logging.getLogger(__name__)
 
 CLOUD_SCALE_M = 0.01
 """Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
-AUTO_APPROX_MIN_PLACES = 200_000
-"""From this many places ``index="auto"`` uses the approximate IVF index."""
 ARRAYS: tuple[str, ...] = tuple(ARRAY_DTYPES)
 
 
-# --------------------------------------------------------------------------- model identity
-def model_identity(model: DescriptorModel) -> dict[str, Any]:
-    """Who the model is: architecture, weights hash, config, where the weights came from.
-
-    The hash is the SHA-256 of the weights file when the model was loaded by
-    :func:`oreos.models.weights.load_weights` (``model.weights_info``), else a
-    SHA-256 over the state dict's tensors (an in-memory model).
-    """
-    config = getattr(model, "config", None)
-    if config is None:
-        raise ConfigError(f"{type(model).__name__} has no .config; a DescriptorModel needs a ModelConfig")
-    info = getattr(model, "weights_info", None)
-    if isinstance(info, dict) and info.get("weights_sha256"):
-        weights_hash = str(info["weights_sha256"])
-        source = info.get("_source") or info.get("weights_file") or "file"
-    else:
-        h = hashlib.sha256()
-        for key, tensor in sorted(model.state_dict().items()):
-            h.update(key.encode())
-            h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-        weights_hash = "state:" + h.hexdigest()
-        source = "in-memory"
-    return {"arch": config.arch, "weights_sha256": weights_hash, "weights_source": source,
-            "config": config.to_dict()}
-
-
-def same_model(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    return a.get("arch") == b.get("arch") and a.get("weights_sha256") == b.get("weights_sha256")
-
-
-# --------------------------------------------------------------------------- describing scans
-def check_model_sensor(model: DescriptorModel, sensor: SensorPreset) -> None:
-    """The sensor's range image must have the size the model was built for."""
-    cfg = model.config
-    if (sensor.rows, sensor.cols) != (cfg.rows, cfg.cols):
-        raise SensorError(
-            f"the {cfg.arch!r} model expects {cfg.rows}x{cfg.cols} range images (sensor {cfg.sensor!r}) "
-            f"but sensor {sensor.name!r} gives {sensor.rows}x{sensor.cols}"
-        )
-
-
-def scan_to_input(points: np.ndarray, sensor: SensorPreset, max_range_m: float) -> np.ndarray:
-    """Points -> the normalised (rows, cols) float32 network input."""
-    return normalize_range(project(points, sensor), max_range_m)
-
-
-def image_fill(image: np.ndarray) -> float:
-    """Share of the image's pixels that hold a return (the map records its scans' median)."""
-    return float((image > 0).mean())
-
-
-@torch.inference_mode()
-def describe_images(model: DescriptorModel, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(v, w)`` as float32 numpy arrays for a ``(B, rows, cols)`` batch of inputs."""
-    x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))[:, None]
-    v, w = model(x)
-    return v.float().numpy(), w.float().numpy()
-
-
-# --------------------------------------------------------------------------- frame selection
-_RANGE = re.compile(r"^(\d+)(?:-(\d+)(?::(\d+))?)?$")
-
-
-def parse_frames(spec: str) -> list[int]:
-    """Frame numbers of a spec like ``"720"``, ``"0-1000"``, ``"0-1000:5"`` or ``"1,5,100-200"``.
-
-    Ranges are inclusive; ``:S`` takes every S-th frame number. The numbers
-    are the frames' ids in their dataset (file names), not positions.
-    """
-    out: list[int] = []
-    for part in (p.strip() for p in spec.split(",")):
-        m = _RANGE.match(part)
-        if not m:
-            raise ConfigError(f"--frames {spec!r}: cannot parse {part!r}; use N, A-B or A-B:STEP, comma separated")
-        a = int(m.group(1))
-        b = int(m.group(2)) if m.group(2) is not None else a
-        step = int(m.group(3)) if m.group(3) is not None else 1
-        if b < a or step < 1:
-            raise ConfigError(f"--frames {spec!r}: bad range {part!r} (need A <= B and STEP >= 1)")
-        out.extend(range(a, b + 1, step))
-    return sorted(set(out))
-
-
-def select_frames(dataset: Any, frames: str | Sequence[int] | None, every_m: float | None) -> np.ndarray:
-    """Positions in ``dataset`` of the map places: the frames asked for, then spaced by ``every_m``."""
-    from oreos.datasets.sampling import sample_by_distance
-
-    n = len(dataset)
-    if frames is None:
-        positions = np.arange(n)
-    else:
-        wanted = set(parse_frames(frames) if isinstance(frames, str) else (int(f) for f in frames))
-        positions = np.asarray([i for i, f in enumerate(dataset.frame_ids) if f in wanted], dtype=np.int64)
-        if len(positions) == 0:
-            raise ConfigError(
-                f"--frames selects none of the {n} frames of {dataset.name} "
-                f"(its frame numbers run {min(dataset.frame_ids)}..{max(dataset.frame_ids)})"
-            )
-    if every_m:
-        positions = sample_by_distance(dataset.positions_xy(), float(every_m), candidates=positions)
-    return positions
-
-
-# --------------------------------------------------------------------------- kNN
-class DescriptorIndex:
-    """k-nearest-neighbour search over place descriptors (L2 distance).
-
-    ``kind``: ``"exact"`` (numpy brute force: ``|v|^2 - 2 v.q``, argpartition),
-    ``"hnsw"`` (faiss ``IndexHNSWFlat``, approximate), ``"ivf"`` (faiss
-    ``IndexIVFFlat``, approximate), or ``"auto"`` (exact below
-    :data:`AUTO_APPROX_MIN_PLACES` places, else IVF). Measured at 1,000,000
-    random 128-d descriptors on the loaded 2-core machine: exact 250 ms; IVF
-    nlist 1024 nprobe 16 (the default) 1.1 ms, recall@1 0.92 against exact for
-    revisit-like queries; nprobe 32: 6 ms, 0.99; HNSW M 16 efSearch 96: 0.5 ms
-    but 0.32 (``benchmarks/bench_localize.py``).
-    """
-
-    def __init__(self, v: np.ndarray, kind: str = "auto", *, hnsw_m: int = 32, ef_search: int = 64,
-                 ef_construction: int = 80, nlist: int | None = None, nprobe: int = 16, num_threads: int = 2) -> None:
-        v = np.ascontiguousarray(v, dtype=np.float32)
-        if v.ndim != 2:
-            raise ConfigError(f"descriptors must be (N, D), got shape {v.shape}")
-        if kind == "auto":
-            kind = "ivf" if len(v) >= AUTO_APPROX_MIN_PLACES else "exact"
-        if kind not in ("exact", "hnsw", "ivf"):
-            raise ConfigError(f"index kind {kind!r} unknown; choose exact, hnsw, ivf or auto")
-        nlist = nlist or max(1, min(1024, int(4 * np.sqrt(len(v)))))
-        if kind == "ivf" and 0 < len(v) < nlist:
-            log.info("%d places are too few for an IVF index of %d lists (faiss needs one place a list); "
-                     "using exact search, which is as fast at this size", len(v), nlist)
-            kind = "exact"
-        self.kind = kind
-        self.v = v
-        self.dim = v.shape[1]
-        self._sq = np.einsum("ij,ij->i", v, v)
-        self._faiss = None
-        if kind != "exact" and len(v):
-            import faiss
-
-            faiss.omp_set_num_threads(num_threads)
-            if kind == "hnsw":
-                index = faiss.IndexHNSWFlat(self.dim, hnsw_m)
-                index.hnsw.efConstruction = ef_construction
-                index.add(v)
-                index.hnsw.efSearch = ef_search
-            else:
-                quantizer = faiss.IndexFlatL2(self.dim)
-                index = faiss.IndexIVFFlat(quantizer, self.dim, nlist)
-                train = v if len(v) <= 50 * nlist else v[np.random.default_rng(0).choice(len(v), 50 * nlist, replace=False)]
-                index.train(train)
-                index.add(v)
-                index.nprobe = nprobe
-            self._faiss = index
-
-    def __len__(self) -> int:
-        return len(self.v)
-
-    def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(indices, distances)`` of the ``k`` nearest places, nearest first; (B, k) for (B, D) queries."""
-        q = np.asarray(query, dtype=np.float32)
-        single = q.ndim == 1
-        q = np.atleast_2d(q)
-        if q.shape[1] != self.dim:
-            raise ConfigError(f"query descriptor has {q.shape[1]} dims, the map's have {self.dim}")
-        k = max(1, min(int(k), len(self.v)))
-        if len(self.v) == 0:
-            idx, dist = np.zeros((len(q), 0), np.int64), np.zeros((len(q), 0), np.float32)
-        elif self._faiss is None:
-            # einsum, not BLAS, for maps up to 50,000 places: OpenBLAS's thread pool fights torch's
-            # OpenMP threads (measured in the localizer: q @ v.T median 20 ms, min 0.1 ms at
-            # 5,000 x 128; einsum 0.35 ms, steady); BLAS above, where its threads pay off
-            dots = np.einsum("bd,nd->bn", q, self.v) if len(self.v) <= 50_000 else q @ self.v.T
-            d2 = self._sq[None, :] - 2.0 * dots + np.einsum("ij,ij->i", q, q)[:, None]
-            if k < d2.shape[1]:
-                part = np.argpartition(d2, k - 1, axis=1)[:, :k]
-            else:
-                part = np.broadcast_to(np.arange(d2.shape[1]), d2.shape).copy()
-            sub = np.take_along_axis(d2, part, axis=1)
-            order = np.argsort(sub, axis=1, kind="stable")
-            idx = np.take_along_axis(part, order, axis=1).astype(np.int64)
-            dist = np.sqrt(np.maximum(np.take_along_axis(sub, order, axis=1), 0.0)).astype(np.float32)
-        else:
-            d2, idx = self._faiss.search(np.ascontiguousarray(q), k)
-            idx = idx.astype(np.int64)
-            dist = np.sqrt(np.maximum(d2, 0.0)).astype(np.float32)
-        return (idx[0], dist[0]) if single else (idx, dist)
-
-
 # --------------------------------------------------------------------------- the map
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _sensor_dict(sensor: SensorPreset) -> dict[str, Any]:
     return sensor_record(sensor)  # the whole definition: a map of a sensor file needs no file to load
 
 
 @dataclass
 class PlaceMap:
-    """Places with poses, descriptors and clouds; see the module docstring."""
+    """Places with poses, descriptors and clouds; see the module docstring.
+
+    The arrays are numpy arrays (a map built in memory) or, for a loaded map,
+    ``v`` memory-mapped and the others :class:`~oreos.map_store.Rows` read on
+    demand; index them like arrays (``pm.poses[i]``, ``pm.w[idx]``,
+    ``np.asarray(pm.v)``).
+    """
 
     sensor: SensorPreset
     model: dict[str, Any]
     """:func:`model_identity` of the model that described the places."""
-    poses: np.ndarray
-    frame_ids: np.ndarray
-    v: np.ndarray
-    w: np.ndarray
-    cloud_offsets: np.ndarray
-    cloud_cm: np.ndarray
+    poses: Any
+    frame_ids: Any
+    v: Any
+    w: Any
+    cloud_offsets: Any
+    cloud_cm: Any
     cloud_voxel_m: float = 0.75
     info: dict[str, Any] = field(default_factory=dict)
     """Build provenance (dataset, frames, spacing, timings)."""
     _index: DescriptorIndex | None = field(default=None, repr=False)
+    session: Any = None
+    """(N,) int32 session id of each place (None: one session, id 0)."""
+    sessions: list[dict[str, Any]] = field(default_factory=list)
+    """``{"id", "name", "num_places", ...}`` of each session, in the order they were added."""
+    place_scan: Any = None
+    """(N,) int64 scan (row of ``w`` and of the clouds) of each place; None: place i is scan i."""
+    index_entry: dict[str, Any] | None = None
+    """The manifest's ``index`` entry of a loaded map (kind, parameters, file)."""
+    path: Path | None = None
+    _guards: list[FileGuard] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.poses)
-        if not (len(self.frame_ids) == len(self.v) == len(self.w) == n and len(self.cloud_offsets) == n + 1):
+        scans = len(self.w) if self.place_scan is not None else n
+        if not (len(self.frame_ids) == len(self.v) == n and len(self.w) == scans and len(self.cloud_offsets) == scans + 1
+                and (self.session is None or len(self.session) == n)
+                and (self.place_scan is None or len(self.place_scan) == n)):
             raise MapError(
                 f"inconsistent map: {n} poses, {len(self.frame_ids)} frame ids, {len(self.v)} v, "
                 f"{len(self.w)} w, {len(self.cloud_offsets)} cloud offsets"
             )
         if n == 0:
             raise MapError("a map needs at least one place")
-        check_arrays({name: getattr(self, name) for name in ARRAYS}, "map")
+        if not self.sessions:
+            name = str(self.info.get("dataset_name") or self.info.get("dataset") or "session 0")
+            self.sessions = [{"id": 0, "name": name, "num_places": n, "dataset": str(self.info.get("dataset", ""))}]
+        if not self._guards:  # built in memory: everything is checked now (a loaded map: by verify)
+            check_arrays(self._arrays(), "map")
 
     def __len__(self) -> int:
         return len(self.poses)
 
+    def _arrays(self) -> dict[str, Any]:
+        out = {name: getattr(self, name) for name in ARRAYS}
+        out["session"] = self.session_ids()
+        if self.place_scan is not None:
+            out["place_scan"] = self.place_scan
+        return out
+
     # ---------------------------------------------------------------- access
+    def check_files(self) -> None:
+        """MapError if a file of this loaded map changed since the load (truncated, rewritten); microseconds."""
+        for guard in self._guards:
+            guard.check()
+
+    def scan_of(self, places: Any) -> Any:
+        """The scan index (row of ``w`` and of the clouds) of place(s) ``places``."""
+        return places if self.place_scan is None else self.place_scan[places]
+
+    def w_of(self, places: np.ndarray) -> np.ndarray:
+        """Orientation descriptors of the places ``places`` (read from disk for a loaded map)."""
+        return np.asarray(self.w[np.asarray(self.scan_of(np.asarray(places, dtype=np.int64)))])
+
+    @property
+    def w_places(self) -> Any:
+        """``w`` indexable by place (what :func:`oreos.retrieval.rerank` takes as ``w_map``)."""
+        return self.w if self.place_scan is None else _ByPlace(self)
+
+    def session_ids(self) -> np.ndarray:
+        return np.zeros(len(self), np.int32) if self.session is None else np.asarray(self.session, dtype=np.int32)
+
     def cloud(self, i: int) -> np.ndarray:
         """The (n, 3) float32 downsampled cloud of place ``i`` in its sensor frame."""
-        a, b = int(self.cloud_offsets[i]), int(self.cloud_offsets[i + 1])
-        return self.cloud_cm[a:b].astype(np.float32) * np.float32(CLOUD_SCALE_M)
+        j = int(self.scan_of(int(i)))
+        a, b = (int(x) for x in self.cloud_offsets[j:j + 2])
+        if not 0 <= a <= b <= len(self.cloud_cm):
+            raise MapError(f"{self.path or 'map'}: cloud_offsets of place {i} ({a}:{b}) lie outside the "
+                           f"{len(self.cloud_cm)} cloud points; the map is corrupt, rebuild it")
+        return np.asarray(self.cloud_cm[a:b]).astype(np.float32) * np.float32(CLOUD_SCALE_M)
 
     def positions_xy(self) -> np.ndarray:
-        return self.poses[:, :2, 3].copy()
+        return np.asarray(self.poses[:, :2, 3], dtype=np.float64).copy()
 
     def index(self, kind: str = "auto", **kwargs: Any) -> DescriptorIndex:
-        """The kNN index over ``v`` (built on first use; a new ``kind`` rebuilds it)."""
-        if self._index is None or (kind != "auto" and self._index.kind != kind) or kwargs:
+        """The kNN index over ``v``: the one saved with the map if it is of ``kind`` (or ``kind`` is auto),
+        else built in memory (a new ``kind`` rebuilds it)."""
+        if self._index is not None and (kind == "auto" or self._index.kind == kind) and not kwargs:
+            return self._index
+        entry = self.index_entry
+        if (entry is not None and self.path is not None and not kwargs and kind in ("auto", entry["kind"])
+                and (entry["kind"] == "exact" or entry.get("file"))):
+            self._index = DescriptorIndex.open(self.path / str(entry.get("file") or INDEX_FILE), self.v, entry)
+        else:
+            if self.path is not None and len(self) >= AUTO_APPROX_MIN_PLACES:
+                log.info("%s: no saved %s index; building one in memory (`oreos map index` saves it)", self.path, kind)
             self._index = DescriptorIndex(self.v, kind, **kwargs)
         return self._index
 
@@ -320,8 +196,8 @@ class PlaceMap:
         return self.index().search(v_query, k)
 
     def nbytes(self) -> dict[str, int]:
-        """In-memory size of the stored arrays (not the prepared registration targets)."""
-        return {name: int(getattr(self, name).nbytes) for name in ARRAYS}
+        """Size of the stored arrays (on disk for a loaded map; not the prepared registration targets)."""
+        return {name: int(arr.nbytes) for name, arr in self._arrays().items()}
 
     # ---------------------------------------------------------------- build
     @classmethod
@@ -411,31 +287,40 @@ class PlaceMap:
             cloud_cm=np.concatenate(clouds) if clouds else np.zeros((0, 3), np.int16),
             cloud_voxel_m=float(cloud_voxel_m),
             info=info,
+            sessions=[{"id": 0, "name": str(getattr(dataset, "name", "") or "session 0"), "num_places": len(positions),
+                       "dataset": info["dataset"], "added_utc": info["created_utc"]}],
         )
 
     # ---------------------------------------------------------------- save / load
-    def save(self, path: str | Path, *, force: bool = False) -> Path:
-        """Write the map folder whole or not at all; an existing map at ``path`` is replaced.
+    def save(self, path: str | Path, *, force: bool = False, index: str = "auto") -> Path:
+        """Write the map folder whole or not at all, with its search index; an existing map at ``path``
+        is replaced (it may be this map's own folder: the new one is written beside it and swapped in).
 
-        A path holding anything oreos did not make is refused, see :mod:`oreos.outputs`
-        (``force``: replace another kind of oreos output).
+        ``index``: ``auto`` keeps the index this map has (or exact below
+        :data:`~oreos.map_index.AUTO_APPROX_MIN_PLACES` places, else IVF
+        trained on the map's descriptors), or ``exact`` / ``ivf`` / ``hnsw``.
+        A path holding anything oreos did not make is refused, see
+        :mod:`oreos.outputs` (``force``: replace another kind of oreos output).
         """
         from oreos.outputs import output_dir
 
         path = Path(path)
         if path.exists() and not path.is_dir():
             raise MapError(f"{path}: exists and is not a folder; choose another --out")
+        search = self._index if self._index is not None and index in ("auto", self._index.kind) else None
+        if search is None and index == "auto" and self.index_entry is not None and self.path is not None:
+            search = self.index()
+        search = search or DescriptorIndex(self.v, index)
         with output_dir(path, "map", force=force) as tmp:
-            arrays: dict[str, Any] = {}
-            for name in ARRAYS:
-                arr = np.ascontiguousarray(getattr(self, name))
-                fname = f"{name}.npy"
-                np.save(tmp / fname, arr, allow_pickle=False)
-                arrays[name] = {"file": fname, "sha256": _sha256_file(tmp / fname),
-                                "shape": list(arr.shape), "dtype": str(arr.dtype)}
+            arrays = {name: write_array(tmp / f"{name}.npy", [arr], arr.dtype, tuple(arr.shape))
+                      for name, arr in self._arrays().items()}
+            entry = search.save(tmp / INDEX_FILE)
+            if entry.get("file"):
+                entry["sha256"] = sha256_file(tmp / INDEX_FILE)
             manifest = {
                 "format": MAP_FORMAT,
                 "format_version": FORMAT_VERSION,
+                "layout": MAP_LAYOUT,
                 "oreos_version": __version__,
                 "num_places": len(self),
                 "sensor": _sensor_dict(self.sensor),
@@ -443,7 +328,9 @@ class PlaceMap:
                 "cloud": {"voxel_m": self.cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
                 "world_frame": "poses are T_world_sensor of the dataset's LiDAR frame, z up",
                 "arrays": arrays,
-                "build": self.info,
+                "sessions": self.sessions,
+                "index": entry,
+                "build": {k: v for k, v in self.info.items() if k != "path"},
             }
             (tmp / MANIFEST).write_text(json.dumps(with_digest(manifest), indent=2, sort_keys=True) + "\n",
                                         encoding="utf-8")
@@ -455,15 +342,29 @@ class PlaceMap:
         return _read_manifest(path)
 
     @classmethod
-    def load(cls, path: str | Path, model: DescriptorModel | None = None, *, verify: bool = True) -> PlaceMap:
-        """Read a map folder, checking version, checksums (``verify``: of the arrays; the manifest's is
-        always checked) and, if given, the model; NaN/inf poses or descriptors are refused."""
+    def load(cls, path: str | Path, model: DescriptorModel | None = None, *, verify: bool = False) -> PlaceMap:
+        """Open a map folder without reading its arrays: the manifest is checked (version, its own
+        checksum, schema), every array's header against it and its file size (the cheap check), and,
+        if given, the model. ``verify``: also the SHA-256 of every file and finite poses and
+        descriptors (reads everything; ``oreos map verify``)."""
         path = Path(path)
         manifest = cls.read_manifest(path)
         if model is not None:
             check_model_matches(manifest, model, path)
-        arrays = {name: _load_array(path, manifest["arrays"][name], verify) for name in ARRAYS}
-        check_arrays(arrays, str(path))
+        rows = {name: open_entry(path, entry) for name, entry in manifest["arrays"].items()
+                if name in ARRAY_DTYPES or name in ("session", "place_scan")}
+        guards: list[FileGuard] = list(rows.values())
+        index_entry = manifest.get("index")
+        if index_entry and index_entry.get("file"):
+            ipath = path / index_entry["file"]
+            if not ipath.is_file():
+                raise MapError(f"{ipath}: missing from the map folder {path}; rebuild it with `oreos map index {path}`")
+            guards.append(FileGuard(ipath))
+        if verify:
+            problems = verify_folder(path, manifest)
+            if problems:
+                raise MapError(problems[0] + "; rebuild the map")
+            check_arrays(rows, str(path))
         sensor_info = manifest["sensor"]
         try:
             sensor = sensor_from_record(sensor_info, path / MANIFEST)
@@ -472,25 +373,25 @@ class PlaceMap:
         if (sensor.rows, sensor.cols) != (sensor_info["rows"], sensor_info["cols"]):
             raise MapError(f"{path / MANIFEST}: sensor {sensor.name!r} is now {sensor.rows}x{sensor.cols}, "
                            f"the map was built for {sensor_info['rows']}x{sensor_info['cols']}")
+        arrays: dict[str, Any] = {name: rows[name] for name in ARRAY_DTYPES}
+        arrays["v"] = mapped(rows["v"])
         return cls(sensor=sensor, model=manifest["model"], cloud_voxel_m=float(manifest["cloud"]["voxel_m"]),
-                   info=dict(manifest.get("build", {}), path=str(path)), **arrays)
+                   info=dict(manifest.get("build", {}), path=str(path)), session=rows.get("session"),
+                   sessions=list(manifest.get("sessions") or []), place_scan=rows.get("place_scan"),
+                   index_entry=index_entry, path=path, _guards=guards, **arrays)
 
 
-def _load_array(path: Path, entry: dict[str, Any], verify: bool) -> np.ndarray:
-    """One array of a map folder, checked against its manifest entry (a bare file name, see
-    :data:`oreos.validation.FileName`, so it cannot point outside the folder)."""
-    fpath = path / entry["file"]
-    if not fpath.is_file():
-        raise MapError(f"{fpath}: missing from the map folder {path}")
-    try:
-        if verify and _sha256_file(fpath) != entry["sha256"]:
-            raise MapError(f"{fpath}: checksum mismatch, the file is corrupt or was modified; rebuild the map")
-        arr = read_npy_array(fpath, MapError)
-    except OSError as exc:
-        raise MapError(f"{fpath}: cannot read the array ({exc.strerror or exc})") from None
-    if list(arr.shape) != entry["shape"] or str(arr.dtype) != entry["dtype"]:
-        raise MapError(f"{fpath}: shape {arr.shape} {arr.dtype}, manifest says {tuple(entry['shape'])} {entry['dtype']}")
-    return arr
+class _ByPlace:
+    """``w`` of a map whose places share scans, indexable by place."""
+
+    def __init__(self, pm: PlaceMap) -> None:
+        self.pm = pm
+
+    def __len__(self) -> int:
+        return len(self.pm)
+
+    def __getitem__(self, places: Any) -> np.ndarray:
+        return self.pm.w_of(np.asarray(places, dtype=np.int64))
 
 
 def check_model_matches(manifest: dict[str, Any], model: DescriptorModel, path: Path | str) -> None:

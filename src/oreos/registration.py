@@ -1,8 +1,10 @@
 """Scan-to-scan registration with small_gicp: the metric refinement of a place match.
 
-A map place is registered once, at map load (:func:`prepare_target`): its
-downsampled cloud gets covariances, a Gaussian voxel map (VGICP) or a kd-tree
-(GICP / point-to-plane), and a kd-tree for the fitness. A query is prepared
+A map place is prepared once, on its first use as a candidate
+(:func:`prepare_target`, about 5-10 ms): its downsampled cloud gets
+covariances, a Gaussian voxel map (VGICP) or a kd-tree (GICP /
+point-to-plane), and a kd-tree for the fitness; the localizer keeps prepared
+places in a cache bounded in bytes (:attr:`PreparedTarget.nbytes`). A query is prepared
 once per localization (:func:`prepare_source`: strided subsampling, a voxel
 grid, a cap on the point count, covariances) and can then be aligned against
 several candidates and yaw hypotheses cheaply (:func:`register`).
@@ -92,6 +94,30 @@ class RegistrationConfig:
             raise ConfigError("registration max_iterations and num_threads must be >= 1, num_neighbors >= 3")
 
 
+TARGET_BYTES_PER_POINT = 300
+"""Memory of a prepared VGICP target per cloud point, measured: RSS growth while 1,000 places of a simulated
+HDL-64E map (5,900 points each) went through a cache of 120 (226 MB for 199 MB counted at 264 B a point,
+with :func:`limit_heap_fragmentation`; without it RSS kept growing, to 389 MB)."""
+_HEAP_FIXED = [False]
+
+
+def limit_heap_fragmentation() -> bool:
+    """Make glibc serve allocations of 128 KiB and more by ``mmap`` (``mallopt(M_MMAP_THRESHOLD)``), so that
+    an evicted target's memory goes back to the system; once a process. Without it glibc raises the threshold
+    after the first large free and the freed voxel maps fragment the heap: a 200 MB cache of prepared places
+    grew RSS by 389 MB after 1,000 places, 226 MB with it. False where it does not apply (not glibc)."""
+    if _HEAP_FIXED[0]:
+        return True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        _HEAP_FIXED[0] = bool(libc.mallopt(-3, 128 * 1024))  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        return False
+    return _HEAP_FIXED[0]
+
+
 @dataclass
 class PreparedTarget:
     """A map place ready for registration (built once, reused for every query)."""
@@ -106,6 +132,11 @@ class PreparedTarget:
     @property
     def size(self) -> int:
         return int(self.points.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Estimated memory held (see :data:`TARGET_BYTES_PER_POINT`), what the localizer's cache counts."""
+        return max(1, self.size) * TARGET_BYTES_PER_POINT
 
 
 @dataclass

@@ -1,0 +1,123 @@
+"""What a map is made of: the model's identity, the scans' network inputs and descriptors, the frames chosen.
+
+Used by :meth:`oreos.mapping.PlaceMap.build` and the localizer (which
+describe scans the same way) and re-exported by :mod:`oreos.mapping`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from oreos.errors import ConfigError, SensorError
+from oreos.models.base import DescriptorModel
+from oreos.projection import normalize_range, project
+from oreos.sensors import SensorPreset
+
+
+# --------------------------------------------------------------------------- model identity
+def model_identity(model: DescriptorModel) -> dict[str, Any]:
+    """Who the model is: architecture, weights hash, config, where the weights came from.
+
+    The hash is the SHA-256 of the weights file when the model was loaded by
+    :func:`oreos.models.weights.load_weights` (``model.weights_info``), else a
+    SHA-256 over the state dict's tensors (an in-memory model).
+    """
+    config = getattr(model, "config", None)
+    if config is None:
+        raise ConfigError(f"{type(model).__name__} has no .config; a DescriptorModel needs a ModelConfig")
+    info = getattr(model, "weights_info", None)
+    if isinstance(info, dict) and info.get("weights_sha256"):
+        weights_hash = str(info["weights_sha256"])
+        source = info.get("_source") or info.get("weights_file") or "file"
+    else:
+        h = hashlib.sha256()
+        for key, tensor in sorted(model.state_dict().items()):
+            h.update(key.encode())
+            h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+        weights_hash = "state:" + h.hexdigest()
+        source = "in-memory"
+    return {"arch": config.arch, "weights_sha256": weights_hash, "weights_source": source,
+            "config": config.to_dict()}
+
+
+def same_model(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    return a.get("arch") == b.get("arch") and a.get("weights_sha256") == b.get("weights_sha256")
+
+
+# --------------------------------------------------------------------------- describing scans
+def check_model_sensor(model: DescriptorModel, sensor: SensorPreset) -> None:
+    """The sensor's range image must have the size the model was built for."""
+    cfg = model.config
+    if (sensor.rows, sensor.cols) != (cfg.rows, cfg.cols):
+        raise SensorError(
+            f"the {cfg.arch!r} model expects {cfg.rows}x{cfg.cols} range images (sensor {cfg.sensor!r}) "
+            f"but sensor {sensor.name!r} gives {sensor.rows}x{sensor.cols}"
+        )
+
+
+def scan_to_input(points: np.ndarray, sensor: SensorPreset, max_range_m: float) -> np.ndarray:
+    """Points -> the normalised (rows, cols) float32 network input."""
+    return normalize_range(project(points, sensor), max_range_m)
+
+
+def image_fill(image: np.ndarray) -> float:
+    """Share of the image's pixels that hold a return (the map records its scans' median)."""
+    return float((image > 0).mean())
+
+
+@torch.inference_mode()
+def describe_images(model: DescriptorModel, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(v, w)`` as float32 numpy arrays for a ``(B, rows, cols)`` batch of inputs."""
+    x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))[:, None]
+    v, w = model(x)
+    return v.float().numpy(), w.float().numpy()
+
+
+# --------------------------------------------------------------------------- frame selection
+_RANGE = re.compile(r"^(\d+)(?:-(\d+)(?::(\d+))?)?$")
+
+
+def parse_frames(spec: str) -> list[int]:
+    """Frame numbers of a spec like ``"720"``, ``"0-1000"``, ``"0-1000:5"`` or ``"1,5,100-200"``.
+
+    Ranges are inclusive; ``:S`` takes every S-th frame number. The numbers
+    are the frames' ids in their dataset (file names), not positions.
+    """
+    out: list[int] = []
+    for part in (p.strip() for p in spec.split(",")):
+        m = _RANGE.match(part)
+        if not m:
+            raise ConfigError(f"--frames {spec!r}: cannot parse {part!r}; use N, A-B or A-B:STEP, comma separated")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) is not None else a
+        step = int(m.group(3)) if m.group(3) is not None else 1
+        if b < a or step < 1:
+            raise ConfigError(f"--frames {spec!r}: bad range {part!r} (need A <= B and STEP >= 1)")
+        out.extend(range(a, b + 1, step))
+    return sorted(set(out))
+
+
+def select_frames(dataset: Any, frames: str | Sequence[int] | None, every_m: float | None) -> np.ndarray:
+    """Positions in ``dataset`` of the map places: the frames asked for, then spaced by ``every_m``."""
+    from oreos.datasets.sampling import sample_by_distance
+
+    n = len(dataset)
+    if frames is None:
+        positions = np.arange(n)
+    else:
+        wanted = set(parse_frames(frames) if isinstance(frames, str) else (int(f) for f in frames))
+        positions = np.asarray([i for i, f in enumerate(dataset.frame_ids) if f in wanted], dtype=np.int64)
+        if len(positions) == 0:
+            raise ConfigError(
+                f"--frames selects none of the {n} frames of {dataset.name} "
+                f"(its frame numbers run {min(dataset.frame_ids)}..{max(dataset.frame_ids)})"
+            )
+    if every_m:
+        positions = sample_by_distance(dataset.positions_xy(), float(every_m), candidates=positions)
+    return positions

@@ -1,0 +1,204 @@
+"""Maps that grow: add a session to a map, merge two maps, remove a session, rebuild the index.
+
+None of these describes a scan again (but the new session's): the new map is
+composed from the places of existing maps, streamed from their files in
+chunks (memory bounded whatever the maps' sizes), written whole or not at all
+through :func:`oreos.outputs.output_dir` (the path may be the source map's own
+folder: the new folder is built beside it and swapped in atomically), and
+every array hashed while it is written. The search index is updated, not
+retrained: new places are added to a trained IVF index
+(:meth:`~oreos.map_index.DescriptorIndex.extended`), a merged or thinned map
+re-fills the first map's trained index (:meth:`~oreos.map_index.DescriptorIndex.rebuilt`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oreos import __version__
+from oreos.atomic import FORMAT_VERSION
+from oreos.errors import MapError
+from oreos.manifest import MANIFEST, MAP_FORMAT, MAP_LAYOUT, with_digest
+from oreos.map_index import INDEX_FILE, DescriptorIndex
+from oreos.map_store import sha256_file, write_array
+from oreos.mapping import CLOUD_SCALE_M, PlaceMap, same_model
+from oreos.sensor_file import sensor_record
+
+log = logging.getLogger(__name__)
+
+ROWS_PER_CHUNK = 50_000
+
+
+@dataclass(frozen=True)
+class Part:
+    """Places ``places`` of map ``source``, their session ids mapped through ``session_map``."""
+
+    source: PlaceMap
+    places: np.ndarray
+    session_map: dict[int, int]
+
+
+def _take(arr: Any, rows: np.ndarray) -> Iterator[np.ndarray]:
+    for a in range(0, len(rows), ROWS_PER_CHUNK):
+        chunk = rows[a:a + ROWS_PER_CHUNK]
+        if len(chunk) and chunk[-1] - chunk[0] == len(chunk) - 1 and (np.diff(chunk) == 1).all():
+            yield np.asarray(arr[int(chunk[0]):int(chunk[-1]) + 1])
+        else:
+            yield np.asarray(arr[chunk])
+
+
+def _runs(scans: np.ndarray) -> list[tuple[int, int]]:
+    """Runs ``(first, last + 1)`` of consecutive scan indices."""
+    if len(scans) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(scans) != 1) + 1
+    return [(int(r[0]), int(r[-1]) + 1) for r in np.split(scans, breaks)]
+
+
+def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, Any]], *,
+            index: Callable[[np.ndarray], DescriptorIndex], info: dict[str, Any], force: bool = False) -> Path:
+    """Write the map made of ``parts`` (in order) to ``path``; ``index(v)`` gives its search index."""
+    from oreos.outputs import output_dir
+
+    first = parts[0].source
+    for p in parts[1:]:
+        check_compatible(first, p.source)
+    n = sum(len(p.places) for p in parts)
+    if n == 0:
+        raise MapError("the new map would hold no places; a map needs at least one")
+    scans, place_scan, offsets = [], [], [np.zeros(1, np.int64)]
+    scan_base = 0
+    for p in parts:
+        s_of = np.asarray(p.source.scan_of(p.places), dtype=np.int64)
+        uniq = np.unique(s_of)
+        scans.append(uniq)
+        place_scan.append(scan_base + np.searchsorted(uniq, s_of))
+        off = np.asarray(p.source.cloud_offsets)
+        offsets.append(offsets[-1][-1] + np.cumsum(off[uniq + 1] - off[uniq]))
+        scan_base += len(uniq)
+    all_place_scan = np.concatenate(place_scan)
+    identity = bool((all_place_scan == np.arange(n)).all())
+    cloud_offsets = np.concatenate(offsets)
+    w_shape = tuple(first.w.shape[1:])
+    session_parts = [np.vectorize(lambda s, m=p.session_map: m[int(s)], otypes=[np.int32])(
+        np.asarray(p.source.session_ids()[p.places])) if len(p.places) else np.zeros(0, np.int32) for p in parts]
+
+    def clouds(p: Part, uniq: np.ndarray) -> Iterator[np.ndarray]:
+        off = np.asarray(p.source.cloud_offsets)
+        for a, b in _runs(uniq):
+            lo, hi = int(off[a]), int(off[b])
+            for c in range(lo, hi, 8 * ROWS_PER_CHUNK):
+                yield np.asarray(p.source.cloud_cm[c:min(hi, c + 8 * ROWS_PER_CHUNK)])
+
+    with output_dir(path, "map", force=force) as tmp:
+        arrays = {
+            "poses": write_array(tmp / "poses.npy", [c for p in parts for c in _take(p.source.poses, p.places)],
+                                 np.float64, (n, 4, 4)),
+            "frame_ids": write_array(tmp / "frame_ids.npy",
+                                     [c for p in parts for c in _take(p.source.frame_ids, p.places)], np.int64, (n,)),
+            "v": write_array(tmp / "v.npy", [c for p in parts for c in _take(p.source.v, p.places)], np.float32,
+                             (n, first.v.shape[1])),
+            "w": write_array(tmp / "w.npy", [c for p, u in zip(parts, scans) for c in _take(p.source.w, u)],
+                             np.float16, (scan_base, *w_shape)),
+            "cloud_offsets": write_array(tmp / "cloud_offsets.npy", [cloud_offsets], np.int64, (scan_base + 1,)),
+            "cloud_cm": write_array(tmp / "cloud_cm.npy", [c for p, u in zip(parts, scans) for c in clouds(p, u)],
+                                    np.int16, (int(cloud_offsets[-1]), 3)),
+            "session": write_array(tmp / "session.npy", session_parts, np.int32, (n,)),
+        }
+        if not identity:
+            arrays["place_scan"] = write_array(tmp / "place_scan.npy", [all_place_scan], np.int64, (n,))
+        search = index(np.load(tmp / "v.npy", mmap_mode="r"))
+        entry = search.save(tmp / INDEX_FILE)
+        if entry.get("file"):
+            entry["sha256"] = sha256_file(tmp / INDEX_FILE)
+        counts = np.bincount(np.concatenate(session_parts), minlength=max(s["id"] for s in sessions) + 1)
+        sessions = [{**s, "num_places": int(counts[s["id"]])} for s in sessions if counts[s["id"]] > 0]
+        manifest = {
+            "format": MAP_FORMAT, "format_version": FORMAT_VERSION, "layout": MAP_LAYOUT,
+            "oreos_version": __version__, "num_places": n, "sensor": sensor_record(first.sensor),
+            "model": first.model,
+            "cloud": {"voxel_m": first.cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
+            "world_frame": "poses are T_world_sensor of the dataset's LiDAR frame, z up",
+            "arrays": arrays, "sessions": sessions, "index": entry, "build": info,
+        }
+        (tmp / MANIFEST).write_text(json.dumps(with_digest(manifest), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return Path(path)
+
+
+def check_compatible(a: PlaceMap, b: PlaceMap) -> None:
+    """MapError unless places of ``b`` can join ``a``: same model, sensor, cloud voxel and descriptor shapes."""
+    where = f"{b.path or 'the second map'}"
+    if not same_model(a.model, b.model):
+        raise MapError(f"{where}: built with another model ({b.model.get('arch')} "
+                       f"{str(b.model.get('weights_sha256'))[:18]}...) than {a.path or 'the map'}; maps of different "
+                       "models cannot be merged (their descriptors are not comparable)")
+    if sensor_record(a.sensor) != sensor_record(b.sensor):
+        raise MapError(f"{where}: sensor {b.sensor.name!r}, the map's is {a.sensor.name!r}")
+    if a.cloud_voxel_m != b.cloud_voxel_m or a.v.shape[1:] != b.v.shape[1:] or a.w.shape[1:] != b.w.shape[1:]:
+        raise MapError(f"{where}: other cloud voxel or descriptor shapes than {a.path or 'the map'}")
+
+
+def _whole(pm: PlaceMap, offset: int = 0) -> Part:
+    return Part(pm, np.arange(len(pm), dtype=np.int64), {int(s["id"]): int(s["id"]) + offset for s in pm.sessions})
+
+
+def _info(base: PlaceMap, what: str) -> dict[str, Any]:
+    info = {k: v for k, v in base.info.items() if k != "path"}
+    history = list(info.get("history", []))
+    history.append({"what": what, "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    return {**info, "history": history}
+
+
+def add_session(map_dir: Path | str, new: PlaceMap, *, name: str | None = None) -> Path:
+    """Add the places of ``new`` (built with the map's model, e.g. by :meth:`PlaceMap.build`) to the map at
+    ``map_dir`` as a new session; the old places are copied, not described again; the index is extended."""
+    base = PlaceMap.load(map_dir)
+    check_compatible(base, new)
+    sid = max(int(s["id"]) for s in base.sessions) + 1
+    session = {**new.sessions[0], "id": sid, "name": name or new.sessions[0]["name"],
+               "added_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    n_old = len(base)
+    old_index = base.index()
+    return compose(map_dir, [_whole(base), Part(new, np.arange(len(new)), {0: sid})], [*base.sessions, session],
+                   index=lambda v: old_index.extended(v, n_old), info=_info(base, f"added session {sid} ({session['name']})"))
+
+
+def merge_maps(a_dir: Path | str, b_dir: Path | str, out: Path | str, *, force: bool = False) -> Path:
+    """A new map at ``out`` holding the places of both maps (``b``'s sessions renumbered after ``a``'s);
+    ``a``'s trained index is refilled with all places."""
+    a, b = PlaceMap.load(a_dir), PlaceMap.load(b_dir)
+    offset = max(int(s["id"]) for s in a.sessions) + 1
+    b_sessions = [{**s, "id": int(s["id"]) + offset} for s in b.sessions]
+    a_index = a.index()
+    return compose(out, [_whole(a), _whole(b, offset)], [*a.sessions, *b_sessions],
+                   index=a_index.rebuilt, info=_info(a, f"merged with {b_dir}"), force=force)
+
+
+def remove_session(map_dir: Path | str, session_id: int) -> Path:
+    """The map without the places of session ``session_id`` (written over it, atomically)."""
+    base = PlaceMap.load(map_dir)
+    ids = {int(s["id"]) for s in base.sessions}
+    if session_id not in ids:
+        raise MapError(f"{map_dir}: has no session {session_id} (sessions: {', '.join(map(str, sorted(ids)))})")
+    if len(ids) == 1:
+        raise MapError(f"{map_dir}: session {session_id} is its only one; a map needs at least one place")
+    keep = np.flatnonzero(base.session_ids() != session_id)
+    base_index = base.index()
+    part = Part(base, keep, {i: i for i in ids})
+    return compose(map_dir, [part], [s for s in base.sessions if int(s["id"]) != session_id],
+                   index=base_index.rebuilt, info=_info(base, f"removed session {session_id}"))
+
+
+def reindex(map_dir: Path | str, kind: str = "auto", **kwargs: Any) -> Path:
+    """Rebuild the map's search index (``exact``, ``ivf`` trained on its descriptors, ``hnsw``) and save it."""
+    base = PlaceMap.load(map_dir)
+    return compose(map_dir, [_whole(base)], list(base.sessions), index=lambda v: DescriptorIndex(v, kind, **kwargs),
+                   info=_info(base, f"index rebuilt ({kind})"))

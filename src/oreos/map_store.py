@@ -1,0 +1,295 @@
+"""The place map on disk: arrays opened without reading them, read a few rows at a time, checked cheaply.
+
+A map folder holds one ``.npy`` file an array (see :mod:`oreos.mapping`). At
+load nothing is read but the manifest and each file's ``.npy`` header: the
+header must declare the shape and dtype the manifest lists and the file must
+be exactly as long as that (a cheap check, microseconds, instead of hashing
+gigabytes). Then:
+
+- ``v`` is memory-mapped (``np.load(mmap_mode="r")``): exact search reads it
+  all anyway, and the kernel's page cache holds it, not the process's heap;
+- every other array is a :class:`Rows`: rows are read on demand with
+  ``os.pread`` (the orientation descriptors of the re-ranked candidates, the
+  clouds and poses of the few verified ones), so a query costs a few hundred
+  kilobytes of reads and nothing stays mapped into the process.
+
+A file truncated or replaced after the load is caught at its first use: every
+read checks the file's size (``fstat``, about a microsecond) and a short read
+is refused, so a damaged map is a :class:`~oreos.errors.MapError`, never a
+``SIGBUS`` or a pose made of garbage. The full SHA-256 of every file is
+computed when the map is written (:class:`NpyWriter` hashes while it writes)
+and checked by :func:`verify_folder` (``oreos map verify``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oreos.errors import MapError
+
+CHUNK_BYTES = 64 << 20
+"""Arrays are copied and hashed in chunks of this size (bounded memory whatever the map's size)."""
+_NPY_MAGIC = b"\x93NUMPY"
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype, int]:
+    """``(shape, dtype, data offset)`` of a C-order ``.npy`` file; its size must be exactly that."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(len(_NPY_MAGIC)) != _NPY_MAGIC:
+                raise MapError(f"{path}: not a readable .npy array (no NUMPY magic at its start)")
+            fh.seek(0)
+            try:
+                version = np.lib.format.read_magic(fh)
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                shape, fortran, dtype = read(fh)
+            except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, ...
+                raise MapError(f"{path}: not a readable .npy array (bad header: {' '.join(str(exc).split())[:120]})") from None
+            offset = fh.tell()
+            size = os.fstat(fh.fileno()).st_size
+    except OSError as exc:
+        raise MapError(f"{path}: cannot read the array ({exc.strerror or exc})") from None
+    if dtype.hasobject or fortran:
+        raise MapError(f"{path}: not an array oreos writes ({'Fortran order' if fortran else 'Python objects'})")
+    declared = math.prod(shape) * dtype.itemsize
+    if offset + declared != size:
+        raise MapError(f"{path}: its header declares a {' x '.join(map(str, shape))} {dtype} array "
+                       f"({_mib(declared)}) but the file holds {_mib(size - offset)} of data: truncated or corrupt; "
+                       "rebuild the map")
+    return tuple(int(s) for s in shape), dtype, offset
+
+
+def _mib(n: int) -> str:
+    from oreos.io.readers import _size
+
+    return _size(n)
+
+
+def open_entry(folder: Path, entry: dict[str, Any]) -> Rows:
+    """One array of a map folder after the cheap check (header vs manifest, size vs header)."""
+    path = folder / entry["file"]
+    if not path.is_file():
+        raise MapError(f"{path}: missing from the map folder {folder}")
+    shape, dtype, offset = npy_header(path)
+    if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"]:
+        raise MapError(f"{path}: shape {shape} {dtype}, manifest says {tuple(entry['shape'])} {entry['dtype']}")
+    return Rows(path, shape, dtype, offset)
+
+
+def mapped(rows: Rows) -> np.ndarray:
+    """The array of ``rows`` memory-mapped read-only (call ``rows.check()`` before each use)."""
+    if math.prod(rows.shape) == 0:
+        return np.zeros(rows.shape, rows.dtype)
+    return np.load(rows.path, mmap_mode="r", allow_pickle=False)
+
+
+class FileGuard:
+    """The size and modification time of a file at load; :meth:`check` refuses it once they changed."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.fd: int | None = os.open(self.path, os.O_RDONLY)
+        st = os.fstat(self.fd)
+        self.file_bytes, self._mtime_ns = st.st_size, st.st_mtime_ns
+
+    def check(self) -> None:
+        if self.fd is None:
+            raise MapError(f"{self.path}: the map was closed")
+        st = os.fstat(self.fd)
+        if st.st_size != self.file_bytes or st.st_mtime_ns != self._mtime_ns:
+            raise MapError(f"{self.path}: changed since the map was loaded ({st.st_size} bytes, expected "
+                           f"{self.file_bytes}): truncated or rewritten; check it with `oreos map verify` or rebuild the map")
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+class Rows(FileGuard):
+    """Rows of one ``.npy`` array read on demand with ``os.pread``; never mapped, never read whole
+    unless asked (``np.asarray(rows)``). Indexing gives numpy arrays: ``rows[i]``, ``rows[a:b]``,
+    ``rows[index_array]``."""
+
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: np.dtype, offset: int) -> None:
+        self.path = Path(path)
+        self.shape = tuple(shape)
+        self.dtype = np.dtype(dtype)
+        self.offset = int(offset)
+        self.row_bytes = int(math.prod(self.shape[1:]) * self.dtype.itemsize)
+        super().__init__(path)
+        if self.file_bytes != self.offset + self.shape[0] * self.row_bytes:
+            raise MapError(f"{self.path}: {self.file_bytes} bytes, its header needs {self.offset + self.nbytes}; "
+                           "truncated or corrupt; rebuild the map")
+
+    # ------------------------------------------------------------ numpy-like
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    @property
+    def nbytes(self) -> int:
+        return self.shape[0] * self.row_bytes
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __repr__(self) -> str:
+        return f"Rows({self.path.name}, shape={self.shape}, dtype={self.dtype})"
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        arr = self.read(0, len(self))
+        return arr if dtype is None else arr.astype(dtype)
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        if isinstance(key, tuple):  # rows first, then the rest of the key on what was read
+            rows = self[key[0]]
+            rest = key[1:]
+            return rows[rest] if isinstance(key[0], (int, np.integer)) else rows[(slice(None), *rest)]
+        if isinstance(key, (int, np.integer)):
+            i = int(key) + (len(self) if int(key) < 0 else 0)
+            if not 0 <= i < len(self):
+                raise IndexError(f"row {int(key)} of {len(self)}")
+            return self.read(i, i + 1)[0]
+        if isinstance(key, slice):
+            a, b, step = key.indices(len(self))
+            out = self.read(a, max(a, b))
+            return out if step == 1 else out[::step]
+        return self.take(np.asarray(key))
+
+    # ------------------------------------------------------------ reading
+    def read(self, start: int, stop: int) -> np.ndarray:
+        """Rows ``start:stop`` (contiguous) as a new array."""
+        self.check()
+        n = max(0, stop - start)
+        want = n * self.row_bytes
+        buf = bytearray(want)
+        view, got = memoryview(buf), 0
+        assert self.fd is not None
+        while got < want:
+            k = os.preadv(self.fd, [view[got:]], self.offset + start * self.row_bytes + got)
+            if k <= 0:
+                raise MapError(f"{self.path}: ends before row {start + got // max(self.row_bytes, 1)} of "
+                               f"{len(self)}: truncated after the map was loaded; rebuild the map")
+            got += k
+        return np.frombuffer(buf, dtype=self.dtype).reshape((n, *self.shape[1:]))
+
+    def take(self, index: np.ndarray) -> np.ndarray:
+        """Rows at ``index`` (any order, repeats allowed), read in runs of consecutive rows."""
+        index = index.astype(np.int64).ravel()
+        if len(index) == 0:
+            return np.zeros((0, *self.shape[1:]), self.dtype)
+        if index.min() < 0 or index.max() >= len(self):
+            raise IndexError(f"row index out of range for {len(self)} rows of {self.path.name}")
+        uniq, inverse = np.unique(index, return_inverse=True)
+        breaks = np.flatnonzero(np.diff(uniq) != 1) + 1
+        parts = [self.read(int(run[0]), int(run[-1]) + 1) for run in np.split(uniq, breaks)]
+        return np.concatenate(parts)[inverse]
+
+    def chunks(self, rows_per_chunk: int | None = None) -> Iterator[np.ndarray]:
+        step = rows_per_chunk or max(1, CHUNK_BYTES // max(self.row_bytes, 1))
+        for a in range(0, len(self), step):
+            yield self.read(a, min(len(self), a + step))
+
+
+def chunks_of(arr: Any, rows_per_chunk: int | None = None) -> Iterator[np.ndarray]:
+    """An array (in memory, memory-mapped or :class:`Rows`) in chunks of rows of at most :data:`CHUNK_BYTES`."""
+    if isinstance(arr, Rows):
+        yield from arr.chunks(rows_per_chunk)
+        return
+    arr = np.asarray(arr) if not isinstance(arr, np.ndarray) else arr
+    row = max(1, int(math.prod(arr.shape[1:]) * arr.dtype.itemsize))
+    step = rows_per_chunk or max(1, CHUNK_BYTES // row)
+    for a in range(0, len(arr), step):
+        yield np.ascontiguousarray(arr[a:a + step])
+
+
+class NpyWriter:
+    """Write a C-order ``.npy`` file chunk by chunk, hashing while writing (the manifest's SHA-256)."""
+
+    def __init__(self, path: Path, dtype: Any, shape: tuple[int, ...]) -> None:
+        self.path, self.dtype, self.shape = Path(path), np.dtype(dtype), tuple(int(s) for s in shape)
+        self.rows_written = 0
+        self._fh = open(self.path, "wb")
+        self._hash = hashlib.sha256()
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+        import io
+
+        buf = io.BytesIO()
+        np.lib.format.write_array_header_1_0(buf, header) if _fits_v1(header) else \
+            np.lib.format.write_array_header_2_0(buf, header)
+        self._write(buf.getvalue())
+
+    def _write(self, data: bytes | memoryview) -> None:
+        self._fh.write(data)
+        self._hash.update(data)
+
+    def write(self, rows: np.ndarray) -> None:
+        rows = np.ascontiguousarray(rows, dtype=self.dtype)
+        if rows.shape[1:] != self.shape[1:]:
+            raise MapError(f"{self.path}: rows of shape {rows.shape[1:]}, the array's are {self.shape[1:]}")
+        self._write(memoryview(rows).cast("B"))
+        self.rows_written += len(rows)
+
+    def close(self) -> dict[str, Any]:
+        """Finish the file; returns its manifest entry (file, sha256, shape, dtype)."""
+        self._fh.close()
+        if self.rows_written != self.shape[0]:
+            raise MapError(f"{self.path}: {self.rows_written} rows written, {self.shape[0]} declared")
+        return {"file": self.path.name, "sha256": self._hash.hexdigest(), "shape": list(self.shape),
+                "dtype": str(self.dtype)}
+
+
+def _fits_v1(header: dict[str, Any]) -> bool:
+    return len(repr(header)) < 65000
+
+
+def write_array(path: Path, parts: Iterable[Any], dtype: Any, shape: tuple[int, ...]) -> dict[str, Any]:
+    """Write the concatenation of ``parts`` (arrays, memory-mapped arrays or :class:`Rows`) as one ``.npy``."""
+    writer = NpyWriter(path, dtype, shape)
+    try:
+        for part in parts:
+            for chunk in chunks_of(part):
+                writer.write(chunk)
+    finally:
+        if not writer._fh.closed and writer.rows_written != writer.shape[0]:
+            writer._fh.close()
+    return writer.close()
+
+
+def verify_folder(folder: Path, manifest: dict[str, Any]) -> list[str]:
+    """Full SHA-256 of every file the manifest lists (arrays and index); the problems found, if any."""
+    problems = []
+    entries = list(manifest["arrays"].values())
+    index = manifest.get("index") or {}
+    if index.get("file"):
+        entries.append({"file": index["file"], "sha256": index.get("sha256")})
+    for entry in entries:
+        path = folder / entry["file"]
+        if not path.is_file():
+            problems.append(f"{path}: missing")
+            continue
+        if sha256_file(path) != entry["sha256"]:
+            problems.append(f"{path}: checksum mismatch, the file is corrupt or was modified")
+    return problems
