@@ -125,3 +125,13 @@ def test_without_the_extra_the_error_says_what_to_install(capture, monkeypatch):
     monkeypatch.setitem(sys.modules, "velodyne_decoder", None)  # import fails as if not installed
     r = runner.invoke(app, ["build-map", str(capture), "--out", str(capture.parent / "m")])
     assert r.exit_code == 1 and "pip install 'oreos[pcap]'" in r.output and "Traceback" not in r.output
+
+
+def test_sensor_detect_reads_the_first_turn_of_a_pcap(capture, tmp_path):
+    out = tmp_path / "vlp.yaml"
+    r = runner.invoke(app, ["sensor", "detect", str(capture), "--out", str(out), "--name", "puck"])
+    assert r.exit_code == 0, r.output
+    assert "16 rings" in r.output and "best fit: preset vlp16" in r.output
+    from oreos.sensor_file import load_sensor_file
+
+    assert (load_sensor_file(out).rows, load_sensor_file(out).cols) == (16, 900)

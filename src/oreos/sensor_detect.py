@@ -105,7 +105,7 @@ def ring_ids_of_file(path: str | Path) -> np.ndarray | None:
     from oreos.io.readers import guess_format
 
     path = Path(path)
-    if path.is_file() and guess_format(path) == "nclt" and path.stat().st_size % 8 == 0:
+    if path.is_file() and path.suffix.lower() == ".bin" and guess_format(path) == "nclt" and path.stat().st_size % 8 == 0:
         return np.fromfile(path, dtype=np.uint8).reshape(-1, 8)[:, 7].astype(np.int32)
     return None
 

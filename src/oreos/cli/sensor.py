@@ -18,12 +18,28 @@ if TYPE_CHECKING:
 sensor_app = typer.Typer(name="sensor", help="Sensors: guess one from a scan (detect).", no_args_is_help=True)
 
 
+def first_scan(path: Path) -> np.ndarray:
+    """The points of a scan file, or of the first scan of a Velodyne pcap or a ROS bag."""
+    from oreos.datasets.pcap import is_pcap
+    from oreos.datasets.rosbag import is_bag
+    from oreos.io.readers import read_scan
+
+    if not (is_pcap(path) or is_bag(path)):
+        return read_scan(path, min_points=1)
+    from oreos.datasets.factory import open_dataset
+
+    dataset = open_dataset(path, min_points=1)
+    try:
+        return dataset.read_points(0)
+    finally:
+        dataset.close()
+
+
 def detect_file(scan: Path) -> tuple[np.ndarray, DetectedSensor]:
     """The points of ``scan`` and what they tell of its LiDAR (laser ids where the file holds them)."""
-    from oreos.io.readers import read_scan
     from oreos.sensor_detect import detect_sensor, ring_ids_of_file
 
-    points = read_scan(scan, min_points=1)
+    points = first_scan(scan)
     ids = ring_ids_of_file(scan)
     return points, detect_sensor(points, ids if ids is not None and len(ids) == len(points) else None)
 
@@ -53,7 +69,8 @@ def register(app: typer.Typer) -> None:
     @sensor_app.command("detect")
     @handle_errors
     def detect_cmd(
-        scan: Path = typer.Argument(..., help="One scan file (.bin KITTI/NCLT, .pcd, .ply, .npy), in its file order."),
+        scan: Path = typer.Argument(..., help="One scan file (.bin KITTI/NCLT, .pcd, .ply, .npy) in its file order, or "
+                                    "a Velodyne .pcap or a ROS bag (its first scan)."),
         out: Path = typer.Option(None, "--out", "-o", help="Write the detected sensor as a YAML sensor file "
                                  "(for --sensor FILE.yaml); an existing file only with --force."),
         name: str = typer.Option("my-lidar", "--name", help="The sensor's name in the YAML file."),
