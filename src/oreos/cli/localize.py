@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors, on_interrupt
+from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -93,125 +93,6 @@ class PosesFormat(str, Enum):
 
     kitti = "kitti"
     tum = "tum"
-
-
-@dataclass(frozen=True)
-class Query:
-    """One scan of a run: a file, or a message of a bag."""
-
-    name: str
-    """Its name in the table (short)."""
-    label: str
-    """Its name in the JSON and in messages: the file path, or ``BAG:TOPIC#I``."""
-    time_s: float | None
-    """Its time when known (a bag's header stamp, KITTI ``times.txt``, an NCLT file name), else None."""
-    localize: Callable[[], LocalizationResult]
-    read: Callable[[], np.ndarray]
-    """Its points again (for a picture or a sensor hint); may raise an OreosError."""
-
-
-def file_time_s(path: Path, cache: dict[Path, Any]) -> float | None:
-    """The time of a scan file where its layout tells it: an NCLT ``velodyne_sync/<utime>.bin``, or a KITTI
-    ``velodyne/NNNNNN.bin`` with the sequence's ``times.txt``; None otherwise."""
-    import numpy as np
-
-    if not path.stem.isdigit():
-        return None
-    if path.parent.name == "velodyne_sync":
-        return int(path.stem) / 1e6
-    times_file = path.parent.parent / "times.txt"
-    if path.parent.name != "velodyne" or not times_file.is_file():
-        return None
-    if times_file not in cache:
-        try:
-            cache[times_file] = np.atleast_1d(np.loadtxt(times_file, dtype=np.float64))
-        except (OSError, ValueError):
-            cache[times_file] = None
-    times, frame = cache[times_file], int(path.stem)
-    return float(times[frame]) if times is not None and frame < len(times) else None
-
-
-def _unreadable(why: str, t0: float) -> LocalizationResult:
-    from oreos.localization_result import LocalizationResult
-    from oreos.localize import UNREADABLE_PREFIX
-
-    return LocalizationResult(False, UNREADABLE_PREFIX + why, status="unreadable",
-                              timings_ms={"total": 1e3 * (time.perf_counter() - t0)})
-
-
-def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
-    def run() -> LocalizationResult:
-        from oreos.errors import OreosError
-
-        t0 = time.perf_counter()
-        try:
-            points = bag.read_points(i)
-        except OreosError as exc:
-            return _unreadable(str(exc), t0)
-        return loc.localize(points)
-
-    return Query(f"{bag.root.stem}#{bag.frame_ids[i]}", bag.label(i), float(bag.times_s[i]), run,
-                 lambda: bag.read_points(i))
-
-
-def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
-    """Every bag among ``paths`` opened on its PointCloud2 topic, and every Velodyne pcap (before any scan is
-    localized): each message or turn is a scan."""
-    from oreos.datasets.pcap import VelodynePcapDataset, is_pcap
-    from oreos.datasets.rosbag import RosbagDataset, is_bag
-    from oreos.errors import ConfigError
-
-    bags: dict[Path, Any] = {}
-    try:
-        for p in paths:
-            if is_bag(p) and p not in bags:
-                bags[p] = RosbagDataset(p, topic=topic, min_points=1)
-            elif is_pcap(p) and p not in bags:
-                bags[p] = VelodynePcapDataset(p, min_points=1)
-    except BaseException:
-        for b in bags.values():
-            b.close()
-        raise
-    if topic and not any(is_bag(p) for p in bags):
-        raise ConfigError("--topic names the scans' topic in a ROS bag, and no bag is given (.bag, .mcap, a rosbag2 folder)")
-    return bags
-
-
-def queries(loc: Localizer, paths: list[Path], bags: dict[Path, Any]) -> Iterator[Query]:
-    """The scans of a run in order: a file is one, a bag is each message of its topic."""
-    cache: dict[Path, Any] = {}
-    for p in paths:
-        if p in bags:
-            for i in range(len(bags[p])):
-                yield _message_query(loc, bags[p], i)
-        else:
-            yield Query(p.name, str(p), file_time_s(p, cache), lambda p=p: loc.localize_file(p),
-                        lambda p=p: read_scan_file(p))
-
-
-def read_scan_file(path: Path) -> np.ndarray:
-    from oreos.io.readers import read_scan
-
-    return read_scan(path, min_points=1)
-
-
-def expand_folders(paths: list[Path]) -> list[Path]:
-    """``paths`` with each folder of scans replaced by its scans in name order (a KITTI sequence's
-    ``velodyne/``, an NCLT session's ``velodyne_sync/``, or the scan files of a folder); bags, and folders
-    without scans, stay."""
-    from oreos.datasets.base import visible
-    from oreos.datasets.folder import SCAN_EXTENSIONS
-    from oreos.datasets.rosbag import is_bag
-
-    out: list[Path] = []
-    for p in paths:
-        if not p.is_dir() or is_bag(p):
-            out.append(p)
-            continue
-        inner = next((p / d for d in ("velodyne", "velodyne_sync") if (p / d).is_dir()), p)
-        files = [f for f in visible(inner.iterdir()) if f.suffix.lower() in SCAN_EXTENSIONS and f.is_file()]
-        out.extend(files or [p])  # a folder with no scans gets its row: unreadable, "is a folder"
-    return out
 
 
 def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
