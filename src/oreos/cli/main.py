@@ -31,6 +31,7 @@ _COMMANDS: tuple[str, ...] = (
     "simulate",
     "train",
     "build_map",
+    "map",
     "localize",
     "sensor",
     "serve",

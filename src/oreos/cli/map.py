@@ -1,0 +1,196 @@
+"""``oreos map``: look into a place map, check it, grow it session by session.
+
+``info``, ``verify`` (every file's SHA-256), ``add`` (a new session from a
+dataset, described with the map's model; the old places are copied, not
+described again), ``merge``, ``remove`` (a session), ``index`` (rebuild the
+search index) and ``show`` (the places' trajectory as a PNG). Every write
+replaces the map folder whole or not at all.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+
+map_app = typer.Typer(name="map", help="Inspect, verify and grow place maps (sessions, merge, index).",
+                      no_args_is_help=True, add_completion=False)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(map_app, name="map")
+
+
+def _size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+
+
+def map_summary(map_dir: Path) -> dict[str, Any]:
+    """What ``oreos map info`` prints, as a dict (no array is read)."""
+    from oreos.mapping import PlaceMap
+
+    manifest = PlaceMap.read_manifest(map_dir)
+    pm = PlaceMap.load(map_dir)
+    size = _size(map_dir)
+    entry = manifest.get("index") or {"kind": "none saved (built at load)"}
+    params = ", ".join(f"{k} {v}" for k, v in entry.items() if k in ("nlist", "nprobe", "codec", "ef_search"))
+    return {
+        "path": str(map_dir), "places": len(pm), "layout": manifest.get("layout", 1),
+        "sessions": pm.sessions, "sensor": f"{pm.sensor.name} ({pm.sensor.rows}x{pm.sensor.cols})",
+        "model": f"{pm.model.get('arch')} {str(pm.model.get('weights_sha256'))[:18]}... from {pm.model.get('weights_source')}",
+        "size_bytes": size, "bytes_per_place": size / len(pm),
+        "index": entry["kind"] + (f" ({params})" if params else ""),
+        "shared_scans": pm.place_scan is not None, "cloud_voxel_m": pm.cloud_voxel_m,
+    }
+
+
+@map_app.command("info")
+@handle_errors
+def info_cmd(map_dir: Path = typer.Argument(..., help="Map folder (made by `oreos build-map`).")) -> None:
+    """Places, sessions, sensor, model, size on disk and search index of a map (reads no array)."""
+    s = map_summary(map_dir)
+    console.print(f"[bold]{s['path']}[/]: {s['places']:,} places in {len(s['sessions'])} session(s), layout {s['layout']}",
+                  highlight=False, soft_wrap=True)
+    console.print(f"  sensor  {s['sensor']}\n  model   {s['model']}\n  index   {s['index']}\n"
+                  f"  size    {s['size_bytes'] / 1e6:,.1f} MB on disk, {s['bytes_per_place'] / 1e3:.1f} kB a place"
+                  f"{' (places share scans)' if s['shared_scans'] else ''}; clouds at {s['cloud_voxel_m']:g} m voxels",
+                  highlight=False, soft_wrap=True)
+    for sess in s["sessions"]:
+        extra = f"  {sess.get('dataset')}" if sess.get("dataset") else ""
+        console.print(f"  session {sess['id']:>3}  {sess['num_places']:>9,} places  {sess['name']}{extra}", highlight=False, soft_wrap=True)
+
+
+@map_app.command("verify")
+@handle_errors
+def verify_cmd(map_dir: Path = typer.Argument(..., help="Map folder.")) -> None:
+    """Check every file's SHA-256 and that poses and descriptors are finite (reads the whole map)."""
+    import time
+
+    from oreos.mapping import PlaceMap
+
+    t0 = time.perf_counter()
+    pm = PlaceMap.load(map_dir, verify=True)
+    console.print(f"{map_dir}: ok, {len(pm):,} places, {_size(Path(map_dir)) / 1e6:,.1f} MB checked in "
+                  f"{time.perf_counter() - t0:.1f} s", highlight=False, soft_wrap=True)
+
+
+@map_app.command("add")
+@handle_errors
+def add_cmd(
+    map_dir: Path = typer.Argument(..., help="Map folder to add the session to (rewritten whole, atomically)."),
+    data: Path = typer.Argument(..., help="Dataset with poses in the map's world frame (as for build-map)."),
+    name: str = typer.Option(None, "--name", help="Name of the new session (default: the dataset's)."),
+    frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000:5 (default: all)."),
+    every_m: float = typer.Option(1.0, "--every-m", help="Keep a frame only this far from every kept place of the session (0: all)."),
+    weights: Path = typer.Option(None, "--weights", "-w", help="The map's weights file, if not the shipped model."),
+    topic: str = typer.Option(None, "--topic", help="Bag only: the PointCloud2 topic."),
+    pose_topic: str = typer.Option(None, "--pose-topic", help="Bag only: the pose topic."),
+    poses: Path = typer.Option(None, "--poses", help="Poses file (TUM or KITTI) for a bag or a folder of scans."),
+) -> None:
+    """Add a session to a map without rebuilding it: only the new scans are described."""
+    from oreos.cli.build_map import dataset_options
+    from oreos.datasets.factory import open_dataset
+    from oreos.localize import load_map_model
+    from oreos.map_ops import add_session
+    from oreos.mapping import PlaceMap, check_model_matches
+    from oreos.outputs import check_output, locked
+
+    manifest = PlaceMap.read_manifest(map_dir)
+    check_output(map_dir, "map", inputs=[data, weights, poses])
+    kept_as_it_was(map_dir)
+    model = load_map_model(manifest, map_dir, weights)
+    check_model_matches(manifest, model, map_dir)
+    base = PlaceMap.load(map_dir)
+    dataset = open_dataset(data, sensor=base.sensor.name, **dataset_options(data, topic, pose_topic, poses))
+    try:
+        with progress() as bar:
+            task = bar.add_task("describing", total=None, info="")
+            new = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=base.sensor,
+                                 cloud_voxel_m=base.cloud_voxel_m,
+                                 on_progress=lambda d, t: bar.update(task, completed=d, total=t, info=f"{d}/{t} places"))
+    finally:
+        if hasattr(dataset, "close"):
+            dataset.close()
+    with locked(map_dir):
+        add_session(map_dir, new, name=name)
+    s = map_summary(map_dir)
+    console.print(f"added {len(new):,} places as session {s['sessions'][-1]['id']} to [bold]{map_dir}[/]: "
+                  f"{s['places']:,} places in {len(s['sessions'])} sessions, index {s['index']}", highlight=False, soft_wrap=True)
+
+
+@map_app.command("merge")
+@handle_errors
+def merge_cmd(
+    a: Path = typer.Argument(..., help="First map (its index training and session ids are kept)."),
+    b: Path = typer.Argument(..., help="Second map (same model, sensor and voxel; its sessions are renumbered)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Map folder to write (new, empty, or an oreos map: replaced)."),
+    force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
+) -> None:
+    """Merge two maps of the same model into a new one."""
+    from oreos.map_ops import merge_maps
+    from oreos.outputs import check_output
+
+    check_output(out, "map", force=force, inputs=[a, b])
+    kept_as_it_was(out)
+    merge_maps(a, b, out, force=force)
+    s = map_summary(out)
+    console.print(f"wrote [bold]{out}[/]: {s['places']:,} places in {len(s['sessions'])} sessions, index {s['index']}",
+                  highlight=False, soft_wrap=True)
+
+
+@map_app.command("remove")
+@handle_errors
+def remove_cmd(
+    map_dir: Path = typer.Argument(..., help="Map folder (rewritten whole, atomically)."),
+    session: int = typer.Option(..., "--session", help="Id of the session to remove (see `oreos map info`)."),
+) -> None:
+    """Remove a session's places from a map."""
+    from oreos.map_ops import remove_session
+    from oreos.outputs import locked
+
+    kept_as_it_was(map_dir)
+    with locked(map_dir):
+        remove_session(map_dir, session)
+    s = map_summary(map_dir)
+    console.print(f"removed session {session} from [bold]{map_dir}[/]: {s['places']:,} places left in "
+                  f"{len(s['sessions'])} session(s)", highlight=False, soft_wrap=True)
+
+
+@map_app.command("index")
+@handle_errors
+def index_cmd(
+    map_dir: Path = typer.Argument(..., help="Map folder."),
+    kind: str = typer.Option("auto", "--kind", help="exact, ivf (trained on the map's descriptors), hnsw, or auto "
+                             "(exact below 200,000 places)."),
+) -> None:
+    """Rebuild and save the map's search index."""
+    from oreos.map_ops import reindex
+    from oreos.outputs import locked
+
+    kept_as_it_was(map_dir)
+    with locked(map_dir):
+        reindex(map_dir, kind)
+    console.print(f"{map_dir}: index {map_summary(map_dir)['index']}", highlight=False, soft_wrap=True)
+
+
+@map_app.command("show")
+@handle_errors
+def show_cmd(
+    map_dir: Path = typer.Argument(..., help="Map folder."),
+    out: Path = typer.Option(..., "--out", "-o", help="PNG file to write."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing file."),
+) -> None:
+    """Draw the places' trajectory, one colour a session, as a PNG."""
+    from oreos.errors import OutputError
+    from oreos.map_plot import trajectory_png
+    from oreos.mapping import PlaceMap
+
+    if out.suffix.lower() != ".png":
+        raise OutputError(f"--out {out}: must end in .png")
+    if out.exists() and not force:
+        raise OutputError(f"--out {out}: exists; pass --force to replace it")
+    trajectory_png(PlaceMap.load(map_dir), out)
+    console.print(f"wrote {out}", highlight=False, soft_wrap=True)
