@@ -87,3 +87,20 @@ def test_a_map_from_the_cloud_localizes_the_scans_between_its_places(sim):
             assert np.hypot(res.x_m - T[0, 3], res.y_m - T[1, 3]) < 0.2
             assert abs((res.yaw_deg - yaw_deg_of(T) + 180) % 360 - 180) < 1.0
     assert ok >= 2
+
+
+def test_build_map_of_a_cloud_file_and_a_poses_file(sim):
+    from typer.testing import CliRunner
+
+    from oreos.cli.main import app
+
+    runner = CliRunner()
+    out = sim["root"] / "map"
+    r = runner.invoke(app, ["build-map", str(sim["cloud"]), "--poses", str(sim["traj"]), "--every-m", "0",
+                            "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "4 places from" in r.output and "cloud-map_cloud" in r.output
+    r = runner.invoke(app, ["localize", str(out), "--json", str(sim["root"] / "sim/sequences/00/velodyne/000003.bin")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["build-map", str(sim["cloud"]), "--out", str(sim["root"] / "map2")])
+    assert r.exit_code == 1 and "with the poses of places (--poses FILE) is a prebuilt map" in r.output

@@ -7,7 +7,7 @@ from pathlib import Path
 from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.errors import DatasetError
 
-DATASET_FORMATS = ("kitti", "nclt", "folder", "rosbag", "pcap")
+DATASET_FORMATS = ("kitti", "nclt", "folder", "rosbag", "pcap", "cloud")
 
 
 def guess_dataset_format(path: Path) -> str:
@@ -30,7 +30,9 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
     the sensor preset (defaults: hdl64 for KITTI, hdl32 for NCLT). A bag
     (``.bag``, ``.mcap``, a rosbag2 folder) takes ``topic``, ``pose_topic``,
     ``poses_file``: see :mod:`oreos.datasets.rosbag`; a Velodyne ``.pcap`` takes ``model``,
-    ``poses_file``: see :mod:`oreos.datasets.pcap`.
+    ``poses_file``: see :mod:`oreos.datasets.pcap`. One cloud file (``.pcd``, ``.ply``, ``.npy``,
+    ``.bin``) with a ``poses_file`` is a prebuilt map: each pose's scan is rendered from it, see
+    :mod:`oreos.datasets.cloud_map`.
     """
     from oreos.datasets.rosbag import is_bag
 
@@ -47,8 +49,16 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
         from oreos.datasets.pcap import VelodynePcapDataset
 
         return VelodynePcapDataset(path, sensor=sensor, **kwargs)
+    cloud = path.suffix.lower() in (".pcd", ".ply", ".npy", ".bin")
+    if not path.is_dir() and cloud and fmt in (None, "cloud") and kwargs.get("poses_file") is not None:
+        from oreos.datasets.cloud_map import CloudMapDataset
+
+        return CloudMapDataset(path, kwargs.pop("poses_file"), sensor=sensor, **kwargs)
     if not path.is_dir():
-        raise DatasetError(f"{path}: a dataset is a folder (a KITTI sequence, an NCLT session or a folder of scans) or a ROS bag")
+        hint = ("; one cloud file with the poses of places (--poses FILE) is a prebuilt map to render them from"
+                if cloud else "")
+        raise DatasetError(f"{path}: a dataset is a folder (a KITTI sequence, an NCLT session or a folder of scans), "
+                           f"a ROS bag or a Velodyne .pcap{hint}")
     fmt = fmt or guess_dataset_format(path)
     if fmt == "kitti":
         from oreos.datasets.kitti import KittiSequence
