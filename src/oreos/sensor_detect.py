@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -166,17 +167,31 @@ def _rings_from_ordering(az: np.ndarray) -> np.ndarray | None:
     return np.minimum(ring, int(round(net)) - 1) if round(net) >= 1 else ring
 
 
+def _search_height(cost: Callable[[float], float]) -> float:
+    """The height in -1.5..1.5 m of least ``cost``: 10 cm steps, then 2 cm steps around the best (ties: nearer 0)."""
+    def best_of(grid: np.ndarray) -> float:
+        costs = np.array([cost(float(dz)) for dz in grid])
+        near = np.flatnonzero(costs <= costs.min() + 1e-3 * abs(costs.min()) + 1e-12)
+        return float(grid[near[np.argmin(np.abs(grid[near]))]])
+
+    coarse = best_of(np.round(np.arange(-1.5, 1.5001, 0.1), 3))
+    return best_of(np.round(np.arange(coarse - 0.1, coarse + 0.1001, 0.02), 3))
+
+
 def _best_origin_height(xyz: np.ndarray, ring: np.ndarray) -> float:
-    """The beams' origin height (-1.5..1.5 m, 2 cm steps) that makes each ring's elevations tightest."""
-    best, best_spread = 0.0, math.inf
+    """The beams' origin height (-1.5..1.5 m, to 2 cm) that makes each ring's elevations tightest."""
     sub = slice(None, None, max(1, len(xyz) // 20000))
     x, r = xyz[sub], ring[sub]
-    for dz in np.arange(-1.5, 1.5001, 0.02):
-        el = _elevations(x, float(dz))
-        spread = float(np.mean([np.subtract(*np.percentile(el[r == k], [75, 25]))
-                                for k in np.unique(r) if (r == k).sum() >= _MIN_RING_POINTS] or [math.inf]))
-        if spread < best_spread - 1e-6 or (abs(spread - best_spread) < 1e-6 and abs(dz) < abs(best)):
-            best, best_spread = float(dz), spread
+    groups = [np.flatnonzero(r == k) for k in np.unique(r)]
+    groups = [g for g in groups if len(g) >= _MIN_RING_POINTS]
+    if not groups:
+        return 0.0
+
+    def spread(dz: float) -> float:
+        el = _elevations(x, dz)
+        return float(np.mean([np.subtract(*np.percentile(el[g], [75, 25])) for g in groups]))
+
+    best = _search_height(spread)
     return 0.0 if abs(best) < 0.03 else best
 
 
@@ -195,16 +210,14 @@ def _sharpest_origin_height(xyz: np.ndarray) -> float:
     """
     sub = xyz[:: max(1, len(xyz) // 40000)]
     sub = sub[sub[:, 2] > np.percentile(sub[:, 2], 20)]
-    best, best_sharp = 0.0, -math.inf
-    for dz in np.arange(-1.5, 1.5001, 0.02):
-        h = _histogram(_elevations(sub, float(dz)))
-        sharp = float((h * h).sum() / max(h.sum(), 1.0) ** 2)
-        if sharp > best_sharp * (1 + 1e-3) or (sharp > best_sharp * (1 - 1e-3) and abs(dz) < abs(best)):
-            best, best_sharp = float(dz), max(sharp, best_sharp)
+
+    def blur(dz: float) -> float:  # the histogram's sharpness, negated
+        h = _histogram(_elevations(sub, dz))
+        return -float((h * h).sum() / max(h.sum(), 1.0) ** 2)
+
+    best = _search_height(blur)
     # the unshifted frame unless another origin sharpens the rings clearly
-    h0 = _histogram(_elevations(sub, 0.0))
-    sharp0 = float((h0 * h0).sum() / max(h0.sum(), 1.0) ** 2)
-    return 0.0 if sharp0 > 0.9 * best_sharp else best
+    return 0.0 if -blur(0.0) > 0.9 * -blur(best) else best
 
 
 def _rings_from_histogram(el: np.ndarray) -> np.ndarray:
