@@ -87,7 +87,8 @@ def register(app: typer.Typer) -> None:
 
         from oreos.io.trajectory_writers import check_trajectory_out
         from oreos.sensor_detect import best_preset, detected_sensor, rank_presets
-        from oreos.sensor_file import sensor_from_dict, sensor_record, write_sensor_file
+        from oreos.atomic import atomic_write_text
+        from oreos.sensor_file import sensor_from_dict, sensor_record, sensor_to_yaml
 
         if out is not None:
             if out.suffix.lower() not in (".yaml", ".yml"):
@@ -110,7 +111,7 @@ def register(app: typer.Typer) -> None:
         if out is not None:
             # through the file's own checks (a bad --name is one error line), then written
             sensor = sensor_from_dict(sensor_record(detected_sensor(det, name, cols=cols, source=scan.name)), out)
-            write_sensor_file(sensor, out)
+            atomic_write_text(out, sensor_to_yaml(sensor))
             console.print(f"wrote {out}: sensor {sensor.name}, {sensor.rows}x{sensor.cols}, "
                           f"{sensor.fov_up_deg:+.2f}..{sensor.fov_down_deg:+.2f} deg, {sensor.max_range_m:g} m "
                           f"(use --sensor {out})", highlight=False, soft_wrap=True)
