@@ -35,6 +35,10 @@ def save_range_png(path: Path, image: np.ndarray, title: str = "") -> None:
     if title:
         ax.set_title(title, fontsize=9)
     fig.colorbar(im, ax=ax, label="range [m]", fraction=0.03, pad=0.01)
+    from matplotlib.patches import Patch
+
+    ax.legend(handles=[Patch(facecolor="black", edgecolor="white", label="no return (empty pixel, -1 in the .npy)")],
+              loc="lower right", bbox_to_anchor=(1.0, 1.0), fontsize=7, frameon=False, borderaxespad=0.1)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
