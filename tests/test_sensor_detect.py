@@ -111,3 +111,24 @@ def test_detect_errors_are_one_line(tmp_path):
     assert r.exit_code == 1 and "error:" in r.output and "too few" in r.output and "Traceback" not in r.output
     r = runner.invoke(app, ["sensor", "detect", str(tmp_path)])
     assert r.exit_code == 1 and "is a folder" in r.output
+
+
+@pytest.mark.parametrize("preset", ["vlp32c", "os1-128", "os0-64"])
+def test_simulated_scans_of_presets(tmp_path, preset):
+    """The simulator's scan of a preset is detected as that preset: the VLP-32C's uneven beams, the OS1-128's 128
+    rings, and the OS0-64 whose top beams see only sky (a fit with beams that had no return; its YAML has all 64)."""
+    from oreos.datasets.factory import open_dataset
+    from oreos.sim.sessions import simulate
+
+    simulate(tmp_path / "sim", trajectory="loop", sessions=1, every=1, workers=1, max_frames=1, change=0.0, seed=3,
+             sensor=preset)
+    det = detect_sensor(open_dataset(tmp_path / "sim" / "sequences" / "00").read_points(0))
+    fit = best_preset(det)
+    assert fit is not None and fit.name == preset
+    assert det.azimuth_samples == SENSORS[preset].azimuth_samples
+    if preset == "os0-64":
+        assert det.rings < 64 and fit.unseen_beams == 64 - det.rings
+    else:
+        assert det.rings == SENSORS[preset].n_beams and fit.unseen_beams == 0
+    s = detected_sensor(det, "mine")
+    assert (s.rows, s.cols) == (SENSORS[preset].rows, SENSORS[preset].cols)

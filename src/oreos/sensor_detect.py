@@ -90,11 +90,18 @@ class PresetFit:
     """Mean distance of each detected ring to the preset's nearest beam and of each beam to the nearest ring."""
     azimuth_ratio: float
     """Detected azimuth samples over the preset's (1: the same resolution)."""
+    ring_error_deg: float = 0.0
+    """Mean distance of each detected ring to the preset's nearest beam (one way)."""
+    unseen_beams: int = 0
+    """Preset beams above the top ring or below the bottom ring (beams that saw only sky, say)."""
 
     @property
     def fits(self) -> bool:
-        """Same ring count and beams within half a degree on average."""
-        return self.ring_difference == 0 and self.elevation_error_deg < 0.5
+        """Same ring count and beams within half a degree on average; or every ring on a beam (within
+        0.25 deg) and the beams without a ring all beyond the rings' span (no return in this scan)."""
+        if self.ring_difference == 0:
+            return self.elevation_error_deg < 0.5
+        return 0 < self.ring_difference == self.unseen_beams and self.ring_error_deg < 0.25
 
 
 def ring_ids_of_file(path: str | Path) -> np.ndarray | None:
@@ -272,16 +279,17 @@ def rank_presets(det: DetectedSensor) -> list[PresetFit]:
     fits = []
     for name, p in SENSORS.items():
         beams = p.beam_elevations().astype(np.float64)
-        err = 0.5 * (np.abs(mine[:, None] - beams[None]).min(axis=1).mean()
-                     + np.abs(beams[:, None] - mine[None]).min(axis=1).mean())
+        ring_err = float(np.abs(mine[:, None] - beams[None]).min(axis=1).mean())
+        err = 0.5 * (ring_err + np.abs(beams[:, None] - mine[None]).min(axis=1).mean())
+        unseen = int(((beams > mine.max() + 0.3) | (beams < mine.min() - 0.3)).sum())
         samples = p.azimuth_samples or p.cols
         fits.append(PresetFit(name, len(beams), len(beams) - det.rings, round(float(err), 3),
-                              round(det.azimuth_samples / samples, 3)))
-    return sorted(fits, key=lambda f: (f.ring_difference != 0, round(f.elevation_error_deg, 2)))
+                              round(det.azimuth_samples / samples, 3), round(ring_err, 3), unseen))
+    return sorted(fits, key=lambda f: (not f.fits, f.ring_difference != 0, round(f.elevation_error_deg, 2)))
 
 
 def best_preset(det: DetectedSensor) -> PresetFit | None:
-    """The preset that fits ``det`` (same rings, beams within 0.5 deg), if any."""
+    """The preset that fits ``det`` (see :attr:`PresetFit.fits`), if any."""
     best = rank_presets(det)[0]
     return best if best.fits else None
 
@@ -298,8 +306,11 @@ def detected_sensor(det: DetectedSensor, name: str, *, cols: int | None = None, 
     fit = best_preset(det)
     width = cols or (SENSORS[fit.name].cols if fit is not None else det.azimuth_samples)
     beams = _strictly_decreasing(det.ring_elevations_deg)
-    up, down = rows_centred_fov(beams, len(beams))
     like = f", like preset {fit.name}" if fit is not None else ""
+    if fit is not None and fit.unseen_beams:  # the preset's beams, those this scan's returns did not show included
+        beams = tuple(float(b) for b in SENSORS[fit.name].beam_elevations())
+        like += f" ({fit.unseen_beams} of its beams had no return in the scan)"
+    up, down = rows_centred_fov(beams, len(beams))
     where = f" of {source}" if source else ""
     return SensorPreset(
         name=name, rows=len(beams), cols=int(width), fov_up_deg=up, fov_down_deg=down,
