@@ -56,7 +56,7 @@ from oreos.retrieval import can_rerank, rerank
 from oreos.registration import (
     PreparedTarget,
     RegistrationConfig,
-    limit_heap_fragmentation,
+    long_lived_allocations,
     prepare_source,
     prepare_target,
     register,
@@ -207,7 +207,6 @@ class Localizer:
                 f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
             )
         check_model_sensor(model, place_map.sensor)
-        limit_heap_fragmentation()  # evicted places must give their memory back (see its docstring)
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
         self._target_bytes = 0
         self._index = place_map.index(self.config.index)
@@ -243,9 +242,13 @@ class Localizer:
         if t is not None:
             self._targets.move_to_end(i)
             return t
-        t = prepare_target(self.map.cloud(i), self.config.registration, downsampled=True)
+        cloud = self.map.cloud(i)
+        with long_lived_allocations():  # an evicted place gives its memory back (see its docstring)
+            t = prepare_target(cloud, self.config.registration, downsampled=True)
         self._targets[i] = t
-        self._target_bytes = getattr(self, "_target_bytes", 0) + t.nbytes
+        # counted from the dict itself (about 100 entries, microseconds against the milliseconds of a
+        # preparation): a with_config() copy shares the dict, a service worker gets a copy of it
+        self._target_bytes = sum(x.nbytes for x in self._targets.values())
         limit = self.config.cache_mb * 1e6
         while len(self._targets) > 1 and (self._target_bytes > limit or len(self._targets) > self.config.cache_size):
             _, old = self._targets.popitem(last=False)
