@@ -243,8 +243,7 @@ class Localizer:
             self._targets.move_to_end(i)
             return t
         cloud = self.map.cloud(i)
-        with long_lived_allocations():  # an evicted place gives its memory back (see its docstring)
-            t = prepare_target(cloud, self.config.registration, downsampled=True)
+        t = _preparer().submit(_prepare_long_lived, cloud, self.config.registration).result()
         self._targets[i] = t
         # counted from the dict itself (about 100 entries, microseconds against the milliseconds of a
         # preparation): a with_config() copy shares the dict, a service worker gets a copy of it
@@ -380,6 +379,27 @@ class Localizer:
         new.__dict__.update(self.__dict__)
         new.config = replace(self.config, **changes)
         return new
+
+
+_PREPARER: list[Any] = []
+
+
+def _preparer() -> Any:
+    """The threads that prepare map places. A prepared place lives in the cache and dies in any order; made in
+    these threads, its many small allocations come from their own glibc arenas, not from the heap the
+    network and the query use, so evicted places leave reusable holes instead of fragmenting it (measured
+    on the 1,000-place map, 200 MB cache, 300 queries: RSS 175 MB above start-up in the main thread, see
+    docs/scale.md)."""
+    if not _PREPARER:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _PREPARER.append(ThreadPoolExecutor(max_workers=2, thread_name_prefix="oreos-prepare"))
+    return _PREPARER[0]
+
+
+def _prepare_long_lived(cloud: np.ndarray, config: RegistrationConfig) -> PreparedTarget:
+    with long_lived_allocations():  # its large blocks mmapped: given back when it is evicted
+        return prepare_target(cloud, config, downsampled=True)
 
 
 def load_map_model(manifest: dict[str, Any], map_dir: str | Path, weights: str | Path | None = None) -> DescriptorModel:

@@ -31,8 +31,12 @@ from oreos.errors import ConfigError, MapError
 
 log = logging.getLogger(__name__)
 
-AUTO_APPROX_MIN_PLACES = 200_000
-"""From this many places ``index="auto"`` uses the approximate IVF index."""
+AUTO_APPROX_MIN_PLACES = 50_000
+"""From this many places ``index="auto"`` uses the approximate IVF index (exact search of 100,000 places took
+8 ms a query on the loaded 2-core machine, docs/scale.md; 10,000: 0.3 ms)."""
+SEARCH_THREADS = 1
+"""faiss threads of one query's search: with 2, OpenMP's hand-offs on the shared machine cost more than the
+search (IVF at 1,000,000 places: 3.9 ms with 2 threads at 32-128 lists probed)."""
 INDEX_FILE = "index.faiss"
 IVF_CODECS = ("sq8", "flat")
 
@@ -205,6 +209,9 @@ class DescriptorIndex:
             idx = np.take_along_axis(part, order, axis=1).astype(np.int64)
             dist = np.sqrt(np.maximum(np.take_along_axis(sub, order, axis=1), 0.0)).astype(np.float32)
         else:
+            import faiss
+
+            faiss.omp_set_num_threads(SEARCH_THREADS if len(q) == 1 else self._num_threads)
             d2, idx = self._faiss.search(np.ascontiguousarray(q), k)
             idx = idx.astype(np.int64)
             dist = np.sqrt(np.maximum(d2, 0.0)).astype(np.float32)
@@ -222,7 +229,7 @@ def _params_of(index: Any) -> dict[str, Any]:
     import faiss
 
     try:
-        ivf = faiss.extract_index_ivf(index)
+        ivf = faiss.downcast_index(faiss.extract_index_ivf(index))
     except RuntimeError:
         ivf = None
     if ivf is not None:
