@@ -235,7 +235,7 @@ def bench_big_search(dim: int, n: int, kinds: list[str], n_queries: int = 100) -
     rows = [["exact (numpy brute force)", "-", t_exact, 1.0, 1.0]]
     settings = []
     if "ivf" in kinds:
-        settings += [("ivf", dict(nlist=1024, nprobe=p), f"IVF-Flat nlist 1024 nprobe {p}") for p in (8, 16, 32)]
+        settings += [("ivf", dict(nlist=1024, nprobe=p, codec="flat"), f"IVF-Flat nlist 1024 nprobe {p}") for p in (8, 16, 32)]
     if "hnsw" in kinds:
         settings += [("hnsw", dict(hnsw_m=16, ef_search=e, ef_construction=40), f"HNSW M 16 efSearch {e}") for e in (32, 96)]
     built: dict[tuple, DescriptorIndex] = {}

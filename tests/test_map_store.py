@@ -191,3 +191,13 @@ def test_places_sharing_scans(tmp_path):
     np.testing.assert_array_equal(pm.cloud(4), base.cloud(1))
     np.testing.assert_array_equal(pm.w_places[[5, 0]], base.w[[2, 0]])
     assert DescriptorIndex(np.asarray(pm.v), "exact").search(-base.v[2], 1)[0][0] == 5
+
+
+def test_icp_tries_are_budgeted_and_a_hopeless_query_still_fails(world, model):
+    pm = PlaceMap.build(StreetDataset(world, n=8), model, every_m=None)
+    elsewhere = scan_at(street_world(seed=5), 40.0, 0.3, 90.0)  # a street the map does not hold
+    budgeted = Localizer(pm, model, LocalizerConfig(max_icp_tries=3)).localize(elsewhere)
+    assert not budgeted.success and budgeted.icp_tries == 3 and np.isnan(budgeted.x_m)
+    unbounded = Localizer(pm, model, LocalizerConfig(max_icp_tries=100, confident_yaw=2.0)).localize(elsewhere)
+    assert not unbounded.success and unbounded.icp_tries == 5 * 4  # every candidate, every hypothesis
+    assert unbounded.fitness < 0.55 and budgeted.fitness < 0.55  # no wrong pose either way
