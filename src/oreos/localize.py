@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
@@ -395,6 +396,9 @@ def _preparer() -> Any:
 
         _PREPARER.append(ThreadPoolExecutor(max_workers=2, thread_name_prefix="oreos-prepare"))
     return _PREPARER[0]
+
+
+os.register_at_fork(after_in_child=_PREPARER.clear)  # a forked child has none of its parent's threads
 
 
 def _prepare_long_lived(cloud: np.ndarray, config: RegistrationConfig) -> PreparedTarget:
