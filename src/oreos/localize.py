@@ -21,8 +21,9 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
    no extra hypotheses, ``confident_yaw``; one far behind the best aligned
    similarity is not tried, ``max_similarity_gap``), so a hopeless query
    ends in a bounded time, as a failure. A map place's cloud is read from
-   disk and prepared (covariances, voxel map, kd-tree) on its first use and
-   kept in a cache bounded in megabytes (``cache_mb``).
+   disk and prepared (covariances, voxel map, kd-tree) on its first use, the
+   first candidate's in a helper thread while the yaw and the query's cloud
+   are computed, and kept in a cache bounded in megabytes (``cache_mb``).
 
 The result is a success when the best fitness (share of query points within
 ``inlier_distance_m`` of the map place's cloud) reaches ``min_fitness``, ICP
@@ -121,7 +122,8 @@ class LocalizerConfig:
     """The same for a model without a yaw estimate (12 guesses a candidate: 3 candidates' worth)."""
     confident_yaw: float = 0.95
     """A candidate whose yaw confidence reaches this gets only its yaw estimate and the first offset (+180 deg,
-    a yaw head's typical confident mistake) tried, not the +-10 deg ones: on that map the first candidates of successes had 0.98-1.0 (5th percentile 0.98), those of
+    a yaw head's typical confident mistake) tried, not the +-10 deg ones: on that map the first candidates
+    of successes had 0.98-1.0 (5th percentile 0.98), those of
     failures 0.32-0.78. > 1: every candidate gets every hypothesis."""
     max_similarity_gap: float = 1.0
     """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
@@ -133,7 +135,7 @@ class LocalizerConfig:
     about 1.6 ms a query (``benchmarks/val_retrieval.py --rerank``)."""
     index: str = "auto"
     """kNN index over ``v``: ``exact`` (numpy), ``hnsw`` / ``ivf`` (faiss, approximate, for maps of
-    hundreds of thousands of places), ``auto`` (exact below 200,000 places)."""
+    hundreds of thousands of places), ``auto`` (exact below 50,000 places; a map saved with an index uses it)."""
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
 
     def __post_init__(self) -> None:
@@ -235,16 +237,16 @@ class Localizer:
         check_model_matches(manifest, model, map_dir)
         return cls(PlaceMap.load(map_dir), model, config)
 
-    def _target(self, i: int) -> PreparedTarget:
-        """Place ``i`` prepared for registration: from the cache, else read from the map and prepared; the
-        least recently used places are dropped while the cache holds more than ``cache_mb`` (or
-        ``cache_size`` places), the newest always kept."""
+    def _target(self, i: int, pending: dict[int, Any] | None = None) -> PreparedTarget:
+        """Place ``i`` prepared for registration: from the cache, else read from the map and prepared (or
+        taken from ``pending``, preparations started ahead); the least recently used places are dropped
+        while the cache holds more than ``cache_mb`` (or ``cache_size`` places), the newest always kept."""
         t = self._targets.get(i)
         if t is not None:
             self._targets.move_to_end(i)
             return t
-        cloud = self.map.cloud(i)
-        t = _preparer().submit(_prepare_long_lived, cloud, self.config.registration).result()
+        future = (pending or {}).pop(i, None) or self._start_preparing(i)
+        t = future.result()
         self._targets[i] = t
         # counted from the dict itself (about 100 entries, microseconds against the milliseconds of a
         # preparation): a with_config() copy shares the dict, a service worker gets a copy of it
@@ -254,6 +256,10 @@ class Localizer:
             _, old = self._targets.popitem(last=False)
             self._target_bytes -= old.nbytes
         return t
+
+    def _start_preparing(self, i: int) -> Any:
+        """A future of place ``i`` prepared (its cloud read here: a damaged map file raises here)."""
+        return _preparer().submit(_prepare_long_lived, self.map.cloud(i), self.config.registration)
 
     # ---------------------------------------------------------------- localization
     def localize(self, points: np.ndarray, k: int | None = None) -> LocalizationResult:
@@ -291,6 +297,8 @@ class Localizer:
         else:
             idx, dist = self._index.search(v[0], k)
         timer.lap("search")
+        first = int(idx[0])  # the likeliest candidate: prepared in a helper thread during the next two stages
+        pending = {} if first in self._targets else {first: self._start_preparing(first)}
 
         with torch.inference_mode():
             if ranked is not None:  # the re-ranking's correlation curves already hold the yaw
@@ -319,7 +327,7 @@ class Localizer:
                 if h >= len(cand_hyps) or tries >= budget:
                     continue
                 yaw0 = cand_hyps[h]
-                res = register(self._target(cand.index), source, rot_z(yaw0), cfg.registration)
+                res = register(self._target(cand.index, pending), source, rot_z(yaw0), cfg.registration)
                 tries += 1
                 if not math.isfinite(cand.fitness) or res.fitness > cand.fitness:
                     cand.fitness = res.fitness
@@ -388,9 +396,9 @@ _PREPARER: list[Any] = []
 def _preparer() -> Any:
     """The threads that prepare map places. A prepared place lives in the cache and dies in any order; made in
     these threads, its many small allocations come from their own glibc arenas, not from the heap the
-    network and the query use, so evicted places leave reusable holes instead of fragmenting it (measured
-    on the 1,000-place map, 200 MB cache, 300 queries: RSS 175 MB above start-up in the main thread, see
-    docs/scale.md)."""
+    network and the query use, so evicted places leave reusable holes instead of fragmenting it (the
+    1,000-place simulated map, 200 MB cache, 300 queries: RssAnon 354 MB, 473 MB when the main thread
+    prepared them; 153 MB at start-up)."""
     if not _PREPARER:
         from concurrent.futures import ThreadPoolExecutor
 
