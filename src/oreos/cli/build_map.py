@@ -32,15 +32,23 @@ def register(app: typer.Typer) -> None:
                                        "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
         poses: Path = typer.Option(None, "--poses", help="Poses file, TUM (t x y z qx qy qz qw, matched by time in a bag) "
                                    "or KITTI (3x4, one line per scan or message); for a bag or a folder of scans."),
+        engine: str = typer.Option("local", "--engine", help="local (this process) or ray (a Ray Data pipeline: "
+                                   "pip install 'oreos[distributed]'); both write the same map."),
+        address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
+                                    "`ray start --head`, ray://HEAD:10001, or auto); default: a local Ray here."),
+        ray_cpus: int = typer.Option(2, "--ray-cpus", help="--engine ray without --address: CPUs of the local Ray."),
+        ray_workers: int = typer.Option(None, "--ray-workers", help="--engine ray: copies of the model describing "
+                                        "scans (default: one a CPU of the Ray cluster, one a GPU where it has GPUs)."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
         from oreos.outputs import check_output, locked
 
+        ray = _ray_options(engine, address, ray_cpus, ray_workers)
         check_output(out, "map", force=force, inputs=[data, weights, poses])
         kept_as_it_was(out)
         source = dataset_options(data, topic, pose_topic, poses)
         with locked(out):
-            pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m, source)
+            pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m, source, ray)
             pm.save(out, force=force)
         size = sum(p.stat().st_size for p in out.iterdir())
         console.print(
@@ -68,9 +76,28 @@ def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses
     return {} if poses is None else {"poses_file": poses}
 
 
+def _ray_options(engine: str, address: str | None, cpus: int, workers: int | None) -> Any:
+    """The options of ``--engine ray`` (None for the local engine); refuses Ray options without it."""
+    from oreos.errors import ConfigError
+
+    if engine not in ("local", "ray"):
+        raise ConfigError(f"--engine must be local or ray, got {engine!r}")
+    if engine == "local":
+        if address or workers is not None:
+            raise ConfigError("--address and --ray-workers are for --engine ray")
+        return None
+    from oreos.distributed import require_ray
+    from oreos.distributed.ray_build import RayBuildOptions
+
+    require_ray()
+    return RayBuildOptions(address=address, num_cpus=cpus, workers=workers)
+
+
 def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | None, frames: str | None,
-           every_m: float, voxel_m: float, source: dict[str, Any] | None = None) -> tuple[Any, Any]:
-    """The place map of ``data`` (with a progress bar) and the dataset it came from."""
+           every_m: float, voxel_m: float, source: dict[str, Any] | None = None,
+           ray: Any = None) -> tuple[Any, Any]:
+    """The place map of ``data`` (with a progress bar) and the dataset it came from; on Ray with ``ray``
+    (:class:`~oreos.distributed.ray_build.RayBuildOptions`)."""
     from oreos.datasets.factory import open_dataset
     from oreos.localize import load_model
     from oreos.mapping import PlaceMap
@@ -90,8 +117,15 @@ def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | Non
             def on_progress(done: int, total: int) -> None:
                 bar.update(task, completed=done, total=total, info=f"{done}/{total} places")
 
-            pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
-                                cloud_voxel_m=voxel_m, on_progress=on_progress)
+            if ray is None:
+                pm = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=sensor,
+                                    cloud_voxel_m=voxel_m, on_progress=on_progress)
+            else:
+                from oreos.distributed.ray_build import build_map_ray, source_of
+
+                bar.update(task, info="starting Ray" if ray.address is None else f"joining Ray at {ray.address}")
+                pm = build_map_ray(dataset, source_of(data, sensor, source), model, ray, every_m=every_m or None,
+                                   frames=frames, cloud_voxel_m=voxel_m, on_progress=on_progress)
     finally:
         if hasattr(dataset, "close"):
             dataset.close()
