@@ -164,7 +164,7 @@ def remove_cmd(
 def index_cmd(
     map_dir: Path = typer.Argument(..., help="Map folder."),
     kind: str = typer.Option("auto", "--kind", help="exact, ivf (trained on the map's descriptors), hnsw, or auto "
-                             "(exact below 200,000 places)."),
+                             "(exact below 50,000 places)."),
 ) -> None:
     """Rebuild and save the map's search index."""
     from oreos.map_ops import reindex
