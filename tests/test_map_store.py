@@ -201,3 +201,21 @@ def test_icp_tries_are_budgeted_and_a_hopeless_query_still_fails(world, model):
     unbounded = Localizer(pm, model, LocalizerConfig(max_icp_tries=100, confident_yaw=2.0)).localize(elsewhere)
     assert not unbounded.success and unbounded.icp_tries == 5 * 4  # every candidate, every hypothesis
     assert unbounded.fitness < 0.55 and budgeted.fitness < 0.55  # no wrong pose either way
+
+
+def test_save_auto_keeps_an_approximate_index_but_not_an_exact_one_of_a_large_map(tmp_path, monkeypatch):
+    import oreos.mapping as mapping
+
+    pm = tiny_map(400)
+    pm.index("hnsw")
+    out = pm.save(tmp_path / "a")  # auto keeps the index the map has
+    assert json.loads((out / "manifest.json").read_text())["index"]["kind"] == "hnsw"
+    import oreos.map_index as map_index
+
+    monkeypatch.setattr(mapping, "AUTO_APPROX_MIN_PLACES", 100)  # 400 places count as a large map
+    monkeypatch.setattr(map_index, "AUTO_APPROX_MIN_PLACES", 100)
+    big = tiny_map(400)
+    big.index("exact")  # e.g. searched before saving
+    out = big.save(tmp_path / "b")
+    assert json.loads((out / "manifest.json").read_text())["index"]["kind"] == "ivf"
+    assert PlaceMap.load(out).index().kind == "ivf"

@@ -307,9 +307,12 @@ class PlaceMap:
         path = Path(path)
         if path.exists() and not path.is_dir():
             raise MapError(f"{path}: exists and is not a folder; choose another --out")
-        search = self._index if self._index is not None and index in ("auto", self._index.kind) else None
-        if search is None and index == "auto" and self.index_entry is not None and self.path is not None:
-            search = self.index()
+        search = self._index
+        if search is None and self.index_entry is not None and self.path is not None:
+            search = self.index()  # the saved one, opened (not rebuilt)
+        if search is not None and (search.kind != index if index != "auto" else
+                                   search.kind == "exact" and len(self) >= AUTO_APPROX_MIN_PLACES):
+            search = None  # another kind asked for, or an exact index in memory where auto wants IVF
         search = search or DescriptorIndex(self.v, index)
         with output_dir(path, "map", force=force) as tmp:
             arrays = {name: write_array(tmp / f"{name}.npy", [arr], arr.dtype, tuple(arr.shape))
