@@ -77,6 +77,13 @@ def clean_points(points: np.ndarray, *, source: str = "scan", min_points: int = 
     """Drop non-finite rows and rows beyond :data:`MAX_COORD_M` (a warning with their counts)
     and check the minimum point count (the error says what was dropped)."""
     points = np.ascontiguousarray(points, dtype=np.float32)
+    if points.ndim == 2 and len(points) >= max(min_points, 1):
+        # the common case first: the largest and smallest of all values (NaN propagates through both) finite and
+        # within MAX_COORD_M, so nothing is dropped; 0.07 vs 4.5 ms for 120k points (oreos serve reads every
+        # payload here). A large intensity only takes the exact path below.
+        hi, lo = float(points.max()), float(points.min())
+        if math.isfinite(hi) and math.isfinite(lo) and max(hi, -lo) <= MAX_COORD_M:
+            return points
     finite = np.isfinite(points).all(axis=1)
     far = finite & (np.abs(points[:, :3]) > MAX_COORD_M).any(axis=1)
     n_bad, n_far, n_all = int((~finite).sum()), int(far.sum()), len(points)
