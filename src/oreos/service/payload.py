@@ -82,24 +82,37 @@ class ScratchDir:
         :class:`~oreos.service.errors.UnreadableScan` with the reader's message (naming
         ``payload.filename``) when the bytes are no scan.
         """
-        from oreos.io.readers import read_scan
+        path = self.write(payload)
+        try:
+            return read_written(path, payload.filename)
+        finally:
+            path.unlink(missing_ok=True)
 
-        rel = safe_name(payload.filename)
-        path = self.path / rel
+    def write(self, payload: ScanPayload) -> Path:
+        """Write the payload's bytes under its safe name in this folder (the caller removes the file)."""
+        path = self.path / safe_name(payload.filename)
         try:
             path.parent.mkdir(exist_ok=True)
             path.write_bytes(payload.data)
-            try:
-                return read_scan(path, min_points=1)
-            finally:
-                path.unlink(missing_ok=True)
-        except OreosError as exc:
-            raise UnreadableScan(str(exc).replace(str(path), payload.filename)) from None
         except OSError as exc:  # the scratch folder itself: not the client's fault
             raise ServiceError(f"cannot write the scan to {self.path}: {exc.strerror or exc}") from None
+        return path
 
     def close(self) -> None:
         shutil.rmtree(self.path, ignore_errors=True)
+
+
+def read_written(path: Path, filename: str) -> np.ndarray:
+    """The points of a payload written by :meth:`ScratchDir.write` (also in another process: ``--processes``
+    hands a worker the file, not the bytes); the reader's message names the client's ``filename``."""
+    from oreos.io.readers import read_scan
+
+    try:
+        return read_scan(path, min_points=1)
+    except OreosError as exc:
+        raise UnreadableScan(str(exc).replace(str(path), filename)) from None
+    except OSError as exc:
+        raise ServiceError(f"cannot read the scan back from {path}: {exc.strerror or exc}") from None
 
 
 def json_line(result: LocalizationResult, scan: str) -> dict[str, Any]:

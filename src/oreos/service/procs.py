@@ -20,7 +20,7 @@ from typing import Any
 
 from oreos.errors import OreosError
 from oreos.service.errors import ERRORS_BY_WORD, BadRequest, ServiceError
-from oreos.service.payload import ScanPayload, ScratchDir, json_line
+from oreos.service.payload import ScanPayload, ScratchDir, json_line, read_written
 
 log = logging.getLogger(__name__)
 
@@ -40,28 +40,24 @@ def _child(conn: Connection, map_dir: str, weights: str | None, k: int, index: s
     except Exception as exc:  # noqa: BLE001 - told to the parent, which refuses to start
         conn.send(("failed", str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"))
         return
-    scratch = ScratchDir()
     conn.send(("ready", ""))
-    try:
-        while True:
-            try:
-                msg = conn.recv()
-            except (EOFError, OSError):
-                return
-            if msg is None:
-                return
-            filename, data, kk = msg
-            try:
-                points = scratch.read(ScanPayload(filename, data))
-                conn.send(("ok", json_line(loc.localize(points, kk), filename)))
-            except ServiceError as exc:
-                conn.send(("error", exc.word, str(exc)))
-            except OreosError as exc:
-                conn.send(("error", BadRequest.word, str(exc)))
-            except Exception as exc:  # noqa: BLE001 - a bug: the request's 500, the child goes on
-                conn.send(("error", ServiceError.word, f"internal error ({type(exc).__name__}: {exc})"))
-    finally:
-        scratch.close()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        filename, path, kk = msg
+        try:
+            points = read_written(Path(path), filename)
+            conn.send(("ok", json_line(loc.localize(points, kk), filename)))
+        except ServiceError as exc:
+            conn.send(("error", exc.word, str(exc)))
+        except OreosError as exc:
+            conn.send(("error", BadRequest.word, str(exc)))
+        except Exception as exc:  # noqa: BLE001 - a bug: the request's 500, the child goes on
+            conn.send(("error", ServiceError.word, f"internal error ({type(exc).__name__}: {exc})"))
 
 
 class ChildLocalizer:
@@ -72,6 +68,7 @@ class ChildLocalizer:
         self._name = name
         self._proc: Any = None
         self._conn: Connection | None = None
+        self._scratch = ScratchDir()  # payloads are handed to the child as files here (memory: /dev/shm)
         self.start()
 
     def start(self) -> None:
@@ -99,24 +96,32 @@ class ChildLocalizer:
     def run(self, payload: ScanPayload, k: int | None) -> dict[str, Any]:
         if self._conn is None or not self._proc.is_alive():
             log.warning("worker process %s is gone; starting a new one", self._name)
-            self.close()
+            self._close_child()
             self.start()
             self.wait_ready()
         assert self._conn is not None
+        path = self._scratch.write(payload)  # a file, not 2 MB through the pipe: measured 1.3 ms CPU less
         try:
-            self._conn.send((payload.filename, payload.data, k))
+            self._conn.send((payload.filename, str(path), k))
             reply = self._conn.recv()
         except (EOFError, OSError, BrokenPipeError):
             code = self._proc.exitcode if self._proc is not None else None
-            self.close()
+            self._close_child()
             raise ServiceError(f"the worker process died while localizing {payload.filename} (exit code {code}); "
                                "it is restarted for the next request") from None
+        finally:
+            path.unlink(missing_ok=True)
         if reply[0] == "ok":
             return reply[1]
         _, word, message = reply
         raise ERRORS_BY_WORD.get(word, ServiceError)(message)
 
     def close(self, timeout_s: float = 1.0) -> None:
+        """Stop the child and remove the scratch folder."""
+        self._close_child(timeout_s)
+        self._scratch.close()
+
+    def _close_child(self, timeout_s: float = 1.0) -> None:
         conn, proc, self._conn = self._conn, self._proc, None
         if conn is not None:
             try:

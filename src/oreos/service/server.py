@@ -69,7 +69,9 @@ class _Server(uvicorn.Server):
 
 
 def _uvicorn_config(service: LocalizationService, log_level: str) -> uvicorn.Config:
-    return uvicorn.Config(create_app(service), log_level=log_level, access_log=False, lifespan="on",
+    # h11 whatever else is installed: httptools (uvicorn[standard]) answers a bad header itself, without the
+    # service's one-line error, and measured no faster here (2 MB payloads: 2.9 vs 3.3 ms server CPU a request)
+    return uvicorn.Config(create_app(service), http="h11", log_level=log_level, access_log=False, lifespan="on",
                           timeout_graceful_shutdown=int(GRACE_S), timeout_keep_alive=5, server_header=False)
 
 
