@@ -138,7 +138,9 @@ def cpu_s(pid: int) -> float:
 def start_server(args: argparse.Namespace) -> tuple[subprocess.Popen[str], str, float]:
     cmd = [sys.executable, "-c", "from oreos.cli.main import app; app()", "serve", str(args.map), "--port", "0",
            "--workers", str(args.workers), "--queue", str(args.queue), "--timeout-s", "30",
-           "--processes" if args.processes else "--threads"]
+           "--processes" if args.processes else "--threads",
+           *(["--cache-mb", f"{args.cache_mb:g}"] if args.cache_mb is not None else []),
+           *(["--preload", str(args.preload)] if args.preload else [])]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     assert proc.stderr is not None
@@ -254,6 +256,8 @@ def main() -> None:
     ap.add_argument("--clients", default="2,4", help="closed-loop runs: client counts")
     ap.add_argument("--rates", default="60", help="open-loop runs: requests per second")
     ap.add_argument("--processes", action="store_true", help="oreos serve --processes (else --threads)")
+    ap.add_argument("--cache-mb", type=float, help="oreos serve --cache-mb (default: the localizer's, 200)")
+    ap.add_argument("--preload", type=int, default=0, help="oreos serve --preload")
     ap.add_argument("--docs", type=Path, help="write the table into this Markdown page (between its markers)")
     args = ap.parse_args()
 
@@ -286,7 +290,9 @@ def main() -> None:
 
     cmd = "python benchmarks/bench_service.py " + " ".join(sys.argv[1:])
     lines = [
-        f"`oreos serve {'--processes' if args.processes else '--threads'}` with {args.workers} workers, "
+        f"`oreos serve {'--processes' if args.processes else '--threads'}"
+        f"{f' --cache-mb {args.cache_mb:g}' if args.cache_mb is not None else ''}"
+        f"{f' --preload {args.preload}' if args.preload else ''}` with {args.workers} workers, "
         f"queue {args.queue}, on a {places:,}-place simulated HDL-64E map "
         f"(`{args.map}`); {args.requests:,} requests a run, scans of `{args.queries}` (about 120k points, "
         "2 MB each) as raw bytes on loopback.",
@@ -295,7 +301,7 @@ def main() -> None:
         "|" + "---|" * len(HEADER),
         *("| " + " | ".join(r.row()) + " |" for r in runs),
         "",
-        f"- start to ready (process start, imports, model, map, {min(places, 1000)} places prepared): "
+        f"- start to ready (process start, imports, model, map, {args.preload} places prepared): "
         f"{ready_s:.1f} s; server RSS when ready {rss_ready:.0f} MB",
         f"- SIGTERM to exit under load (4 clients sending): {stop_s:.2f} s",
         f"- {machine_line()}; load average (1, 5, 15 min) before {', '.join(f'{x:.2f}' for x in load_before)}, "

@@ -338,6 +338,7 @@ def test_worker_processes_answer_the_same_and_a_dead_one_is_restarted(street):
         bad = _post(srv.url, b"\x01\x02\x03", "bad.bin", token=None)
         assert bad.status_code == 400 and bad.json()["error"].startswith("bad.bin: size 3 bytes")
         child = srv.service.contexts[0]
+        assert not list(child._scratch.path.rglob("*.bin"))  # the payload files handed to the child are gone
         first = child.pid
         os.kill(first, signal.SIGKILL)
         _wait_for(lambda: not child._proc.is_alive(), "the child died")
@@ -407,11 +408,21 @@ def test_the_client(street, server):
         OreosClient("http://127.0.0.1:9", timeout_s=5).health()
 
 
+def test_the_localizer_options_reach_every_worker(street):
+    from oreos.localize import LocalizerConfig
+
+    default = _config(street).localizer_config()
+    assert default.cache_mb == LocalizerConfig().cache_mb and default.preload == 0
+    cfg = _config(street, cache_mb=50.0, preload=3, k=2).localizer_config()
+    assert (cfg.cache_mb, cfg.preload, cfg.k) == (50.0, 3, 2)
+
+
 def test_cli_serve_refuses_bad_options_with_one_line(street, tmp_path):
     for args, words in [([str(tmp_path / "nomap")], "nomap"),
                         ([str(street["map"]), "--host", "0.0.0.0"], "--token is required"),
                         ([str(street["map"]), "--workers", "0"], "--workers must be in"),
-                        ([str(street["map"]), "--port", "70000"], "--port must be in")]:
+                        ([str(street["map"]), "--port", "70000"], "--port must be in"),
+                        ([str(street["map"]), "--cache-mb", "-1"], "--cache-mb must be")]:
         r = runner.invoke(app, ["serve", *args])
         assert r.exit_code == 1, (args, r.output)
         assert r.output.count("error:") == 1 and words in r.output and "Traceback" not in r.output

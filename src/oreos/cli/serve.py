@@ -28,6 +28,10 @@ def register(app: typer.Typer) -> None:
         max_mb: float = typer.Option(64.0, "--max-mb", help="Largest scan accepted, in MiB (413 above)."),
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
         index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf."),
+        cache_mb: float = typer.Option(None, "--cache-mb", help="Prepared map places each worker keeps for ICP, in MB "
+                                       "(default 200; about 1.8 MB a place of an HDL-64E map): a place not in it is "
+                                       "prepared on its way, 5-10 ms CPU."),
+        preload: int = typer.Option(0, "--preload", help="Map places prepared at start (within --cache-mb)."),
         processes: bool = typer.Option(False, "--processes/--threads",
                                        help="One child process a worker (own localizer, the map's memory once a "
                                             "worker): the localizer holds the GIL, so threads add no throughput."),
@@ -52,7 +56,7 @@ def register(app: typer.Typer) -> None:
 
         config = ServiceConfig(map_dir=map_dir, host=host, port=port, workers=workers, queue=queue,
                                timeout_s=timeout_s, token=token, k=k, max_mb=max_mb, weights=weights, index=index,
-                               processes=processes)
+                               processes=processes, cache_mb=cache_mb, preload=preload)
         PlaceMap.read_manifest(map_dir)  # a wrong folder fails here, before the port is taken
         sock = bind(host, port)
         url = url_of(sock)

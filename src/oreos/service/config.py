@@ -7,6 +7,7 @@ import math
 import socket
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from oreos.errors import ConfigError
 
@@ -56,6 +57,12 @@ class ServiceConfig:
     processes: bool = False
     """Each worker thread drives a child process with its own localizer (the map's memory once a worker):
     the localizer holds the GIL for much of its work, so threads do not add throughput."""
+    cache_mb: float | None = None
+    """Prepared map places each worker keeps (``LocalizerConfig.cache_mb``; None: its default, 200 MB). A map
+    place not in it is prepared for ICP on its way (5-10 ms CPU): a map held whole needs about 1.8 MB a place
+    of a simulated HDL-64E map, once a worker."""
+    preload: int = 0
+    """Map places prepared at start (within ``cache_mb``)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -72,6 +79,10 @@ class ServiceConfig:
             raise ConfigError(f"--k must be >= 1, got {self.k}")
         if not (math.isfinite(self.retry_after_s) and self.retry_after_s >= 0):
             raise ConfigError(f"retry_after_s must be >= 0, got {self.retry_after_s}")
+        if self.cache_mb is not None and not (math.isfinite(self.cache_mb) and self.cache_mb >= 0):
+            raise ConfigError(f"--cache-mb must be a number >= 0, got {self.cache_mb}")
+        if self.preload < 0:
+            raise ConfigError(f"--preload must be >= 0, got {self.preload}")
         if self.token is not None:
             if not self.token or any(c.isspace() or not c.isprintable() for c in self.token):
                 raise ConfigError("--token must be a non-empty string without spaces or control characters")
@@ -81,6 +92,13 @@ class ServiceConfig:
         if self.token is None and not is_loopback(self.host):
             raise ConfigError(f"--host {self.host} is not a loopback address: anyone who reaches it could use the "
                               "service, so --token is required (or $OREOS_SERVE_TOKEN)")
+
+    def localizer_config(self) -> Any:
+        """The :class:`~oreos.localize.LocalizerConfig` of every worker."""
+        from oreos.localize import LocalizerConfig
+
+        extra = {} if self.cache_mb is None else {"cache_mb": float(self.cache_mb)}
+        return LocalizerConfig(k=self.k, index=self.index, preload=self.preload, **extra)
 
     @property
     def max_bytes(self) -> int:

@@ -125,10 +125,9 @@ class LocalizationService:
 
     # ---------------------------------------------------------------- loading
     def _load_map(self) -> Any:
-        from oreos.localize import Localizer, LocalizerConfig
+        from oreos.localize import Localizer
 
-        cfg = LocalizerConfig(k=self.config.k, index=self.config.index)
-        return Localizer.load(self.config.map_dir, config=cfg, weights=self.config.weights)
+        return Localizer.load(self.config.map_dir, config=self.config.localizer_config(), weights=self.config.weights)
 
     def start(self) -> None:
         """Load in a daemon thread (a SIGTERM during loading need not wait for it)."""
@@ -182,7 +181,7 @@ class LocalizationService:
         from oreos.service.procs import ChildLocalizer
 
         cfg = self.config
-        children = [ChildLocalizer(cfg.map_dir, cfg.weights, cfg.k, cfg.index, f"oreos-worker-{i}")
+        children = [ChildLocalizer(cfg.map_dir, cfg.weights, cfg.localizer_config(), f"oreos-worker-{i}")
                     for i in range(cfg.workers)]
         try:
             info = map_info(SimpleNamespace(map=PlaceMap.load(cfg.map_dir, verify=False)), cfg)

@@ -27,16 +27,16 @@ log = logging.getLogger(__name__)
 _CTX = mp.get_context("spawn")  # never fork a process with threads, torch and a running event loop
 
 
-def _child(conn: Connection, map_dir: str, weights: str | None, k: int, index: str) -> None:
+def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the children
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import torch
 
-    from oreos.localize import Localizer, LocalizerConfig
+    from oreos.localize import Localizer
 
     torch.set_num_threads(1)
     try:
-        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
+        loc = Localizer.load(map_dir, config=config, weights=weights)
     except Exception as exc:  # noqa: BLE001 - told to the parent, which refuses to start
         conn.send(("failed", str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"))
         return
@@ -63,8 +63,9 @@ def _child(conn: Connection, map_dir: str, weights: str | None, k: int, index: s
 class ChildLocalizer:
     """One worker thread's child process; :meth:`run` sends it a payload and waits for the JSON line."""
 
-    def __init__(self, map_dir: Path, weights: Path | None, k: int, index: str, name: str) -> None:
-        self._args = (str(map_dir), str(weights) if weights else None, k, index)
+    def __init__(self, map_dir: Path, weights: Path | None, config: Any, name: str) -> None:
+        """``config``: the child's :class:`~oreos.localize.LocalizerConfig`."""
+        self._args = (str(map_dir), str(weights) if weights else None, config)
         self._name = name
         self._proc: Any = None
         self._conn: Connection | None = None
