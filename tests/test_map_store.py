@@ -41,8 +41,8 @@ def test_load_reads_no_array(tmp_path, monkeypatch):
     monkeypatch.setattr(mapping, "sha256_file", no_reading)
     monkeypatch.setattr(store, "sha256_file", no_reading)
     pm = PlaceMap.load(out)
-    assert isinstance(pm.w, Rows) and isinstance(pm.cloud_cm, Rows) and isinstance(pm.poses, Rows)
-    assert isinstance(pm.v, np.memmap)  # mapped, not read
+    assert isinstance(pm.w, Rows) and isinstance(pm.cloud_cm, Rows)  # read on demand
+    assert isinstance(pm.v, np.memmap) and isinstance(pm.poses, np.memmap)  # mapped, not read
     assert len(pm) == 6 and pm.w.shape == (6, 1, 900)
     monkeypatch.undo()
     np.testing.assert_array_equal(pm.w[[4, 1, 4]], tiny_map(6).w[[4, 1, 4]])  # read on demand, any order

@@ -6,12 +6,14 @@ header must declare the shape and dtype the manifest lists and the file must
 be exactly as long as that (a cheap check, microseconds, instead of hashing
 gigabytes). Then:
 
-- ``v`` is memory-mapped (``np.load(mmap_mode="r")``): exact search reads it
-  all anyway, and the kernel's page cache holds it, not the process's heap;
-- every other array is a :class:`Rows`: rows are read on demand with
-  ``os.pread`` (the orientation descriptors of the re-ranked candidates, the
-  clouds and poses of the few verified ones), so a query costs a few hundred
-  kilobytes of reads and nothing stays mapped into the process.
+- ``v`` and the small per-place arrays (poses, frame ids, sessions: 136
+  bytes a place) are memory-mapped (``np.load(mmap_mode="r")``): exact
+  search reads ``v`` all anyway, and the kernel's page cache holds it, not
+  the process's heap;
+- the bulk, ``w`` and the clouds, is a :class:`Rows`: rows read on demand
+  with ``os.pread`` (the orientation descriptors of the re-ranked
+  candidates, the clouds of the few verified ones), so a query costs a few
+  hundred kilobytes of reads and none of it stays mapped into the process.
 
 A file truncated or replaced after the load is caught at its first use: every
 read checks the file's size (``fstat``, about a microsecond) and a short read
@@ -157,6 +159,12 @@ class Rows(FileGuard):
 
     def __repr__(self) -> str:
         return f"Rows({self.path.name}, shape={self.shape}, dtype={self.dtype})"
+
+    def __getattr__(self, name: str) -> Any:
+        """Any other ndarray attribute (``tolist``, ``min``, ``astype``...) on the whole array, read in full."""
+        if name.startswith("_") or name in ("fd", "path", "shape", "dtype", "offset", "row_bytes", "file_bytes"):
+            raise AttributeError(name)
+        return getattr(self.read(0, len(self)), name)
 
     def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
         arr = self.read(0, len(self))

@@ -25,7 +25,8 @@ the old map or none), each array hashed while it is written.
 :meth:`PlaceMap.load` reads only the manifest and the arrays' headers (a
 cheap check: format, layout, the manifest's own checksum, shapes, dtypes and
 file sizes) and opens the arrays without reading them (:mod:`oreos.map_store`:
-``v`` memory-mapped, the rest read a few rows at a time); ``verify=True`` (and
+``v`` and the per-place arrays memory-mapped, ``w`` and the clouds read a few
+rows at a time); ``verify=True`` (and
 ``oreos map verify``) also checks every file's SHA-256 and that poses and
 descriptors are finite. Anything wrong is a :class:`~oreos.errors.MapError`
 naming the file, at load or at the first use of a file changed since.
@@ -86,9 +87,10 @@ class PlaceMap:
     """Places with poses, descriptors and clouds; see the module docstring.
 
     The arrays are numpy arrays (a map built in memory) or, for a loaded map,
-    ``v`` memory-mapped and the others :class:`~oreos.map_store.Rows` read on
-    demand; index them like arrays (``pm.poses[i]``, ``pm.w[idx]``,
-    ``np.asarray(pm.v)``).
+    read-only memory maps (``poses``, ``frame_ids``, ``v``, ``cloud_offsets``,
+    ``session``, ``place_scan``) and :class:`~oreos.map_store.Rows` read on
+    demand (``w``, ``cloud_cm``; index them like arrays: ``pm.w[idx]``,
+    ``np.asarray(pm.w)`` reads it all).
     """
 
     sensor: SensorPreset
@@ -376,11 +378,14 @@ class PlaceMap:
         if (sensor.rows, sensor.cols) != (sensor_info["rows"], sensor_info["cols"]):
             raise MapError(f"{path / MANIFEST}: sensor {sensor.name!r} is now {sensor.rows}x{sensor.cols}, "
                            f"the map was built for {sensor_info['rows']}x{sensor_info['cols']}")
-        arrays: dict[str, Any] = {name: rows[name] for name in ARRAY_DTYPES}
-        arrays["v"] = mapped(rows["v"])
+        # the bulk, w and the clouds, is read a few rows at a time; the per-place arrays (136 bytes a place)
+        # and v are memory-mapped: numpy arrays, their pages read when touched
+        arrays: dict[str, Any] = {name: rows[name] if name in ("w", "cloud_cm") else mapped(rows[name])
+                                  for name in ARRAY_DTYPES}
+        extra = {name: mapped(rows[name]) for name in ("session", "place_scan") if name in rows}
         return cls(sensor=sensor, model=manifest["model"], cloud_voxel_m=float(manifest["cloud"]["voxel_m"]),
-                   info=dict(manifest.get("build", {}), path=str(path)), session=rows.get("session"),
-                   sessions=list(manifest.get("sessions") or []), place_scan=rows.get("place_scan"),
+                   info=dict(manifest.get("build", {}), path=str(path)), session=extra.get("session"),
+                   sessions=list(manifest.get("sessions") or []), place_scan=extra.get("place_scan"),
                    index_entry=index_entry, path=path, _guards=guards, **arrays)
 
 
