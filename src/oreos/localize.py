@@ -107,10 +107,11 @@ class LocalizerConfig:
     preload: int = 0
     """Map places prepared for registration at load (within ``cache_mb``); the others on first use (5-10 ms
     each). 0: start-up reads no cloud (measured: 1,000 places took 9 s and 1.5 GB at start-up)."""
-    cache_mb: float = 200.0
+    cache_mb: float = 128.0
     """Prepared places kept in memory, in megabytes (estimated, :attr:`PreparedTarget.nbytes`, about 1.8 MB a
-    place of a simulated HDL-64E map: about 110 places); the least recently used are dropped. 200 keeps a
-    localizer under 600 MB RSS with torch (about 240 MB) and a 10^6-place index (docs/scale.md)."""
+    place of a simulated HDL-64E map: about 70 places); the least recently used are dropped. With 200 a
+    localizer of a 10^6-place map reached 659 MB RSS after 1,000 queries (torch about 240 MB, the index's
+    touched lists about 150 MB); 128 is for the 600 MB target (docs/scale.md)."""
     cache_size: int = 1_000_000
     """At most this many prepared places as well (the bound that counts is ``cache_mb``)."""
     max_icp_tries: int = 12
