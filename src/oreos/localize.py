@@ -126,6 +126,9 @@ class LocalizerConfig:
     a yaw head's typical confident mistake) tried, not the +-10 deg ones: on that map the first candidates
     of successes had 0.98-1.0 (5th percentile 0.98), those of
     failures 0.32-0.78. > 1: every candidate gets every hypothesis."""
+    prefetch: bool = True
+    """Prepare the first candidate in a helper thread while the yaw and the query's cloud are computed
+    (False: when it is first tried, in line)."""
     max_similarity_gap: float = 1.0
     """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
     verified (1: all ``k`` are)."""
@@ -299,7 +302,7 @@ class Localizer:
             idx, dist = self._index.search(v[0], k)
         timer.lap("search")
         first = int(idx[0])  # the likeliest candidate: prepared in a helper thread during the next two stages
-        pending = {} if first in self._targets else {first: self._start_preparing(first)}
+        pending = {} if first in self._targets or not cfg.prefetch else {first: self._start_preparing(first)}
 
         with torch.inference_mode():
             if ranked is not None:  # the re-ranking's correlation curves already hold the yaw
