@@ -75,6 +75,7 @@ def test_ray_map_equals_the_local_one(street, local_ray):
     np.testing.assert_allclose(a_ray["v"], a_local["v"], atol=1e-5)
     np.testing.assert_allclose(a_ray["w"].astype(np.float32), a_local["w"].astype(np.float32), atol=2e-3, rtol=2e-3)
     assert m_ray["model"] == m_local["model"] and m_ray["sensor"] == m_local["sensor"]
+    assert [dict(s, added_utc=None) for s in m_ray["sessions"]] == [dict(s, added_utc=None) for s in m_local["sessions"]]
     assert m_ray["build"]["engine"]["name"] == "ray" and m_ray["build"]["engine"]["workers"] == 2
     assert m_ray["build"]["median_image_fill"] == m_local["build"]["median_image_fill"]
 

@@ -305,7 +305,10 @@ def build_map_ray(dataset: Any, source: DatasetSource, model: DescriptorModel, o
                   frame_ids=np.asarray(dataset.frame_ids, dtype=np.int64)[positions],
                   v=rows["v"].astype(np.float32), w=rows["w"], cloud_offsets=offsets,
                   cloud_cm=np.concatenate(clouds) if clouds else np.zeros((0, 3), np.int16),
-                  cloud_voxel_m=float(cloud_voxel_m), info=info)
+                  cloud_voxel_m=float(cloud_voxel_m), info=info,
+                  sessions=[{"id": 0, "name": str(getattr(dataset, "name", "") or "session 0"),
+                             "num_places": len(positions), "dataset": info["dataset"],
+                             "added_utc": info["created_utc"]}])
     return pm
 
 
