@@ -41,7 +41,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from common import machine_line
+from common import machine_line, write_between_markers
 
 MARKERS = "<!-- bench_service:{}:begin -->", "<!-- bench_service:{}:end -->"
 """The page's table of each mode (threads, processes) lies between these markers; the rest is left as it is."""
@@ -312,13 +312,7 @@ def main() -> None:
     print(text)
     if args.docs:
         mode = "processes" if args.processes else "threads"
-        BEGIN, END = (m.format(mode) for m in MARKERS)
-        page = args.docs.read_text() if args.docs.exists() else f"{BEGIN}\n{END}\n"
-        if BEGIN not in page or END not in page:
-            raise SystemExit(f"{args.docs}: no {BEGIN} ... {END} markers to write between")
-        head, rest = page.split(BEGIN, 1)
-        args.docs.write_text(head + BEGIN + "\n" + text + "\n" + END + rest.split(END, 1)[1])
-        print(f"wrote {args.docs}")
+        write_between_markers(args.docs, *(m.format(mode) for m in MARKERS), text)
 
 
 if __name__ == "__main__":

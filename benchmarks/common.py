@@ -7,6 +7,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 
 def median_ms(fn: Callable[[], object], *, repeats: int = 50, warmup: int = 5) -> float:
@@ -40,3 +41,14 @@ def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[objec
     text = "\n".join(lines)
     print(text)
     return text
+
+
+def write_between_markers(page_path: Path, begin: str, end: str, text: str) -> None:
+    """Replace what lies between the ``begin`` and ``end`` marker lines of a Markdown page with ``text``
+    (a missing page is made of the markers); the rest of the page is left as it is."""
+    page = page_path.read_text() if page_path.exists() else f"{begin}\n{end}\n"
+    if begin not in page or end not in page:
+        raise SystemExit(f"{page_path}: no {begin} ... {end} markers to write between")
+    head, rest = page.split(begin, 1)
+    page_path.write_text(head + begin + "\n" + text + "\n" + end + rest.split(end, 1)[1])
+    print(f"wrote {page_path}")

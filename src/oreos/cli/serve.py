@@ -29,8 +29,8 @@ def register(app: typer.Typer) -> None:
         weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
         index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf."),
         cache_mb: float = typer.Option(None, "--cache-mb", help="Prepared map places each worker keeps for ICP, in MB "
-                                       "(default 200; about 1.8 MB a place of an HDL-64E map): a place not in it is "
-                                       "prepared on its way, 5-10 ms CPU."),
+                                       "(default: the localizer's, LocalizerConfig.cache_mb; about 1.8 MB a place of "
+                                       "an HDL-64E map): a place not in it is prepared on its way, 5-10 ms CPU."),
         preload: int = typer.Option(0, "--preload", help="Map places prepared at start (within --cache-mb)."),
         processes: bool = typer.Option(False, "--processes/--threads",
                                        help="One child process a worker (own localizer, the map's memory once a "

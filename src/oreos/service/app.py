@@ -196,7 +196,7 @@ def create_app(service: LocalizationService) -> FastAPI:
         Query: ``k`` (candidates verified by ICP). Answer: the JSON line of ``oreos localize --json``."""
         check_token(request, config.token)
         k = parse_k(request.query_params.get("k"))
-        service.require_ready()  # a loading or stopping service answers before the body is read
+        service.require_ready().check_room()  # loading, stopping or full: answered before the body is read
         payload = await read_payload(request, config.max_bytes)
         admitted = time.perf_counter()
         fut = service.submit(payload, k)

@@ -58,7 +58,7 @@ class ServiceConfig:
     """Each worker thread drives a child process with its own localizer (the map's memory once a worker):
     the localizer holds the GIL for much of its work, so threads do not add throughput."""
     cache_mb: float | None = None
-    """Prepared map places each worker keeps (``LocalizerConfig.cache_mb``; None: its default, 200 MB). A map
+    """Prepared map places each worker keeps (``LocalizerConfig.cache_mb``; None: its default). A map
     place not in it is prepared for ICP on its way (5-10 ms CPU): a map held whole needs about 1.8 MB a place
     of a simulated HDL-64E map, once a worker."""
     preload: int = 0

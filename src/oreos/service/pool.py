@@ -80,13 +80,24 @@ class WorkerPool(Generic[C]):
                 raise NotReady("the service is stopping", retry_after_s=self.retry_after_s)
             if self._admitted >= self.workers + self.queue_size:
                 self._rejected += 1
-                raise Busy(f"busy: {self._running} localizations running and {self._admitted - self._running} "
-                           f"waiting (--workers {self.workers}, --queue {self.queue_size}); retry after "
-                           f"{self.retry_after_s:g} s", retry_after_s=self.retry_after_s)
+                raise self._busy()
             self._admitted += 1
             job.future.add_done_callback(lambda _f, j=job: self._release(j))  # first callback: before any waiter
             self._jobs.put(job)
         return job.future
+
+    def check_room(self) -> None:
+        """:class:`Busy` (counted as a rejection) when a :meth:`submit` now would be refused: lets a request be
+        refused before its body is read (under overload, reading 2 MB bodies only to refuse them cost CPU)."""
+        with self._lock:
+            if not self._closed and self._admitted >= self.workers + self.queue_size:
+                self._rejected += 1
+                raise self._busy()
+
+    def _busy(self) -> Busy:
+        return Busy(f"busy: {self._running} localizations running and {self._admitted - self._running} "
+                    f"waiting (--workers {self.workers}, --queue {self.queue_size}); retry after "
+                    f"{self.retry_after_s:g} s", retry_after_s=self.retry_after_s)
 
     def _release(self, job: _Job[C, Any]) -> None:
         job.fn = None  # a cancelled job waiting in the queue keeps no payload alive
