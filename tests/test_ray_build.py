@@ -115,8 +115,14 @@ def test_ray_build_of_an_unreadable_scan_is_one_line_and_writes_nothing(street, 
 
 
 def test_ray_options_need_the_ray_engine(street, tmp_path):
-    r = build(street, tmp_path / "m", "--address", "127.0.0.1:6379")
-    assert r.exit_code == 1 and "--engine ray" in r.output
+    for extra, words in [(["--address", "127.0.0.1:6379"], "--engine ray"), (["--ray-cpus", "2"], "--engine ray"),
+                         (["--engine", "spark"], "--engine must be local or ray")]:
+        r = build(street, tmp_path / "m", *extra)
+        assert r.exit_code == 1 and words in r.output and r.output.count("error:") == 1, (extra, r.output)
+    if HAS_RAY:
+        r = build(street, tmp_path / "m", "--engine", "ray", "--address", "127.0.0.1:6379", "--ray-cpus", "4")
+        assert r.exit_code == 1 and "--ray-cpus is for the local Ray" in r.output
+    assert not (tmp_path / "m").exists()
 
 
 def test_engine_ray_without_ray_names_the_extra(street, tmp_path, monkeypatch):

@@ -36,7 +36,8 @@ def register(app: typer.Typer) -> None:
                                    "pip install 'oreos[distributed]'); both write the same map."),
         address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
                                     "`ray start --head`, ray://HEAD:10001, or auto); default: a local Ray here."),
-        ray_cpus: int = typer.Option(2, "--ray-cpus", help="--engine ray without --address: CPUs of the local Ray."),
+        ray_cpus: int = typer.Option(None, "--ray-cpus", help="--engine ray without --address: CPUs of the local Ray "
+                                     "(default 2)."),
         ray_workers: int = typer.Option(None, "--ray-workers", help="--engine ray: copies of the model describing "
                                         "scans (default: one a CPU of the Ray cluster, one a GPU where it has GPUs)."),
     ) -> None:
@@ -76,21 +77,23 @@ def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses
     return {} if poses is None else {"poses_file": poses}
 
 
-def _ray_options(engine: str, address: str | None, cpus: int, workers: int | None) -> Any:
+def _ray_options(engine: str, address: str | None, cpus: int | None, workers: int | None) -> Any:
     """The options of ``--engine ray`` (None for the local engine); refuses Ray options without it."""
     from oreos.errors import ConfigError
 
     if engine not in ("local", "ray"):
         raise ConfigError(f"--engine must be local or ray, got {engine!r}")
     if engine == "local":
-        if address or workers is not None:
-            raise ConfigError("--address and --ray-workers are for --engine ray")
+        if address or workers is not None or cpus is not None:
+            raise ConfigError("--address, --ray-cpus and --ray-workers are for --engine ray")
         return None
+    if address and cpus is not None:
+        raise ConfigError("--ray-cpus is for the local Ray that build-map starts; a cluster at --address has its own")
     from oreos.distributed import require_ray
     from oreos.distributed.ray_build import RayBuildOptions
 
     require_ray()
-    return RayBuildOptions(address=address, num_cpus=cpus, workers=workers)
+    return RayBuildOptions(address=address, num_cpus=2 if cpus is None else cpus, workers=workers)
 
 
 def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | None, frames: str | None,
