@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
         poses: Path = typer.Option(None, "--poses", help="Poses file, TUM (t x y z qx qy qz qw, matched by time in a bag) "
                                    "or KITTI (3x4, one line per scan or message); for a bag or a folder of scans."),
         engine: str = typer.Option("local", "--engine", help="local (this process) or ray (a Ray Data pipeline: "
-                                   "pip install 'oreos[distributed]'); both write the same map."),
+                                   "pip install 'oreos\\[distributed]'); both write the same map."),
         address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
                                     "`ray start --head`, ray://HEAD:10001, or auto); default: a local Ray here."),
         ray_cpus: int = typer.Option(None, "--ray-cpus", help="--engine ray without --address: CPUs of the local Ray "
