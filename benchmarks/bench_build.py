@@ -51,7 +51,11 @@ each with its own copy of the model and torch at one thread; a worker on a
 node with a GPU uses one GPU. Without `--address`, a local Ray of
 `--ray-cpus` CPUs (default 2) is started for the build and stopped after it.
 The map is the local build's: same places, poses and clouds, descriptors equal
-within float rounding (`tests/test_ray_build.py`)."""
+within float rounding (`tests/test_ray_build.py`). The `--address` path was
+checked on a one-node cluster on this machine (`ray start --head --port 6391
+--num-cpus 2 --block`, then `build-map ... --engine ray --address
+127.0.0.1:6391`: 6 scans, 2 workers, the manifest's `build.engine` names the
+address); no multi-machine cluster was at hand."""
 
 
 def run_local(ds, model, frames: str) -> tuple[object, float]:
