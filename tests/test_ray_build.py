@@ -114,6 +114,21 @@ def test_ray_build_of_an_unreadable_scan_is_one_line_and_writes_nothing(street, 
     assert not (out / "manifest.json").exists()
 
 
+@needs_ray
+def test_a_worker_without_the_dataset_is_one_line_naming_it(street, local_ray, tmp_path):
+    """A node that does not see the dataset at the driver's path (no shared file system) fails the build
+    with the dataset's own error, not a Ray traceback."""
+    from oreos.datasets.factory import open_dataset
+    from oreos.distributed.ray_build import DatasetSource, RayBuildOptions, build_map_ray
+    from oreos.errors import DatasetError
+    from oreos.localize import load_model
+
+    elsewhere = tmp_path / "not-on-this-node"
+    with pytest.raises(DatasetError, match="not-on-this-node"):
+        build_map_ray(open_dataset(street["folder"]), DatasetSource(str(elsewhere)), load_model(street["weights"]),
+                      RayBuildOptions(workers=1), every_m=None)
+
+
 def test_ray_options_need_the_ray_engine(street, tmp_path):
     for extra, words in [(["--address", "127.0.0.1:6379"], "--engine ray"), (["--ray-cpus", "2"], "--engine ray"),
                          (["--engine", "spark"], "--engine must be local or ray")]:

@@ -118,7 +118,10 @@ class ScanDescriber:
         import torch
 
         torch.set_num_threads(1)
-        self.dataset = source.open()
+        try:  # a node without the dataset at this path (no shared file system): the driver's one line
+            self.dataset = source.open()
+        except OreosError as exc:
+            raise _carried(exc) from None
         self.device = torch.device("cuda" if use_gpu and torch.cuda.is_available() else "cpu")
         self.model = model.to(self.device).eval()
         self.preset = preset
@@ -129,8 +132,8 @@ class ScanDescriber:
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         try:
             return self._describe_batch(batch)
-        except OreosError as exc:  # Ray Data keeps only the text of a UDF's error: carry the class in it
-            raise RuntimeError(f"{_MARK}{type(exc).__name__}]{' '.join(str(exc).split())}{_END}") from None
+        except OreosError as exc:
+            raise _carried(exc) from None
 
     def _describe_batch(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         from oreos.registration import downsample
@@ -157,6 +160,12 @@ class ScanDescriber:
         with torch.inference_mode():
             v, w = self.model(torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))[:, None].to(self.device))
         return v.float().cpu().numpy(), w.float().cpu().numpy()
+
+
+def _carried(exc: OreosError) -> RuntimeError:
+    """A worker's OreosError as Ray Data passes it on: only its text survives, so the class travels in it
+    (read back by :func:`as_oreos_error`)."""
+    return RuntimeError(f"{_MARK}{type(exc).__name__}]{' '.join(str(exc).split())}{_END}")
 
 
 # --------------------------------------------------------------------------- Ray itself
@@ -197,7 +206,8 @@ def start_ray(options: RayBuildOptions) -> bool:
         if options.address:
             ray.init(address=options.address, **kwargs)
         else:
-            ray.init(num_cpus=options.num_cpus, **kwargs)
+            # "local": always a new Ray of its own, never the cluster a `ray start` on this machine left running
+            ray.init(address="local", num_cpus=options.num_cpus, **kwargs)
     except OreosError:
         raise
     except Exception as exc:  # noqa: BLE001 - Ray's many ways to fail, as one line
