@@ -435,6 +435,19 @@ def test_cli_serve_refuses_bad_options_with_one_line(street, tmp_path):
         assert r.exit_code == 1 and "cannot listen on 127.0.0.1" in r.output
 
 
+def test_cli_serve_runs_worker_processes_by_default(street):
+    proc = subprocess.Popen([sys.executable, "-c", "from oreos.cli.main import app; app()", "serve", str(street["map"]),
+                             "--port", "0", "--workers", "2"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                            text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()
+        assert "2 worker processes" in first, first
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(60) == 0
+
+
 # ---------------------------------------------------------------------------- the load test
 @dataclass
 class Query:
@@ -539,7 +552,7 @@ def test_load_against_an_oreos_serve_process(street):
     good = [q for q in queries if q.truth is not None]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-c", "from oreos.cli.main import app; app()", "serve", str(map_dir), "--port", "0",
-                             "--workers", "2", "--queue", "2", "--timeout-s", "60"],
+                             "--workers", "2", "--queue", "2", "--timeout-s", "60", "--threads"],
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
     lines: list[str] = []
     url_seen = threading.Event()

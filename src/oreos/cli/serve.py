@@ -32,9 +32,10 @@ def register(app: typer.Typer) -> None:
                                        "(default: the localizer's, LocalizerConfig.cache_mb; about 1.8 MB a place of "
                                        "an HDL-64E map): a place not in it is prepared on its way, 5-10 ms CPU."),
         preload: int = typer.Option(0, "--preload", help="Map places prepared at start (within --cache-mb)."),
-        processes: bool = typer.Option(False, "--processes/--threads",
-                                       help="One child process a worker (own localizer, the map's memory once a "
-                                            "worker): the localizer holds the GIL, so threads add no throughput."),
+        processes: bool = typer.Option(True, "--processes/--threads",
+                                       help="One child process a worker (own localizer and place cache; the "
+                                            "default: the localizer holds the GIL, so threads add no throughput), or "
+                                            "--threads: worker threads in one process (less memory, quicker start)."),
     ) -> None:
         """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
         JSON line of `oreos localize --json`), GET /health (200 once loaded) and GET /map.
@@ -73,7 +74,7 @@ def register(app: typer.Typer) -> None:
                           f"loading the model and the map, GET {url}/health says when ready)",
                           highlight=False, soft_wrap=True)
         try:
-            serve(service, sock)
+            serve(service, sock, stop_requested=lambda: bool(terminated))
         finally:
             signal.signal(signal.SIGTERM, previous)
             sock.close()

@@ -10,8 +10,10 @@ caller's own handler (or Python's ``KeyboardInterrupt``) sees it.
 from __future__ import annotations
 
 import logging
+import signal
 import socket
 import threading
+from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
@@ -75,10 +77,27 @@ def _uvicorn_config(service: LocalizationService, log_level: str) -> uvicorn.Con
                           timeout_graceful_shutdown=int(GRACE_S), timeout_keep_alive=5, server_header=False)
 
 
-def serve(service: LocalizationService, sock: socket.socket, *, log_level: str = "warning") -> None:
+def serve(service: LocalizationService, sock: socket.socket, *, log_level: str = "warning",
+          stop_requested: Callable[[], bool] | None = None) -> None:
     """Serve on ``sock`` until SIGTERM / Ctrl-C or until the map fails to load (then ``service.state`` is
-    ``failed``); starts loading the service first."""
+    ``failed``); starts loading the service first.
+
+    A SIGTERM before uvicorn takes the signals over (or one the caller saw already: ``stop_requested()``)
+    stops it too: it goes to the caller's handler and stops the server, which then shuts down at once.
+    """
     server = _Server(_uvicorn_config(service, log_level), service)
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def early(sig: int, frame: FrameType | None) -> None:
+        server.handle_exit(sig, frame)
+        if callable(previous):
+            previous(sig, frame)
+
+    main = threading.current_thread() is threading.main_thread()  # signals can only be set there
+    if main:
+        signal.signal(signal.SIGTERM, early)  # until uvicorn installs its own (it restores this one after)
+    if stop_requested is not None and stop_requested():
+        server.handle_exit(signal.SIGTERM, None)
 
     def failed(message: str) -> None:
         log.error("the map could not be loaded: %s", message)
@@ -87,7 +106,11 @@ def serve(service: LocalizationService, sock: socket.socket, *, log_level: str =
     service.on_failed = failed
     if not service.load_started:
         service.start()
-    server.run(sockets=[sock])
+    try:
+        server.run(sockets=[sock])
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 class BackgroundServer:
