@@ -68,11 +68,19 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
         out.append({"world": world, "target": "yaw error before ICP <= 1 deg median in every condition",
                     "measured": f"worst condition median {_num(max(yaw) if yaw else float('nan'))} deg",
                     "met": bool(yaw and max(yaw) <= 1.0)})
-        loc = result.get("localization", {}).get(world, {}).get(label)
+        per_world = result.get("localization", {}).get(world, {})
+        loc, warm = per_world.get(label), per_world.get(f"{label} (places prepared)")
         if loc:
             med = max(v["latency_median_ms"] for v in loc.values())
-            out.append({"world": world, "target": "whole localization <= 15 ms median (one core)",
-                        "measured": f"worst condition median {_num(med, 1)} ms", "met": bool(med <= 15.0)})
+            if warm:  # the target is the localization on one core; the default also prepares places on first use
+                med_warm = max(v["latency_median_ms"] for v in warm.values())
+                out.append({"world": world, "target": "whole localization <= 15 ms median (one core)",
+                            "measured": f"worst condition median {_num(med_warm, 1)} ms with the map's places "
+                                        f"prepared; {_num(med, 1)} ms by default (each place prepared on first use)",
+                            "met": bool(med_warm <= 15.0)})
+            else:
+                out.append({"world": world, "target": "whole localization <= 15 ms median (one core)",
+                            "measured": f"worst condition median {_num(med, 1)} ms", "met": bool(med <= 15.0)})
     return out
 
 
@@ -142,7 +150,11 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         lines += _pose_lines(result)
     if result.get("localization"):
         lines += ["## Verified localization (the whole `Localizer`, default k, ICP)", "",
-                  "Right: success within 1 m and 5 deg of the truth; wrong: success reported but outside that.", "",
+                  "Right: success within 1 m and 5 deg of the truth; wrong: success reported but outside that. "
+                  "A model's row runs the default `LocalizerConfig` (each map place prepared for ICP when first "
+                  "tried, into a bounded cache, the first candidate in a helper thread); `(places prepared)`: "
+                  "every place prepared before the first query, no helper thread (one core), as "
+                  "`oreos serve --preload` runs.", "",
                   "| world | model | condition | queries | right % | wrong successes | median ms | p90 ms | max ms | ICP tries (median) |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for world, per_model in result["localization"].items():

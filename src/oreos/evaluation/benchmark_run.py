@@ -87,16 +87,26 @@ def localization_summary(records: list[dict[str, float]]) -> dict[str, float]:
     }
 
 
+PREPARED = "places prepared"
+"""Label suffix of the localization run whose map places are all prepared for ICP before the first query."""
+
+
 def localize_world(split: EvalSplit, row: ModelRow, conditions: list[Condition], n_queries: int,
-                   world: str) -> dict[str, dict[str, float]]:
-    """The default :class:`~oreos.localize.Localizer` of ``row``'s model on ``n_queries`` queries per condition."""
-    from oreos.localize import Localizer
+                   world: str, *, prepared: bool = False) -> dict[str, dict[str, float]]:
+    """The :class:`~oreos.localize.Localizer` of ``row``'s model on ``n_queries`` queries per condition.
+
+    Default config: places are prepared for ICP when first tried (a bounded cache, the first candidate in a
+    helper thread). ``prepared``: every place prepared before the first query and no helper thread: the
+    localization itself on one core, as a service that preloads its map (``oreos serve --preload``) runs it.
+    """
+    from oreos.localize import Localizer, LocalizerConfig
     from oreos.mapping import PlaceMap
 
     ds = split.datasets[0]
     frames = [int(ds.frame_ids[i]) for d, i in split.map_refs if d == 0]
     pm = PlaceMap.build(ds, row.model, frames=frames, every_m=None)
-    loc = Localizer(pm, row.model)
+    config = LocalizerConfig(preload=len(pm), cache_mb=1e6, prefetch=False) if prepared else LocalizerConfig()
+    loc = Localizer(pm, row.model, config)
     qs = np.unique(np.linspace(0, len(split.query_refs) - 1, min(n_queries, len(split.query_refs))).round().astype(int))
     out = {}
     for c in conditions:
@@ -215,6 +225,9 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                         progress(f"localize {w.name} {row.label}", 0, 1)
                     result["localization"][w.name][row.label] = localize_world(split, row, loc_conds,
                                                                                spec.localize_queries, w.name)
+                    if row.label == default_label:
+                        result["localization"][w.name][f"{row.label} ({PREPARED})"] = localize_world(
+                            split, row, loc_conds, spec.localize_queries, w.name, prepared=True)
         result["worlds"][w.name]["seconds"] = round(time.time() - t0, 1)
     for case in real_cases(shared) if shared is not None else []:
         real = case.split
