@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -372,6 +373,19 @@ def test_health_is_not_ready_while_loading_and_after_a_failed_load(street):
         assert h.status_code == 503 and h.json()["state"] == "failed" and "checksum" in h.json()["error"]
         with pytest.raises(ServiceError, match="could not be loaded: /some/map: checksum mismatch"):
             OreosClient(srv.url).wait_ready(10)
+    assert srv.service.state == "failed"  # stopping keeps it: the CLI exits 1 with the message
+
+
+def test_cli_serve_of_a_map_that_fails_to_load_exits_1_with_one_line(street, tmp_path):
+    broken = tmp_path / "map"
+    shutil.copytree(street["map"], broken)
+    v = broken / "v.npy"
+    v.write_bytes(v.read_bytes()[:-8])  # its manifest is fine, the array is short: the load fails
+    r = subprocess.run([sys.executable, "-c", "from oreos.cli.main import app; app()", "serve", str(broken), "--port", "0",
+                        "--threads"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    errors = [line for line in r.stderr.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and errors[0].startswith("error: ") and "v.npy" in errors[0], r.stderr
 
 
 def test_the_token(street, server):

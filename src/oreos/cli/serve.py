@@ -79,7 +79,7 @@ def register(app: typer.Typer) -> None:
             signal.signal(signal.SIGTERM, previous)
             sock.close()
         if service.state == "failed":
-            raise ServiceError(f"{map_dir}: {service.error}")
+            raise ServiceError(service.error if service.error.startswith(str(map_dir)) else f"{map_dir}: {service.error}")
         st = service.stats()
         done = f"{st.completed} localizations, {st.rejected} refused as busy" if st is not None else "nothing served"
         err_console.print(f"stopped{' (SIGTERM)' if terminated else ''}: {done}", highlight=False, soft_wrap=True)

@@ -261,6 +261,8 @@ class LocalizationService:
     def close(self, timeout_s: float = 1.0) -> None:
         """Stop: refuse new requests, fail the waiting ones, give running ones ``timeout_s``."""
         with self._lock:
-            pool, self._state = self._pool, "stopping"
+            pool = self._pool
+            if self._state != "failed":  # a failed load stays failed: the CLI exits 1 with its message
+                self._state = "stopping"
         if pool is not None and not pool.close(timeout_s):
             log.warning("a localization was still running after %.1f s; not waiting for it", timeout_s)

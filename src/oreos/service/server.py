@@ -100,7 +100,7 @@ def serve(service: LocalizationService, sock: socket.socket, *, log_level: str =
         server.handle_exit(signal.SIGTERM, None)
 
     def failed(message: str) -> None:
-        log.error("the map could not be loaded: %s", message)
+        log.debug("the map could not be loaded: %s", message)  # the caller tells it (oreos serve: its error line)
         server.should_exit = True
 
     service.on_failed = failed
