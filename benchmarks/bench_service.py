@@ -44,7 +44,8 @@ import numpy as np
 from common import machine_line, write_between_markers
 
 MARKERS = "<!-- bench_service:{}:begin -->", "<!-- bench_service:{}:end -->"
-"""The page's table of each mode (threads, processes) lies between these markers; the rest is left as it is."""
+"""The page's table of each mode (threads, processes, and either with ``-cache-MB`` for ``--cache-mb``) lies
+between these markers; the rest is left as it is."""
 
 
 @dataclass
@@ -311,7 +312,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.docs:
-        mode = "processes" if args.processes else "threads"
+        mode = ("processes" if args.processes else "threads") + (f"-cache-{args.cache_mb:g}" if args.cache_mb else "")
         write_between_markers(args.docs, *(m.format(mode) for m in MARKERS), text)
 
 
