@@ -52,7 +52,10 @@ def test_rerank_only_orders_the_candidates_it_is_given(eq):
     out = rerank(eq, w_of(eq, 0), np.array([2, 1]), w_map)
     assert sorted(out.indices.tolist()) == [1, 2]
     sim, _ = aligned_similarity(eq, w_of(eq, 0), w_map[[1, 2]].astype(np.float32))
-    assert sorted(sim.tolist(), reverse=True) == pytest.approx(out.similarity.tolist())
+    # the map's float16 w is used as stored (the model's normalised output): within float16 rounding
+    assert sorted(sim.tolist(), reverse=True) == pytest.approx(out.similarity.tolist(), rel=2e-3)
+    again = rerank(eq, w_of(eq, 0), np.array([2, 1]), w_map, places_normalized=False)
+    assert again.similarity.tolist() == pytest.approx(sorted(sim.tolist(), reverse=True), rel=1e-6)
 
 
 def test_can_rerank_only_equivariant_models(eq):

@@ -49,12 +49,17 @@ class Reranked:
 
 @torch.inference_mode()
 def correlations(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
-                 w_places: np.ndarray | torch.Tensor) -> torch.Tensor:
-    """Correlation curves ``(n, cols')`` of one query's ``w (C, cols)`` against ``(n, C, cols)`` places."""
+                 w_places: np.ndarray | torch.Tensor, *, places_normalized: bool = False) -> torch.Tensor:
+    """Correlation curves ``(n, cols')`` of one query's ``w (C, cols)`` against ``(n, C, cols)`` places.
+
+    ``places_normalized``: the places' ``w`` are the model's own (normalised) output, as a map stores them.
+    """
     wq = torch.as_tensor(w_query).float()
     wm = torch.as_tensor(w_places).float()
     if wm.shape[0] == 0:
         return torch.zeros(0, wq.shape[-1])
+    if places_normalized:
+        return model.correlation(wq[None], wm, map_normalized=True)
     return model.correlation(wq[None], wm)  # the query broadcasts: its FFT is taken once, not once a place
 
 
@@ -73,13 +78,15 @@ def aligned_similarity(model: DescriptorModel, w_query: np.ndarray | torch.Tenso
 
 
 def rerank(model: DescriptorModel, w_query: np.ndarray | torch.Tensor, candidates: np.ndarray,
-           w_map: np.ndarray) -> Reranked:
+           w_map: np.ndarray, *, places_normalized: bool = True) -> Reranked:
     """Order ``candidates`` (map indices from the ``v`` search) by aligned similarity, best first.
 
-    Ties keep the order of the ``v`` search (a stable sort).
+    Ties keep the order of the ``v`` search (a stable sort). ``w_map`` holds the model's own output
+    (a map's stored ``w``), already normalised; ``places_normalized=False`` for any other array.
     """
     candidates = np.asarray(candidates, dtype=np.int64)
-    corr = correlations(model, w_query, np.asarray(w_map[candidates], dtype=np.float32))
+    corr = correlations(model, w_query, np.asarray(w_map[candidates], dtype=np.float32),
+                        places_normalized=places_normalized)
     sim, delta = _peaks(model, corr)
     order = np.argsort(-sim, kind="stable")
     return Reranked(indices=candidates[order], similarity=sim[order], delta_deg=delta[order],

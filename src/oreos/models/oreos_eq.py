@@ -325,15 +325,21 @@ class OreosEq(DescriptorModel):
         return F.normalize(self.place_fc(g), dim=-1)
 
     # ---------------------------------------------------------------- yaw
-    def correlation(self, w_query: torch.Tensor, w_map: torch.Tensor) -> torch.Tensor:
-        """Correlation curve ``(B, cols')`` of query against map over all column shifts."""
+    def correlation(self, w_query: torch.Tensor, w_map: torch.Tensor, *, map_normalized: bool = False) -> torch.Tensor:
+        """Correlation curve ``(B, cols')`` of query against map over all column shifts.
+
+        ``map_normalized``: ``w_map`` is this model's own output (a map's stored ``w``), already
+        normalised (:func:`normalize_orientation`; float16 storage leaves its norm within 1e-3 of 1), so
+        it is not normalised again (1 of 2.3 ms when 50 places are re-ranked).
+        """
         wq, wm = _as_batch(w_query), _as_batch(w_map)
         if wq.shape[-2:] != (self.config.orient_dim, self.w_cols):
             raise ConfigError(
                 f"orientation descriptor must be (B, {self.config.orient_dim}, {self.w_cols}), "
                 f"got {tuple(w_query.shape)}"
             )
-        return circular_correlation(normalize_orientation(wq.float()), normalize_orientation(wm.float()))
+        wm = wm.float() if map_normalized else normalize_orientation(wm.float())
+        return circular_correlation(normalize_orientation(wq.float()), wm)
 
     def estimate_yaw(self, w_query: torch.Tensor, w_map: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Yaw difference ``delta_deg (B,)`` in [-180, 180) and a confidence ``(B,)`` in [0, 1].
