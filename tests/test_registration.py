@@ -143,3 +143,36 @@ def test_kitti_08_reverse_loop_fails_from_identity(shared_data):
     bad = register(target, source, np.eye(4), cfg)
     assert abs(wrap_deg(yaw_deg_of(bad.T_target_source) - REF_YAW_DEG)) > 90
     assert bad.fitness < good.fitness - 0.2
+
+
+def _corridor(seed: int = 0, n: int = 20000) -> np.ndarray:
+    """Two parallel walls along x and the ground: nothing pins x down."""
+    g = np.random.default_rng(seed)
+    xs = g.uniform(-40, 40, n)
+    wall = np.where(g.random(n) < 0.5, -4.0, 4.0)
+    zs = g.uniform(-1.7, 3.0, n)
+    ground = np.c_[g.uniform(-40, 40, n // 2), g.uniform(-4, 4, n // 2), np.full(n // 2, -1.7)]
+    pts = np.concatenate([np.c_[xs, wall, zs], ground]).astype(np.float32)
+    return np.c_[pts, np.zeros(len(pts), np.float32)]
+
+
+def test_slide_ratio_tells_a_pinned_pose_from_a_corridor():
+    from oreos.registration import slide_ratio
+
+    cfg = RegistrationConfig()
+    for scene, pinned in ((_structured_scene(), True), (_corridor(), False)):
+        target = prepare_target(scene, cfg)
+        src = prepare_source(scene, cfg)
+        pts = src.fitness_points if src.fitness_points is not None else src.points
+        r = slide_ratio(target, pts, np.eye(4), 2.0, inlier_distance_m=cfg.inlier_distance_m)
+        if pinned:
+            assert r < 0.9, r  # walls in several directions: a 2 m slide loses inliers
+        else:
+            assert r > 0.95, r  # along the corridor the fit stays as good
+    # the localizer refuses such an alignment with its own reason, never a pose
+    from oreos.localize import LocalizerConfig, judge_alignment
+
+    cfg_l = LocalizerConfig()
+    assert judge_alignment(0.9, 0.5, np.eye(4), 3, 1, cfg_l, slide=1.01).startswith("the alignment on place 3 is not unique")
+    assert judge_alignment(0.9, 0.5, np.eye(4), 3, 1, cfg_l, slide=0.6) == ""
+    assert judge_alignment(0.9, 0.5, np.eye(4), 3, 1, cfg_l, slide=float("nan")) != ""

@@ -62,6 +62,7 @@ from oreos.registration import (
     prepare_source,
     prepare_target,
     register,
+    slide_ratio,
 )
 from oreos.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
 
@@ -129,6 +130,12 @@ class LocalizerConfig:
     prefetch: bool = True
     """Prepare the first candidate in a helper thread while the yaw and the query's cloud are computed
     (False: when it is first tried, in line)."""
+    max_slide_ratio: float = 0.9
+    """An alignment that fits this well or better slid ``slide_m`` in some horizontal direction is not unique:
+    ``success=False`` (0: not checked). On the benchmark's change world (100 queries cropped at 30 m, 100
+    clean) right alignments gave 0.35-0.83 and the one wrong success (4.6 m off along a street, fitness
+    0.67) 1.02 (``registration.slide_ratio``)."""
+    slide_m: float = 2.0
     max_similarity_gap: float = 1.0
     """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
     verified (1: all ``k`` are)."""
@@ -151,6 +158,8 @@ class LocalizerConfig:
             raise ConfigError(f"rerank must be >= 1 (1: no re-ranking), got {self.rerank}")
         if not 0.0 <= self.min_fitness <= 1.0 or not 0.0 <= self.accept_fitness <= 1.0:
             raise ConfigError("min_fitness and accept_fitness must lie in [0, 1]")
+        if not self.max_slide_ratio >= 0 or not self.slide_m > 0:
+            raise ConfigError("max_slide_ratio must be >= 0 (0: not checked) and slide_m > 0")
         if not self.cache_mb >= 0 or min(self.max_icp_tries, self.max_icp_tries_without_yaw) < 1 or self.preload < 0:
             raise ConfigError("cache_mb must be >= 0, max_icp_tries(_without_yaw) >= 1 and preload >= 0")
 
@@ -177,8 +186,9 @@ class _Timer:
 
 
 def judge_alignment(fitness: float, correction_m: float, T_world: np.ndarray, place: int, tries: int,
-                    config: LocalizerConfig) -> str:
-    """Why ICP's best alignment is not a localization (``""``: it is one)."""
+                    config: LocalizerConfig, slide: float | None = None) -> str:
+    """Why ICP's best alignment is not a localization (``""``: it is one). ``slide``: its
+    :func:`~oreos.registration.slide_ratio` (None: not measured)."""
     if not fitness >= config.min_fitness:  # also NaN
         return (f"no candidate verified: best ICP fitness {fitness:.2f} < {config.min_fitness:.2f} "
                 f"(place {place}, {tries} tries)")
@@ -186,6 +196,10 @@ def judge_alignment(fitness: float, correction_m: float, T_world: np.ndarray, pl
         return f"ICP moved {correction_m:.1f} m from place {place}, more than {config.max_correction_m:g} m"
     if not np.isfinite(T_world).all():
         return f"the pose is not finite (NaN or inf in the map's pose of place {place}?)"
+    if slide is not None and not slide < config.max_slide_ratio:  # also NaN
+        return (f"the alignment on place {place} is not unique: slid {config.slide_m:g} m it fits "
+                f"{slide:.2f} times as well (at most {config.max_slide_ratio:g}; a straight street seen "
+                f"only near by?)")
     return ""
 
 
@@ -348,7 +362,12 @@ class Localizer:
         T_place = np.asarray(self.map.poses[cand.index], dtype=np.float64)
         T_world = T_place @ res.T_target_source
         correction = float(np.hypot(*res.T_target_source[:2, 3]))
-        reason = judge_alignment(res.fitness, correction, T_world, cand.index, tries, cfg)
+        slide = None
+        if res.fitness >= cfg.min_fitness and cfg.max_slide_ratio > 0:
+            fit_pts = source.points if source.fitness_points is None else source.fitness_points
+            slide = slide_ratio(self._target(cand.index, pending), fit_pts, res.T_target_source, cfg.slide_m,
+                                inlier_distance_m=cfg.registration.inlier_distance_m)
+        reason = judge_alignment(res.fitness, correction, T_world, cand.index, tries, cfg, slide)
         ok = not reason
         yaw_estimate = float(wrap_deg(yaw_deg_of(T_place) + cand.yaw_delta_deg))
         pose = _pose_fields(T_world)

@@ -330,6 +330,42 @@ def fitness(
     return n_in / len(source_points), rmse
 
 
+def slide_ratio(
+    target: PreparedTarget,
+    source_points: np.ndarray,
+    T_target_source: np.ndarray,
+    shift_m: float,
+    *,
+    directions: int = 8,
+    max_points: int = 300,
+    inlier_distance_m: float = 0.6,
+) -> float:
+    """How unique an alignment is: the best fitness of the pose slid by ``shift_m`` (in ``directions``
+    horizontal directions, both ways) over its own fitness, on an evenly strided subset of the points.
+
+    About 0.4-0.85 for a right alignment (the scene pins the pose down); about 1 where the pose can slide
+    (a straight street seen only near by, e.g. a scan cropped at 30 m): ICP's answer there is one point of
+    a ridge, possibly metres from the truth.
+    """
+    pts = np.asarray(source_points)
+    if len(pts) == 0 or target.size == 0:
+        return float("nan")
+    step = max(1, len(pts) // max_points)
+    pts = pts[::step]
+    base, _ = fitness(target, pts, T_target_source, inlier_distance_m)
+    if base <= 0.0:
+        return float("nan")
+    best = 0.0
+    for k in range(directions):
+        a = np.pi * k / directions
+        d = np.array([np.cos(a), np.sin(a), 0.0]) * shift_m
+        for sign in (1.0, -1.0):
+            T = np.array(T_target_source, dtype=np.float64, copy=True)
+            T[:3, 3] += sign * d  # slid in the place's horizontal plane
+            best = max(best, fitness(target, pts, T, inlier_distance_m)[0])
+    return best / base
+
+
 def register(
     target: PreparedTarget,
     source: PreparedSource,
