@@ -336,12 +336,13 @@ def slide_ratio(
     T_target_source: np.ndarray,
     shift_m: float,
     *,
-    directions: int = 8,
-    max_points: int = 300,
+    directions: int = 6,
+    max_points: int = 150,
     inlier_distance_m: float = 0.6,
 ) -> float:
     """How unique an alignment is: the best fitness of the pose slid by ``shift_m`` (in ``directions``
-    horizontal directions, both ways) over its own fitness, on an evenly strided subset of the points.
+    horizontal directions 30 deg apart, both ways) over its own fitness, on an evenly strided subset of
+    the points (150: about 0.5 ms).
 
     About 0.4-0.85 for a right alignment (the scene pins the pose down); about 1 where the pose can slide
     (a straight street seen only near by, e.g. a scan cropped at 30 m): ICP's answer there is one point of
@@ -350,20 +351,20 @@ def slide_ratio(
     pts = np.asarray(source_points)
     if len(pts) == 0 or target.size == 0:
         return float("nan")
-    step = max(1, len(pts) // max_points)
-    pts = pts[::step]
-    base, _ = fitness(target, pts, T_target_source, inlier_distance_m)
-    if base <= 0.0:
+    pts = pts[:: max(1, len(pts) // max_points), :3].astype(np.float64)
+    T = np.asarray(T_target_source, dtype=np.float64)
+    moved = pts @ T[:3, :3].T + T[:3, 3]
+    angles = np.pi * np.arange(directions) / directions
+    steps = np.c_[np.cos(angles), np.sin(angles), np.zeros(directions)] * shift_m
+    shifts = np.concatenate([np.zeros((1, 3)), steps, -steps])  # the pose itself, then slid both ways
+    # one batched search for the pose and its 2 x directions slides (in the place's horizontal plane)
+    query = np.ascontiguousarray((moved[None] + shifts[:, None]).reshape(-1, 3))
+    _, sq = target.tree.batch_nearest_neighbor_search(query, num_threads=1)
+    inliers = (np.asarray(sq, dtype=np.float64).reshape(len(shifts), len(pts))
+               < inlier_distance_m * inlier_distance_m).sum(axis=1)
+    if inliers[0] == 0:
         return float("nan")
-    best = 0.0
-    for k in range(directions):
-        a = np.pi * k / directions
-        d = np.array([np.cos(a), np.sin(a), 0.0]) * shift_m
-        for sign in (1.0, -1.0):
-            T = np.array(T_target_source, dtype=np.float64, copy=True)
-            T[:3, 3] += sign * d  # slid in the place's horizontal plane
-            best = max(best, fitness(target, pts, T, inlier_distance_m)[0])
-    return best / base
+    return float(inliers[1:].max() / inliers[0])
 
 
 def register(
