@@ -38,7 +38,6 @@ from oreos.errors import MapError
 
 CHUNK_BYTES = 64 << 20
 """Arrays are copied and hashed in chunks of this size (bounded memory whatever the map's size)."""
-_NPY_MAGIC = b"\x93NUMPY"
 
 
 def sha256_file(path: Path) -> str:
@@ -51,23 +50,17 @@ def sha256_file(path: Path) -> str:
 
 def npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype, int]:
     """``(shape, dtype, data offset)`` of a C-order ``.npy`` file; its size must be exactly that."""
+    from oreos.io.readers import read_npy_header
+
     try:
         with open(path, "rb") as fh:
-            if fh.read(len(_NPY_MAGIC)) != _NPY_MAGIC:
-                raise MapError(f"{path}: not a readable .npy array (no NUMPY magic at its start)")
-            fh.seek(0)
-            try:
-                version = np.lib.format.read_magic(fh)
-                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-                shape, fortran, dtype = read(fh)
-            except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, ...
-                raise MapError(f"{path}: not a readable .npy array (bad header: {' '.join(str(exc).split())[:120]})") from None
+            shape, fortran, dtype = read_npy_header(fh, path, MapError)
             offset = fh.tell()
             size = os.fstat(fh.fileno()).st_size
     except OSError as exc:
         raise MapError(f"{path}: cannot read the array ({exc.strerror or exc})") from None
-    if dtype.hasobject or fortran:
-        raise MapError(f"{path}: not an array oreos writes ({'Fortran order' if fortran else 'Python objects'})")
+    if fortran:
+        raise MapError(f"{path}: not an array oreos writes (Fortran order)")
     declared = math.prod(shape) * dtype.itemsize
     if offset + declared != size:
         raise MapError(f"{path}: its header declares a {' x '.join(map(str, shape))} {dtype} array "

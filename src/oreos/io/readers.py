@@ -149,25 +149,32 @@ def _read_npy(path: Path, fmt: str = "npy") -> np.ndarray:
     return points_xyzi(arr[:, :3], arr[:, 3] if arr.shape[1] > 3 else None)
 
 
+def read_npy_header(fh, path: Path, error: type[OreosError] = ScanReadError) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """``(shape, fortran_order, dtype)`` of the ``.npy`` file open as ``fh`` (left at the data's start).
+    Not an ``.npy`` (a zip, no magic, a header numpy cannot parse) or an array of Python objects: ``error``."""
+    magic = fh.read(len(_NPY_MAGIC))
+    if magic.startswith(b"PK"):
+        raise error(f"{path}: is a zip archive (an .npz?), not an .npy array; save one array with numpy.save")
+    if magic != _NPY_MAGIC:
+        raise error(f"{path}: not a readable .npy array (no NUMPY magic at its start)")
+    fh.seek(0)
+    try:
+        version = np.lib.format.read_magic(fh)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = read_header(fh)
+    except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, tokenize.TokenError...
+        raise error(f"{path}: not a readable .npy array (bad header: {' '.join(str(exc).split())[:120]})") from None
+    if dtype.hasobject:
+        raise error(f"{path}: holds Python objects (dtype {dtype}), which oreos never unpickles")
+    return shape, fortran, dtype
+
+
 def read_npy_array(path: Path, error: type[OreosError] = ScanReadError) -> np.ndarray:
     """The array of a ``.npy`` file, never unpickling; its header is checked against the file
     size before the data is read (a corrupt header cannot make it allocate terabytes).
     Anything wrong is an ``error`` naming ``path``; an ``OSError`` is left to the caller."""
     with open(path, "rb") as fh:
-        magic = fh.read(len(_NPY_MAGIC))
-        if magic.startswith(b"PK"):
-            raise error(f"{path}: is a zip archive (an .npz?), not an .npy array; save one array with numpy.save")
-        if magic != _NPY_MAGIC:
-            raise error(f"{path}: not a readable .npy array (no NUMPY magic at its start)")
-        fh.seek(0)
-        try:
-            version = np.lib.format.read_magic(fh)
-            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-            shape, fortran, dtype = read_header(fh)
-        except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, tokenize.TokenError...
-            raise error(f"{path}: not a readable .npy array (bad header: {' '.join(str(exc).split())[:120]})") from None
-        if dtype.hasobject:
-            raise error(f"{path}: holds Python objects (dtype {dtype}), which oreos never unpickles")
+        shape, fortran, dtype = read_npy_header(fh, path, error)
         count = math.prod(shape)
         declared, available = count * dtype.itemsize, path.stat().st_size - fh.tell()
         if declared > available:
