@@ -98,9 +98,13 @@ class LocalizerConfig:
     min_points: int = 1000
     """Fewer valid points than this: a tiny scan, ``success=False``."""
     max_outside_fov: float = 0.10
-    """More than this share of points outside the sensor's vertical field of view (+-3 deg): another sensor."""
+    """More than this share of points outside the sensor's vertical field of view (+-3 deg), beyond the share of
+    the map's own scans (recorded at build; 0 for the sensor's own scans, a third for OS1-64 scans in the
+    HDL-64E projection of the shipped models): another sensor."""
     min_row_share: float = 0.5
-    """The scan must fill at least this share of the image rows (2% of a row's pixels): else another sensor."""
+    """The scan must fill at least this share of the image rows (2% of a row's pixels) that the map's scans fill
+    (recorded at build; all for the sensor's own scans, 22 of 64 for HDL-32E scans in an HDL-64E image):
+    else another sensor."""
     min_fill_ratio: float = 0.5
     """The scan must fill at least this share of the image pixels that the map's scans fill (median,
     recorded at build time): else another sensor. Real and simulated HDL-64E scans fill about 0.75-0.8
@@ -288,14 +292,16 @@ class Localizer:
         sensor = self.map.sensor
         self.map.check_files()  # a map file truncated or rewritten since the load: MapError, not garbage
 
-        checked = check_scan(points, sensor, cfg)
+        built = self.map.info  # how the map's own scans fit its sensor (maps built before: the sensor's own scans)
+        checked = check_scan(points, sensor, cfg, float(built.get("median_outside_fov") or 0.0))
         pts, notes = checked.points, checked.notes
         if pts is None:
             timer.lap("project")
             return LocalizationResult(False, checked.reason, status=checked.status, notes=notes,
                                       timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
         image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
-        misfit = check_image_fit(image, sensor, float(self.map.info.get("median_image_fill") or 0.0), cfg)
+        misfit = check_image_fit(image, sensor, float(built.get("median_image_fill") or 0.0), cfg,
+                                 float(built.get("median_row_share") or 1.0))
         if misfit:
             timer.lap("project")
             return LocalizationResult(False, misfit, status="other_sensor", notes=notes,

@@ -94,6 +94,8 @@ class CloudEntry(BaseModel):
 class BuildEntry(BaseModel):
     model_config = _STRICT
     median_image_fill: Annotated[float, Field(ge=0, le=1)] | None = None
+    median_outside_fov: Annotated[float, Field(ge=0, le=1)] | None = None
+    median_row_share: Annotated[float, Field(ge=0, le=1)] | None = None
     scans_per_s: Finite | None = None
 
 

@@ -7,6 +7,7 @@ describe scans the same way) and re-exported by :mod:`oreos.mapping`.
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 from collections.abc import Sequence
 from typing import Any
@@ -57,7 +58,8 @@ def check_model_sensor(model: DescriptorModel, sensor: SensorPreset) -> None:
     if (sensor.rows, sensor.cols) != (cfg.rows, cfg.cols):
         raise SensorError(
             f"the {cfg.arch!r} model expects {cfg.rows}x{cfg.cols} range images (sensor {cfg.sensor!r}) "
-            f"but sensor {sensor.name!r} gives {sensor.rows}x{sensor.cols}"
+            f"but sensor {sensor.name!r} gives {sensor.rows}x{sensor.cols}; with sensor {cfg.sensor!r} the model "
+            "sees any LiDAR's scans through its own projection (docs/cross_sensor.md)"
         )
 
 
@@ -69,6 +71,47 @@ def scan_to_input(points: np.ndarray, sensor: SensorPreset, max_range_m: float) 
 def image_fill(image: np.ndarray) -> float:
     """Share of the image's pixels that hold a return (the map records its scans' median)."""
     return float((image > 0).mean())
+
+
+def row_share(image: np.ndarray) -> float:
+    """Share of the image's rows with at least 2% of their pixels filled (the map records its scans' median)."""
+    return float(((image > 0).mean(axis=1) >= 0.02).mean())
+
+
+FOV_MARGIN_DEG = 3.0
+"""A point is outside a sensor's vertical field of view when it lies more than this beyond it."""
+
+
+def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset) -> float:
+    """Share of the points within ``sensor``'s range (``(N, 3)``, beyond 0.5 m) whose elevation lies more than
+    ``FOV_MARGIN_DEG`` outside its vertical field of view; 0 for no such point."""
+    xyz = np.asarray(xyz[:, :3], dtype=np.float32)
+    r2 = np.einsum("ij,ij->i", xyz, xyz)
+    in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
+    if not in_range.any():
+        return 0.0
+    # elevation outside [fov_down - margin, fov_up + margin]  <=>  z / r outside [sin(lo), sin(hi)]
+    z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
+    lo = math.sin(math.radians(max(sensor.fov_down_deg - FOV_MARGIN_DEG, -90.0)))
+    hi = math.sin(math.radians(min(sensor.fov_up_deg + FOV_MARGIN_DEG, 90.0)))
+    return float(((z > hi * r) | (z < lo * r)).mean())
+
+
+SCAN_FIT_KEYS: tuple[str, ...] = ("median_image_fill", "median_outside_fov", "median_row_share")
+"""The map's build record of how its own scans fit its sensor (medians over the places), in the order of
+:func:`scan_fit`; the localizer's sensor checks compare a query with them (:mod:`oreos.scan_checks`)."""
+
+
+def scan_fit(points: np.ndarray, image: np.ndarray, sensor: SensorPreset) -> tuple[float, float, float]:
+    """How one scan fits ``sensor``: its image's pixel fill, the share of its points outside the vertical field
+    of view (every 4th point: exact enough) and its image's row share."""
+    return image_fill(image), outside_fov_share(np.asarray(points)[::4], sensor), row_share(image)
+
+
+def median_fit(fits: Sequence[Sequence[float]]) -> dict[str, float]:
+    """The build record of :data:`SCAN_FIT_KEYS` from the places' :func:`scan_fit`."""
+    med = np.median(np.asarray(fits, dtype=np.float64).reshape(-1, len(SCAN_FIT_KEYS)), axis=0)
+    return {key: round(float(m), 4) for key, m in zip(SCAN_FIT_KEYS, med)}
 
 
 @torch.inference_mode()

@@ -57,9 +57,11 @@ from oreos.map_describe import (  # noqa: F401 (re-exported: the names were firs
     check_model_sensor,
     describe_images,
     image_fill,
+    median_fit,
     model_identity,
     parse_frames,
     same_model,
+    scan_fit,
     scan_to_input,
     select_frames,
 )
@@ -240,7 +242,7 @@ class PlaceMap:
         ws: list[np.ndarray] = []
         clouds: list[np.ndarray] = []
         batch: list[np.ndarray] = []
-        fills: list[float] = []
+        fits: list[tuple[float, float, float]] = []
 
         def flush() -> None:
             if batch:
@@ -252,7 +254,7 @@ class PlaceMap:
         for done, pos in enumerate(positions, 1):
             points = dataset.read_points(int(pos))
             batch.append(scan_to_input(points, preset, max_range))
-            fills.append(image_fill(batch[-1]))
+            fits.append(scan_fit(points, batch[-1], preset))
             cloud = downsample(points, cloud_voxel_m, max_range_m=cloud_max_range_m)
             clouds.append(np.round(cloud / CLOUD_SCALE_M).astype(np.int16))
             if len(batch) >= batch_size:
@@ -271,7 +273,7 @@ class PlaceMap:
             "frames": frames if isinstance(frames, str) or frames is None else [int(f) for f in frames],
             "every_m": every_m,
             "cloud_max_range_m": cloud_max_range_m,
-            "median_image_fill": round(float(np.median(fills)), 4),
+            **median_fit(fits),  # how the scans fit the sensor: the reference of the localizer's sensor checks
             "build_s": round(elapsed, 3),
             "scans_per_s": round(len(positions) / elapsed, 2) if elapsed > 0 else None,
             "oreos_version": __version__,

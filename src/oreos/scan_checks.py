@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from oreos.errors import LocalizationError
-from oreos.mapping import image_fill
+from oreos.map_describe import image_fill, outside_fov_share, row_share
 from oreos.sensors import SensorPreset
 
 if TYPE_CHECKING:
@@ -32,10 +32,14 @@ class CheckedScan:
     notes: list[str] = field(default_factory=list)
 
 
-def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig) -> CheckedScan:
+def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig,
+               map_outside_fov: float = 0.0) -> CheckedScan:
     """Clean a query scan: drop non-finite rows; refuse an empty, tiny or all-NaN scan
     (``bad_scan``) and one whose points lie far outside ``sensor``'s vertical field of
-    view (``other_sensor``). The image checks come after projection (:func:`check_image_fit`).
+    view (``other_sensor``): more than ``config.max_outside_fov`` beyond the share of the
+    map's own scans (``map_outside_fov``, its build record: a map of OS1-64 scans seen
+    through the model's HDL-64E projection has about a third of their points outside it).
+    The image checks come after projection (:func:`check_image_fit`).
     """
     notes: list[str] = []
     pts = np.asarray(points)
@@ -60,41 +64,37 @@ def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig
     step = 4 if len(pts) >= 40 * config.min_points else 1
     xyz = np.ascontiguousarray(pts[::step, :3], dtype=np.float32)
     r2 = np.einsum("ij,ij->i", xyz, xyz)
-    in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
-    n_valid = int(in_range.sum()) * step
+    n_valid = int(((r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)).sum()) * step
     if n_valid < config.min_points:
         return CheckedScan(None, "bad_scan", (f"tiny scan: {n_valid} points within {sensor.max_range_m:g} m, "
                                               f"fewer than the minimum of {config.min_points}"), notes)
-    # elevation outside [fov_down - 3, fov_up + 3] deg  <=>  z / r outside [sin(lo), sin(hi)]
-    z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
-    lo = math.sin(math.radians(max(sensor.fov_down_deg - 3.0, -90.0)))
-    hi = math.sin(math.radians(min(sensor.fov_up_deg + 3.0, 90.0)))
-    outside = float(((z > hi * r) | (z < lo * r)).mean())
-    if outside > config.max_outside_fov:
+    outside = outside_fov_share(xyz, sensor)
+    allowed = config.max_outside_fov + map_outside_fov
+    if outside > allowed:
+        of_map = f"; the map's own scans have {100 * map_outside_fov:.0f}%" if map_outside_fov > 0 else ""
         return CheckedScan(None, "other_sensor", (
             f"scan does not fit the map's sensor {sensor.name!r}: {100 * outside:.0f}% of its points lie "
             f"outside the vertical field of view {sensor.fov_down_deg:g}..{sensor.fov_up_deg:g} deg, more than "
-            f"the {100 * config.max_outside_fov:.0f}% allowed (a scan of another LiDAR?)"), notes)
+            f"the {100 * allowed:.0f}% allowed{of_map} (a scan of another LiDAR?)"), notes)
     return CheckedScan(pts if pts.dtype == np.float32 else pts.astype(np.float32), notes=notes)
 
 
-def _row_share(image: np.ndarray) -> float:
-    """Share of image rows with at least 2% of their pixels filled."""
-    return float(((image > 0).mean(axis=1) >= 0.02).mean())
-
-
-def check_image_fit(image: np.ndarray, sensor: SensorPreset, map_fill: float, config: LocalizerConfig) -> str:
+def check_image_fit(image: np.ndarray, sensor: SensorPreset, map_fill: float, config: LocalizerConfig,
+                    map_row_share: float = 1.0) -> str:
     """Why the projected query ``image`` does not fit the map's sensor (``""`` if it does).
 
     Two checks, each named with its own numbers: the image rows filled (at
-    least ``min_row_share`` of them), then the pixels filled (at least
+    least ``min_row_share`` of ``map_row_share``, the rows the map's scans fill:
+    all of them for the sensor's own scans, 22 of 64 for an HDL-32E seen through
+    an HDL-64E's projection), then the pixels filled (at least
     ``min_fill_ratio`` of ``map_fill``, the map scans' median).
     """
     head = f"scan does not fit the map's sensor {sensor.name!r}: "
-    share = _row_share(image)
-    if share < config.min_row_share:
+    share = row_share(image)
+    need = config.min_row_share * map_row_share
+    if share < need:
         return (f"{head}it fills only {round(share * sensor.rows)} of the {sensor.rows} image rows, fewer than the "
-                f"{math.ceil(config.min_row_share * sensor.rows)} required (a scan of another LiDAR?)")
+                f"{math.ceil(need * sensor.rows)} required (a scan of another LiDAR?)")
     fill = image_fill(image)
     if fill < config.min_fill_ratio * map_fill:
         return (f"{head}it fills {100 * fill:.0f}% of the image pixels, fewer than the "

@@ -57,6 +57,22 @@ def register(app: typer.Typer) -> None:
             f"{size / 1e6:.1f} MB on disk, {pm.info['scans_per_s']} scans/s",
             highlight=False,
         )
+        note = other_scans_note(pm.info, pm.sensor)
+        if note:
+            console.print(f"[yellow]note:[/] {note}", highlight=False, soft_wrap=True)
+
+
+def other_scans_note(build: dict[str, Any], sensor: Any) -> str:
+    """For a map whose scans are not its sensor's (another LiDAR seen through the model's projection): how they
+    fit it, and that queries are checked against them (``""`` for the sensor's own scans)."""
+    outside = float(build.get("median_outside_fov") or 0.0)
+    rows = float(build.get("median_row_share") or 1.0)
+    if outside <= 0.05 and rows >= 0.9:
+        return ""
+    return (f"these scans are not {sensor.name}'s: {100 * outside:.0f}% of their points lie outside its vertical "
+            f"field of view and they fill {round(rows * sensor.rows)} of its {sensor.rows} image rows (median); "
+            "the model sees them through this projection and queries are checked against these scans "
+            "(docs/cross_sensor.md)")
 
 
 def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses: Path | None) -> dict[str, Any]:

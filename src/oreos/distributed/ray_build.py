@@ -46,8 +46,9 @@ from oreos.mapping import (
     PlaceMap,
     check_model_sensor,
     describe_images,
-    image_fill,
+    median_fit,
     model_identity,
+    scan_fit,
     scan_to_input,
     select_frames,
 )
@@ -108,8 +109,8 @@ class ScanDescriber:
     """One Ray worker: the model, the dataset opened once; ``__call__`` describes a batch of places.
 
     A batch holds ``data`` (row numbers into ``positions``); the answer holds, per
-    row, ``i``, ``v`` (float32), ``w`` (float16, as the map stores it), ``fill``
-    (the image's share of returns) and ``cloud`` (the ICP cloud as the bytes of
+    row, ``i``, ``v`` (float32), ``w`` (float16, as the map stores it), ``fit``
+    (how the scan fits the sensor, :func:`~oreos.map_describe.scan_fit`) and ``cloud`` (the ICP cloud as the bytes of
     an ``(n, 3)`` int16 array in centimetres).
     """
 
@@ -139,17 +140,17 @@ class ScanDescriber:
         from oreos.registration import downsample
 
         rows = np.asarray(batch["data"], dtype=np.int64)
-        images, clouds, fills = [], [], []
+        images, clouds, fits = [], [], []
         for row in rows:
             points = self.dataset.read_points(int(self.positions[row]))
             images.append(scan_to_input(points, self.preset, self.max_range_m))
-            fills.append(image_fill(images[-1]))
+            fits.append(scan_fit(points, images[-1], self.preset))
             cloud = downsample(points, self.cloud_voxel_m, max_range_m=self.cloud_max_range_m)
             clouds.append(np.round(cloud / CLOUD_SCALE_M).astype(np.int16).tobytes())
         v, w = self._describe(np.stack(images))
         cloud_col = np.empty(len(clouds), dtype=object)
         cloud_col[:] = clouds
-        return {"i": rows, "v": v, "w": w.astype(np.float16), "fill": np.asarray(fills, np.float32),
+        return {"i": rows, "v": v, "w": w.astype(np.float16), "fit": np.asarray(fits, np.float32).reshape(-1, 3),
                 "cloud": cloud_col}
 
     def _describe(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -302,7 +303,7 @@ def build_map_ray(dataset: Any, source: DatasetSource, model: DescriptorModel, o
             import ray
 
             ray.shutdown()
-    info = _build_info(dataset, frames, every_m, cloud_max_range_m, rows["fill"], len(positions), elapsed)
+    info = _build_info(dataset, frames, every_m, cloud_max_range_m, rows["fit"], len(positions), elapsed)
     info["engine"] = {"name": "ray", "address": options.address or "local", "workers": workers,
                       "gpu": use_gpu, "ray_version": _ray_version()}
     log.info("described %d places on Ray (%d workers) in %.1f s (%.1f scans/s)", len(positions), workers,
@@ -341,7 +342,7 @@ def _describe_on_ray(source: DatasetSource, model: DescriptorModel, preset: Sens
         warnings.simplefilter("ignore", DeprecationWarning)
         described = _map_batches(ds, source, model, preset, positions, cloud_voxel_m, cloud_max_range_m, options,
                                  workers, use_gpu)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("i", "v", "w", "fill", "cloud")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("i", "v", "w", "fit", "cloud")}
     done = 0
     try:
         for batch in described.iter_batches(batch_format="numpy", batch_size=None):
@@ -376,7 +377,7 @@ def _map_batches(ds: Any, source: DatasetSource, model: DescriptorModel, preset:
 
 
 def _build_info(dataset: Any, frames: str | None, every_m: float | None, cloud_max_range_m: float,
-                fills: np.ndarray, places: int, elapsed: float) -> dict[str, Any]:
+                fits: np.ndarray, places: int, elapsed: float) -> dict[str, Any]:
     """The manifest's build record, with the keys of the local build's."""
     return {
         "dataset": str(getattr(dataset, "root", getattr(dataset, "name", ""))),
@@ -384,7 +385,7 @@ def _build_info(dataset: Any, frames: str | None, every_m: float | None, cloud_m
         "frames": frames,
         "every_m": every_m,
         "cloud_max_range_m": cloud_max_range_m,
-        "median_image_fill": round(float(np.median(fills)), 4),
+        **median_fit(fits),
         "build_s": round(elapsed, 3),
         "scans_per_s": round(places / elapsed, 2) if elapsed > 0 else None,
         "oreos_version": __version__,
