@@ -181,7 +181,8 @@ def _commit() -> str:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
                                text=True, cwd=ROOT).stdout.strip()
-        return out.stdout.strip() + (" (with uncommitted changes)" if dirty else "")
+        changed = sorted(line[3:] for line in dirty.splitlines())
+        return out.stdout.strip() + (f" (uncommitted changes in {', '.join(changed)})" if changed else "")
     except OSError:
         return "unknown"
 
