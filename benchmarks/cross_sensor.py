@@ -180,8 +180,8 @@ def _commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, cwd=ROOT).stdout.strip()
-        changed = sorted(line[3:] for line in dirty.splitlines())
+                               text=True, cwd=ROOT).stdout
+        changed = sorted(line[3:] for line in dirty.splitlines() if line.strip())
         return out.stdout.strip() + (f" (uncommitted changes in {', '.join(changed)})" if changed else "")
     except OSError:
         return "unknown"
