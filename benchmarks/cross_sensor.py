@@ -176,12 +176,13 @@ def _fmt(values: list[float], nd: int) -> str:
     return "-" if not values else f"{np.median(values):.{nd}f} / {max(values):.{nd}f}"
 
 
-def _commit() -> str:
+def _commit(page: Path) -> str:
+    """The commit measured, with the files changed since (but for the page this run writes)."""
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
                                text=True, cwd=ROOT).stdout
-        changed = sorted(line[3:] for line in dirty.splitlines() if line.strip())
+        changed = sorted(line[3:] for line in dirty.splitlines() if line.strip() and (ROOT / line[3:]).resolve() != page.resolve())
         return out.stdout.strip() + (f" (uncommitted changes in {', '.join(changed)})" if changed else "")
     except OSError:
         return "unknown"
@@ -230,7 +231,7 @@ def main() -> None:
                      f"{_fmt(t.err_m, 3)} | {_fmt(t.err_deg, 2)} | {np.median(t.ms):.1f} |")
     wrong = [w for _, _, t in rows for w in t.wrong_lines]
     lines += ["", "Wrong successes: " + ("none." if not wrong else "; ".join(wrong)), "",
-              f"Command: `.venv/bin/python benchmarks/cross_sensor.py` ({elapsed:.0f} s), commit {_commit()}, "
+              f"Command: `.venv/bin/python benchmarks/cross_sensor.py` ({elapsed:.0f} s), commit {_commit(args.docs)}, "
               f"{time.strftime('%Y-%m-%d', time.gmtime())}; {machine_line()}, load average "
               f"{os.getloadavg()[0]:.1f}."]
     text = "\n".join(lines)
