@@ -24,7 +24,10 @@ def register(app: typer.Typer) -> None:
         arch: str | None = typer.Option(None, "--arch", help="Architecture: oreos, oreos-eq or locnet."),
         device: str | None = typer.Option(None, "--device", help="cpu or cuda."),
         epochs: int | None = typer.Option(None, "--epochs", help="Number of epochs (overrides the config)."),
-        val: list[Path] | None = typer.Option(None, "--val", help="Held-out validation world(s), same layout as --data."),
+        val: list[Path] | None = typer.Option(None, "--val", help="Held-out validation world(s), same layout as --data "
+                                              "(default: a split of --data: the end of each world's last session and "
+                                              "every scan near it, kept 20 m from the training scans; recorded in "
+                                              "RUN/validation_split.json)."),
         cache: Path | None = typer.Option(None, "--cache", help="Range-image cache folder (default RUN/cache)."),
         threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads (overrides the config)."),
         steps_per_epoch: int | None = typer.Option(None, "--steps-per-epoch", help="Steps per epoch (overrides the config)."),
@@ -33,7 +36,8 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
                                    "simulated root...); never a folder holding files oreos did not make."),
     ) -> None:
-        """Train with the triplet (or contrastive) loss plus the yaw loss; validate on --val each epoch."""
+        """Train with the triplet (or contrastive) loss plus the yaw loss; validate each epoch on --val, or on a
+        validation split of --data when --val is not given."""
         import torch
 
         from oreos.outputs import check_output, claim
@@ -64,14 +68,17 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
 
         train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb)
         val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb)
+    info: dict[str, Any] = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
+    if not val:
+        train_seqs, val_seqs, info["validation_split"] = _split(train_seqs, train_info, out)
     train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs])
-    info = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
     trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info, init_weights=init)
     console.print(
         f"training [bold]{cfg.arch}[/] on {len(train_set.pool)} scans of {len(data)} world(s), "
         f"{len(trainer.sampler.anchors)} anchors; validation on {sum(len(s) for s, _ in val_seqs)} scans"
         + (f"; resuming at epoch {trainer.epoch + 1}, step {trainer.step}" if trainer.resumed else "")
     )
+    warned: list[bool] = []
     total = cfg.epochs * cfg.steps_per_epoch
     with progress() as bar:
         task = bar.add_task("training", total=total, completed=trainer.global_step, info="")
@@ -89,7 +96,34 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
                 + ("" if math.isnan(r) else f", val recall@1 {100 * r:.1f}% of {int(row['val_queries'])}")
                 + ("" if math.isnan(y) else f", mean yaw error {y:.2f} deg")
             )
+            if not row["val_queries"] and not warned:
+                warned.append(True)
+                bar.console.print(f"[yellow]warning:[/] validation has no queries (no validation scan of a later "
+                                  f"session or pass has one of the first within {cfg.val_radius_m:g} m): no epoch "
+                                  "is chosen by validation", highlight=False)
 
         trainer.run(on_step=on_step, on_epoch=on_epoch)
-    console.print(f"done: weights {out / 'model.safetensors'} (last), {out / 'best.safetensors'} (best val), "
-                  f"log {out / 'log.csv'}, curves {out / 'curves.png'}")
+    chosen = trainer.best is not None and bool(trainer.best.get("val_queries"))
+    best = (f"{out / 'best.safetensors'} (best val, epoch {trainer.best['epoch']})" if chosen and trainer.best
+            else f"{out / 'best.safetensors'} (the last too: validation had no queries)")
+    console.print(f"done: weights {out / 'model.safetensors'} (last), {best}, log {out / 'log.csv'}, "
+                  f"curves {out / 'curves.png'}", highlight=False)
+
+
+def _split(train_seqs: list[Any], train_info: list[dict[str, Any]], out: Path) -> tuple[list[Any], list[Any], dict]:
+    """The validation split of the training data (no --val), said and recorded in ``out/validation_split.json``."""
+    import json
+
+    from oreos.atomic import atomic_write_text
+    from oreos.training.val_split import split_validation
+
+    train_seqs, val_seqs, record = split_validation(train_seqs, [w["name"] for w in train_info])
+    atomic_write_text(out / "validation_split.json", json.dumps(record, indent=1) + "\n")
+    n_val, n_train = sum(len(s) for s, _ in val_seqs), sum(len(s) for s, _ in train_seqs)
+    stretches = ", ".join(f"{w['world']}/{w['stretch']['session']} frames "
+                          + ",".join(f"{a}-{b}" for a, b in w["stretch"]["frames"]) for w in record["worlds"])
+    console.print(f"no --val: validation is the end of the last session of each world ({stretches}) and every scan "
+                  f"within {record['area_m']:g} m of it: {n_val} scans; {n_train} scans farther than "
+                  f"{record['gap_m']:g} m train; recorded in {out / 'validation_split.json'}",
+                  highlight=False, soft_wrap=True)
+    return train_seqs, val_seqs, record

@@ -606,7 +606,9 @@ class Trainer:
                              "config": self.config.model_dump(), "validation": row}}
         save_weights(self.model, self.out_dir / "model", meta)
         recall = row["val_recall_at_1"]
-        better = self.best is None or (not math.isnan(recall) and _rank(row) > _rank(self.best))
+        # a best row without validation (no queries: NaN) is never kept over a later epoch: it is no choice
+        better = (self.best is None or math.isnan(self.best["val_recall_at_1"])
+                  or (not math.isnan(recall) and _rank(row) > _rank(self.best)))
         if better:
             self.best = dict(row)
             save_weights(self.model, self.out_dir / "best", meta)
@@ -644,11 +646,23 @@ def write_csv(path: Path, history: list[dict[str, Any]]) -> None:
 
 
 def plot_curves(history: list[dict[str, Any]], path: Path) -> None:
-    """Training losses, validation recall@1 and mean yaw error against the epoch."""
+    """Training losses, validation recall@1 and mean yaw error against the epoch, as a PNG."""
+    fig = curves_figure(history)  # selects the Agg backend first
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def curves_figure(history: list[dict[str, Any]]) -> Any:
+    """The figure of :func:`plot_curves` (matplotlib, Agg)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     ep = [r["epoch"] for r in history]
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
@@ -660,8 +674,7 @@ def plot_curves(history: list[dict[str, Any]], path: Path) -> None:
     ax[2].plot(ep, [r["val_mean_yaw_error_deg"] for r in history], "o-", color="C3", label="mean")
     ax[2].plot(ep, [r["val_median_yaw_error_deg"] for r in history], "s--", color="C4", label="median")
     ax[2].set_xlabel("epoch"), ax[2].set_ylabel("validation yaw error [deg]"), ax[2].legend(), ax[2].grid(alpha=0.3)
+    for a in ax:  # epochs are whole numbers
+        a.xaxis.set_major_locator(MaxNLocator(integer=True))
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    return fig
