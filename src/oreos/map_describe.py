@@ -82,9 +82,9 @@ FOV_MARGIN_DEG = 3.0
 """A point is outside a sensor's vertical field of view when it lies more than this beyond it."""
 
 
-def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset) -> float:
+def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset, margin_deg: float = FOV_MARGIN_DEG) -> float:
     """Share of the points within ``sensor``'s range (``(N, 3)``, beyond 0.5 m) whose elevation lies more than
-    ``FOV_MARGIN_DEG`` outside its vertical field of view; 0 for no such point."""
+    ``margin_deg`` outside its vertical field of view; 0 for no such point."""
     xyz = np.asarray(xyz[:, :3], dtype=np.float32)
     r2 = np.einsum("ij,ij->i", xyz, xyz)
     in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
@@ -92,8 +92,8 @@ def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset) -> float:
         return 0.0
     # elevation outside [fov_down - margin, fov_up + margin]  <=>  z / r outside [sin(lo), sin(hi)]
     z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
-    lo = math.sin(math.radians(max(sensor.fov_down_deg - FOV_MARGIN_DEG, -90.0)))
-    hi = math.sin(math.radians(min(sensor.fov_up_deg + FOV_MARGIN_DEG, 90.0)))
+    lo = math.sin(math.radians(max(sensor.fov_down_deg - margin_deg, -90.0)))
+    hi = math.sin(math.radians(min(sensor.fov_up_deg + margin_deg, 90.0)))
     return float(((z > hi * r) | (z < lo * r)).mean())
 
 

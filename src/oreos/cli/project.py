@@ -11,7 +11,7 @@ from oreos.cli.common import console, err_console, handle_errors
 from oreos.errors import ConfigError, OreosError, ScanReadError
 from oreos.io.readers import read_scan
 from oreos.projection import EMPTY, project
-from oreos.sensors import SENSORS, SensorPreset, get_sensor
+from oreos.sensors import SENSORS, get_sensor
 
 
 def save_range_png(path: Path, image: np.ndarray, title: str = "") -> None:
@@ -112,18 +112,12 @@ def register(app: typer.Typer) -> None:
         console.print(f"wrote {out}: {rng.shape[0]}x{rng.shape[1]} {preset.name} range image, "
                       f"{len(points)} points, {filled:.1%} pixels filled, {rows_hit}/{rng.shape[0]} rows hold returns",
                       highlight=False, soft_wrap=True)
-        if rows_hit < 0.9 * rng.shape[0] or outside_fov_share(points, preset) > 0.05:
+        from oreos.map_describe import outside_fov_share
+
+        if rows_hit < 0.9 * rng.shape[0] or outside_fov_share(points, preset, margin_deg=1.0) > 0.05:
             from oreos.cli.sensor import fitting_preset_hint
 
             hint = fitting_preset_hint(points, preset, str(scan))
             if hint:
                 err_console.print(f"[yellow]warning:[/] {hint}", highlight=False, soft_wrap=True)
 
-
-def outside_fov_share(points: np.ndarray, sensor: SensorPreset) -> float:
-    """Share of the points (beyond 0.5 m) above or below ``sensor``'s vertical field of view by more than 1 deg."""
-    xyz = points[:, :3].astype(np.float64)
-    rho = np.hypot(xyz[:, 0], xyz[:, 1])
-    far = np.hypot(rho, xyz[:, 2]) > 0.5
-    el = np.degrees(np.arctan2(xyz[far, 2], rho[far]))
-    return float(((el > sensor.fov_up_deg + 1.0) | (el < sensor.fov_down_deg - 1.0)).mean()) if far.any() else 0.0
