@@ -104,3 +104,29 @@ def test_build_map_of_a_cloud_file_and_a_poses_file(sim):
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["build-map", str(sim["cloud"]), "--out", str(sim["root"] / "map2")])
     assert r.exit_code == 1 and "with the poses of places (--poses FILE) is a prebuilt map" in r.output
+
+
+def test_from_cloud_is_the_positional_cloud_and_needs_its_poses(sim):
+    from typer.testing import CliRunner
+
+    from oreos.cli.main import app
+    from oreos.mapping import PlaceMap
+
+    runner = CliRunner()
+    outs = [sim["root"] / "map_pos", sim["root"] / "map_opt"]
+    r = runner.invoke(app, ["build-map", str(sim["cloud"]), "--poses", str(sim["traj"]), "--every-m", "0",
+                            "--out", str(outs[0])])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["build-map", "--from-cloud", str(sim["cloud"]), "--poses", str(sim["traj"]), "--every-m",
+                            "0", "--out", str(outs[1])])
+    assert r.exit_code == 0, r.output
+    a, b = (PlaceMap.load(o) for o in outs)
+    assert len(a) == len(b) == 4 and np.array_equal(a.v, b.v) and np.array_equal(a.poses, b.poses)
+    for args, msg in (
+        (["--from-cloud", str(sim["cloud"])], "give the places' poses with --poses FILE"),
+        ([str(sim["cloud"]), "--from-cloud", str(sim["cloud"]), "--poses", str(sim["traj"])], "not both"),
+        (["--from-cloud", str(sim["root"]), "--poses", str(sim["traj"])], "a map cloud is one .pcd, .ply, .npy or .bin"),
+        ([], "give the dataset (DATA) or a map cloud with --from-cloud"),
+    ):
+        r = runner.invoke(app, ["build-map", *args, "--out", str(sim["root"] / "map_bad")])
+        assert r.exit_code == 1 and msg in " ".join(r.output.split()) and "Traceback" not in r.output, r.output

@@ -14,8 +14,9 @@ def register(app: typer.Typer) -> None:
     @app.command("build-map")
     @handle_errors
     def build_map_cmd(
-        data: Path = typer.Argument(..., help="Dataset with poses: a KITTI sequence folder (real or simulated), an NCLT session, a folder of scans, "
-                                    "or a ROS bag (.bag, .mcap, a rosbag2 folder; needs pip install 'oreos[ros]')."),
+        data: Path = typer.Argument(None, help="Dataset with poses: a KITTI sequence folder (real or simulated), an NCLT session, a folder of scans, "
+                                    "a ROS bag (.bag, .mcap, a rosbag2 folder; needs pip install 'oreos[ros]'), "
+                                    "a Velodyne .pcap, or one map cloud (.pcd/.ply/.npy/.bin) with --poses."),
         out: Path = typer.Option(..., "--out", "-o", help="Map folder to write: new, empty, or an oreos map (replaced whole). "
                                 "A folder holding files oreos did not make is refused."),
         frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000, 0-1000:5, 720,1500 (default: all)."),
@@ -31,7 +32,11 @@ def register(app: typer.Typer) -> None:
         pose_topic: str = typer.Option(None, "--pose-topic", help="Bag only: poses of the LiDAR from a nav_msgs/Odometry "
                                        "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
         poses: Path = typer.Option(None, "--poses", help="Poses file, TUM (t x y z qx qy qz qw, matched by time in a bag) "
-                                   "or KITTI (3x4, one line per scan or message); for a bag or a folder of scans."),
+                                   "or KITTI (3x4, one line per scan or message); for a bag, a folder of scans or "
+                                   "a map cloud (the places to render)."),
+        from_cloud: Path = typer.Option(None, "--from-cloud", help="A prebuilt point-cloud map (.pcd/.ply/.npy/.bin of "
+                                        "a whole area, in the frame of --poses): each pose's scan is rendered from it "
+                                        "(the same as giving the cloud as DATA)."),
         engine: str = typer.Option("local", "--engine", help="local (this process) or ray (a Ray Data pipeline: "
                                    "pip install 'oreos\\[distributed]'); both write the same map."),
         address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
@@ -44,6 +49,7 @@ def register(app: typer.Typer) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
         from oreos.outputs import check_output, locked
 
+        data = _data_or_cloud(data, from_cloud, poses)
         ray = _ray_options(engine, address, ray_cpus, ray_workers)
         check_output(out, "map", force=force, inputs=[data, weights, poses])
         kept_as_it_was(out)
@@ -73,6 +79,23 @@ def other_scans_note(build: dict[str, Any], sensor: Any) -> str:
             f"field of view and they fill {round(rows * sensor.rows)} of its {sensor.rows} image rows (median); "
             "the model sees them through this projection and queries are checked against these scans "
             "(docs/cross_sensor.md)")
+
+
+def _data_or_cloud(data: Path | None, from_cloud: Path | None, poses: Path | None) -> Path:
+    """The dataset path: DATA, or the map cloud of --from-cloud (which needs --poses)."""
+    from oreos.errors import ConfigError
+
+    if from_cloud is None:
+        if data is None:
+            raise ConfigError("give the dataset (DATA) or a map cloud with --from-cloud MAP.pcd --poses FILE")
+        return data
+    if data is not None:
+        raise ConfigError(f"give the dataset {data} or --from-cloud {from_cloud}, not both")
+    if from_cloud.suffix.lower() not in (".pcd", ".ply", ".npy", ".bin") or from_cloud.is_dir():
+        raise ConfigError(f"--from-cloud {from_cloud}: a map cloud is one .pcd, .ply, .npy or .bin file")
+    if poses is None:
+        raise ConfigError(f"--from-cloud {from_cloud}: give the places' poses with --poses FILE (KITTI or TUM)")
+    return from_cloud
 
 
 def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses: Path | None) -> dict[str, Any]:
