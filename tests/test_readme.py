@@ -1,0 +1,112 @@
+"""The README's command blocks run as written, in order, in a fresh working folder.
+
+Every fenced ``bash`` block of README.md is one test, run with ``bash -e`` (a
+failing line fails it) in a temporary folder laid out like the repository's
+root (``configs``, ``src``, ``benchmarks`` and ``.venv`` linked in, ``../shared``
+linked to the real data when it exists), with the venv's ``bin`` first on
+PATH; ``python`` blocks run with the venv's interpreter there. The blocks
+share the folder, as a reader's shell does: a later block uses the maps an
+earlier one built.
+
+A block that cannot run in a test is marked in the README, on the line before
+its fence, with ``<!-- readme-test: skip: REASON -->``; it is reported as
+skipped with that reason (``pytest -rs`` lists them). A block that uses
+``../shared/data`` skips when the data is absent, and so does every block after
+it (they use its outputs).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from conftest import shared_data_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+SKIP = re.compile(r"<!--\s*readme-test:\s*skip:\s*(.+?)\s*-->")
+FENCE = re.compile(r"^```(\w*)\s*$")
+LINKED = ("configs", "src", "benchmarks", ".venv")
+BLOCK_TIMEOUT_S = 120
+
+
+@dataclass(frozen=True)
+class Block:
+    line: int
+    """Line of the opening fence (1-based)."""
+    lang: str
+    text: str
+    skip: str | None
+
+
+def readme_blocks(text: str) -> list[Block]:
+    """The fenced ``bash`` and ``python`` blocks, with the skip reason of a marker on the line before the fence."""
+    lines = text.splitlines()
+    blocks: list[Block] = []
+    i = 0
+    while i < len(lines):
+        m = FENCE.match(lines[i])
+        if not m:
+            i += 1
+            continue
+        start, lang = i, m.group(1)
+        j = i + 1
+        while j < len(lines) and not lines[j].startswith("```"):
+            j += 1
+        marker = SKIP.search(lines[start - 1]) if start > 0 else None
+        if lang in ("bash", "python"):
+            blocks.append(Block(start + 1, lang, "\n".join(lines[start + 1 : j]) + "\n",
+                                marker.group(1) if marker else None))
+        i = j + 1
+    return blocks
+
+
+BLOCKS = readme_blocks(README.read_text())
+_STATE: dict[str, str] = {}
+
+
+def test_the_parser_finds_blocks_and_their_markers():
+    text = ("x\n<!-- readme-test: skip: needs a robot -->\n```bash\nrobot go\n```\n```\nnot run\n```\n"
+            "```python\nprint(1)\n```\n")
+    assert readme_blocks(text) == [Block(3, "bash", "robot go\n", "needs a robot"), Block(9, "python", "print(1)\n", None)]
+    assert len(BLOCKS) >= 10 and all(b.lang in ("bash", "python") for b in BLOCKS)
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    base = tmp_path_factory.mktemp("readme")
+    work = base / "repo"
+    work.mkdir()
+    for name in LINKED:
+        if (ROOT / name).exists():
+            (work / name).symlink_to(ROOT / name)
+    data = shared_data_dir()
+    if data.is_dir():
+        (base / "shared").mkdir()
+        (base / "shared" / "data").symlink_to(data)
+    return work
+
+
+@pytest.mark.parametrize("block", BLOCKS, ids=[f"README.md:{b.line}" for b in BLOCKS])
+def test_readme_block_runs_as_written(block: Block, workdir: Path):
+    if block.skip:
+        pytest.skip(f"README.md:{block.line}: marked in the README: {block.skip}")
+    if "skipped_from" in _STATE:
+        pytest.skip(f"README.md:{block.line}: follows README.md:{_STATE['skipped_from']}, which needs ../shared/data")
+    if "../shared/data" in block.text and not (workdir.parent / "shared" / "data").is_dir():
+        _STATE["skipped_from"] = str(block.line)
+        pytest.skip(f"README.md:{block.line}: needs the real data at {shared_data_dir()} (set OREOS_SHARED_DATA)")
+    bindir = ROOT / ".venv" / "bin"
+    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ.get('PATH', '')}", "COLUMNS": "120"}
+    env.pop("OREOS_SHARED_DATA", None)  # the block finds ../shared/data as a reader's shell does
+    cmd = ["bash", "-e", "-o", "pipefail", "-c", block.text] if block.lang == "bash" else [sys.executable, "-c", block.text]
+    res = subprocess.run(cmd, cwd=workdir, env=env, capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S)
+    assert res.returncode == 0, (f"README.md:{block.line} ({block.lang}) exited {res.returncode}:\n{block.text}\n"
+                                 f"--- stdout\n{res.stdout[-3000:]}\n--- stderr\n{res.stderr[-3000:]}")
+    assert "Traceback" not in res.stderr, res.stderr[-3000:]
