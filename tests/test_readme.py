@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 SKIP = re.compile(r"<!--\s*readme-test:\s*skip:\s*(.+?)\s*-->")
 FENCE = re.compile(r"^```(\w*)\s*$")
-LINKED = ("configs", "src", "benchmarks", ".venv")
+LINKED = ("configs", "src", "benchmarks", "scripts", ".venv")
 BLOCK_TIMEOUT_S = 120
 
 

@@ -4,7 +4,6 @@ poses from topics and files matched by time, every user error, and build-map / l
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,10 +13,6 @@ from typer.testing import CliRunner
 
 pytest.importorskip("rosbags", reason="the ros extra (rosbags) is not installed: pip install -e '.[dev]'")
 
-from rosbags.rosbag1 import Writer as Writer1  # noqa: E402
-from rosbags.rosbag2 import StoragePlugin  # noqa: E402
-from rosbags.rosbag2 import Writer as Writer2  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from oreos.cli.main import app  # noqa: E402
 from oreos.datasets.factory import open_dataset  # noqa: E402
@@ -25,83 +20,22 @@ from oreos.datasets.rosbag import PoseTrack, RosbagDataset, header_stamp_ns, int
 from oreos.errors import DatasetError, ScanReadError  # noqa: E402
 from oreos.geometry import rotate_points_yaw, se2_to_matrix, wrap_deg, yaw_deg_of  # noqa: E402
 from oreos.io import pointcloud2 as pc2  # noqa: E402
+from oreos.io.bag_writer import (  # noqa: E402,F401 (the tests write their bags with oreos' own writer)
+    CLOUD,
+    KINDS,
+    cloud_msg,
+    odometry_msg,
+    pose_stamped_msg,
+    typestore,
+    write_bag,
+)
 
 runner = CliRunner()
-KINDS = ("ros1", "db3", "mcap", "bare-mcap")
 T0_NS = 1_700_000_000_000_000_000
 """Header stamps of the test bags start here (a Unix time, ns)."""
-CLOUD = "sensor_msgs/msg/PointCloud2"
 
 
 # --------------------------------------------------------------------------- writing bags with rosbags
-def typestore(kind: str):
-    return get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
-
-
-def _header(ts, stamp_ns: int, frame: str):
-    Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
-    kw = {"stamp": Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), "frame_id": frame}
-    if "seq" in Header.__dataclass_fields__:  # ROS 1
-        kw["seq"] = 0
-    return Header(**kw)
-
-
-def cloud_msg(ts, buf: pc2.CloudBuffer, stamp_ns: int, frame: str = "lidar"):
-    PF = ts.types["sensor_msgs/msg/PointField"]
-    return ts.types[CLOUD](
-        header=_header(ts, stamp_ns, frame), height=buf.height, width=buf.width,
-        fields=[PF(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in buf.fields],
-        is_bigendian=buf.is_bigendian, point_step=buf.point_step, row_step=buf.row_step,
-        data=np.frombuffer(buf.data, np.uint8).copy(), is_dense=buf.is_dense)
-
-
-def _pose(ts, T: np.ndarray):
-    from scipy.spatial.transform import Rotation
-
-    t = ts.types
-    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
-    return t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
-                                       orientation=t["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w))
-
-
-def odometry_msg(ts, T: np.ndarray, stamp_ns: int):
-    t = ts.types
-    v3 = t["geometry_msgs/msg/Vector3"]
-    twist = t["geometry_msgs/msg/TwistWithCovariance"](
-        twist=t["geometry_msgs/msg/Twist"](linear=v3(x=0.0, y=0.0, z=0.0), angular=v3(x=0.0, y=0.0, z=0.0)),
-        covariance=np.zeros(36))
-    return t["nav_msgs/msg/Odometry"](
-        header=_header(ts, stamp_ns, "map"), child_frame_id="lidar",
-        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(ts, T), covariance=np.zeros(36)), twist=twist)
-
-
-def pose_stamped_msg(ts, T: np.ndarray, stamp_ns: int):
-    return ts.types["geometry_msgs/msg/PoseStamped"](header=_header(ts, stamp_ns, "map"), pose=_pose(ts, T))
-
-
-def write_bag(path: Path, kind: str, messages: list[tuple[str, str, int, object]]) -> Path:
-    """A bag of ``(topic, msgtype, record_time_ns, message)`` written by rosbags; returns what to open."""
-    ts = typestore(kind)
-    if kind == "ros1":
-        path = path.with_suffix(".bag")
-        writer, ser = Writer1(path), ts.serialize_ros1
-    else:
-        plugin = StoragePlugin.SQLITE3 if kind == "db3" else StoragePlugin.MCAP
-        writer, ser = Writer2(path, version=9, storage_plugin=plugin), ts.serialize_cdr
-    with writer:
-        conns: dict[str, object] = {}
-        for topic, msgtype, t_ns, msg in messages:
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
-            writer.write(conns[topic], t_ns, ser(msg, msgtype))
-    if kind == "bare-mcap":  # the .mcap alone, without the rosbag2 folder's metadata.yaml
-        bare = path.with_name(path.name + ".mcap")
-        shutil.move(next(path.glob("*.mcap")), bare)
-        shutil.rmtree(path)
-        return bare
-    return path
-
-
 def cloud_bag(path: Path, kind: str, scans: list[np.ndarray], *, topic: str = "/points", dt_ns: int = 100_000_000,
               fields: tuple[pc2.Field, ...] = pc2.XYZI_FLOAT32, extra: list[tuple[str, str, int, object]] = ()) -> Path:
     ts = typestore(kind)
@@ -271,6 +205,10 @@ def test_interpolation_rule():
     poses, found = interpolate_poses(track, np.array([-0.2, -0.05, 0.05, 0.1, 0.5, 1.08]), max_dt_s=0.1)
     assert found.tolist() == [False, True, True, True, False, True]  # 0.5: its neighbours are 0.9 s apart
     np.testing.assert_allclose(poses[2], se2_to_matrix(1.0, 0.25, 5.0, 1.7), atol=1e-9)
+    # a pose a TUM file's rounding away from the stamp is the scan's own, also beside a gap of 0.9 s
+    poses, found = interpolate_poses(track, np.array([0.1000004, 0.9999996]), max_dt_s=0.1)
+    assert found.tolist() == [True, True]
+    np.testing.assert_array_equal(poses, track.poses[[1, 2]])
 
 
 # --------------------------------------------------------------------------- user errors

@@ -128,6 +128,10 @@ def pose_of_message(msg: Any) -> np.ndarray:
     return T
 
 
+SAME_TIME_S = 1e-4
+"""A pose this close to a scan's stamp is the scan's own (a TUM file's 6 decimals round a stamp by up to 0.5 us)."""
+
+
 def interpolate_poses(track: PoseTrack, times_s: np.ndarray, max_dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(poses (N, 4, 4), found (N,) bool) of ``times_s`` on ``track``; see the module docstring for the rule."""
     from scipy.spatial.transform import Rotation, Slerp
@@ -140,8 +144,9 @@ def interpolate_poses(track: PoseTrack, times_s: np.ndarray, max_dt_s: float) ->
         return out, found
     j = np.searchsorted(t, q)  # t[j-1] < q <= t[j]
     for i, (qi, ji) in enumerate(zip(q, j)):
-        if ji < len(t) and t[ji] == qi:
-            out[i], found[i] = track.poses[ji], True
+        same = [k for k in (ji - 1, ji) if 0 <= k < len(t) and abs(t[k] - qi) <= SAME_TIME_S]
+        if same:
+            out[i], found[i] = track.poses[min(same, key=lambda k: abs(t[k] - qi))], True
         elif 0 < ji < len(t):
             a, b = ji - 1, ji
             if t[b] - t[a] <= 2 * max_dt_s:
