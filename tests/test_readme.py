@@ -10,13 +10,16 @@ earlier one built.
 
 A block that cannot run in a test is marked in the README, on the line before
 its fence, with ``<!-- readme-test: skip: REASON -->``; it is reported as
-skipped with that reason (``pytest -rs`` lists them). A block that uses
+skipped with that reason (``pytest -rs`` lists them). A block of an optional
+extra is marked ``<!-- readme-test: needs: MODULE -->`` and skips where that
+module is not installed. A block that uses
 ``../shared/data`` skips when the data is absent, and so does every block after
 it (they use its outputs).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -31,6 +34,7 @@ from conftest import shared_data_dir
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 SKIP = re.compile(r"<!--\s*readme-test:\s*skip:\s*(.+?)\s*-->")
+NEEDS = re.compile(r"<!--\s*readme-test:\s*needs:\s*([\w.]+)\s*-->")
 FENCE = re.compile(r"^```(\w*)\s*$")
 LINKED = ("configs", "src", "benchmarks", "scripts", ".venv")
 BLOCK_TIMEOUT_S = 120
@@ -43,6 +47,8 @@ class Block:
     lang: str
     text: str
     skip: str | None
+    needs: str | None = None
+    """A Python module the block needs (an optional extra): it skips where that is not installed."""
 
 
 def readme_blocks(text: str) -> list[Block]:
@@ -59,10 +65,11 @@ def readme_blocks(text: str) -> list[Block]:
         j = i + 1
         while j < len(lines) and not lines[j].startswith("```"):
             j += 1
-        marker = SKIP.search(lines[start - 1]) if start > 0 else None
+        before = lines[start - 1] if start > 0 else ""
+        marker, needs = SKIP.search(before), NEEDS.search(before)
         if lang in ("bash", "python"):
             blocks.append(Block(start + 1, lang, "\n".join(lines[start + 1 : j]) + "\n",
-                                marker.group(1) if marker else None))
+                                marker.group(1) if marker else None, needs.group(1) if needs else None))
         i = j + 1
     return blocks
 
@@ -73,8 +80,9 @@ _STATE: dict[str, str] = {}
 
 def test_the_parser_finds_blocks_and_their_markers():
     text = ("x\n<!-- readme-test: skip: needs a robot -->\n```bash\nrobot go\n```\n```\nnot run\n```\n"
-            "```python\nprint(1)\n```\n")
-    assert readme_blocks(text) == [Block(3, "bash", "robot go\n", "needs a robot"), Block(9, "python", "print(1)\n", None)]
+            "<!-- readme-test: needs: rerun -->\n```python\nprint(1)\n```\n")
+    assert readme_blocks(text) == [Block(3, "bash", "robot go\n", "needs a robot"),
+                                   Block(10, "python", "print(1)\n", None, "rerun")]
     assert len(BLOCKS) >= 10 and all(b.lang in ("bash", "python") for b in BLOCKS)
 
 
@@ -97,6 +105,8 @@ def workdir(tmp_path_factory) -> Path:
 def test_readme_block_runs_as_written(block: Block, workdir: Path):
     if block.skip:
         pytest.skip(f"README.md:{block.line}: marked in the README: {block.skip}")
+    if block.needs and importlib.util.find_spec(block.needs) is None:
+        pytest.skip(f"README.md:{block.line}: needs the Python package {block.needs!r}, not installed here")
     if "skipped_from" in _STATE:
         pytest.skip(f"README.md:{block.line}: follows README.md:{_STATE['skipped_from']}, which needs ../shared/data")
     if "../shared/data" in block.text and not (workdir.parent / "shared" / "data").is_dir():

@@ -149,10 +149,13 @@ def register(app: typer.Typer) -> None:
                                        "file for evo_ape / evo_traj; an existing file only with --force."),
         poses_format: PosesFormat = typer.Option(None, "--poses-format", help="Format of --poses-out: tum "
                                                  "(t x y z qx qy qz qw; default) or kitti (3x4, no time)."),
-        force: bool = typer.Option(False, "--force", help="Replace an existing --poses-out file."),
+        force: bool = typer.Option(False, "--force", help="Replace an existing --poses-out or --rerun file."),
         plot: Path = typer.Option(None, "--plot", help="Write pictures to this folder: per scan a bird's-eye view of "
                                   "it aligned on its map place (and the first candidates); for several scans also "
                                   "trajectory.png, the localized poses on the map."),
+        rerun: Path = typer.Option(None, "--rerun", help="Write a Rerun recording (.rrd: the map's places, each scan "
+                                   "on the map by its pose, the localized path) for the rerun viewer; needs "
+                                   "pip install 'oreos\\[rerun]'. An existing file only with --force."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
@@ -190,19 +193,30 @@ def register(app: typer.Typer) -> None:
             from oreos.outputs import check_output
 
             check_output(plot, "plots", inputs=[map_dir, *scans], option="--plot")
+        if rerun is not None:
+            from oreos.plots.rerun_recording import require_rerun
+
+            require_rerun()
+            check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")
+            on_interrupt(f"--rerun {rerun} was not written (nothing half-written is kept)")
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
         bags = open_bags(scans, topic)
         try:
+            from oreos.cli.localize_rerun import with_recording
+
+            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, STAGES, on_result))
             if plot is None:
-                results, runs = _run(loc, scans, bags, as_json, STAGES)
+                results, runs = runner(None)
             else:
                 from oreos.cli.localize_plots import run_with_pictures
 
                 on_interrupt(f"--plot {plot} was left as it was (nothing half-written is kept)")
-                results, runs = run_with_pictures(plot, loc, map_dir, [map_dir, *scans], lambda on_result: _run(
-                    loc, scans, bags, as_json, STAGES, on_result))
+                results, runs = run_with_pictures(plot, loc, map_dir, [map_dir, *scans], runner)
                 err_console.print(f"wrote {plot}: {len(runs)} scan picture{'s' if len(runs) != 1 else ''}"
                                   + (" and trajectory.png" if len(runs) > 1 else ""), highlight=False, soft_wrap=True)
+            if rerun is not None:
+                err_console.print(f"wrote {rerun}: a Rerun recording of {len(runs)} scan{'s' if len(runs) != 1 else ''} "
+                                  f"(open it with: rerun {rerun})", highlight=False, soft_wrap=True)
             hints = {i: _sensor_hint(q, loc) for i, (q, res) in enumerate(zip(runs, results))
                      if res.status == "other_sensor"}
         finally:
