@@ -144,3 +144,22 @@ def street_kitti_and_tiny_eq(root: Path) -> tuple[StreetDataset, Path, Path]:
                       extra={"trunk_channels": [4, 8, 8, 8, 8], "place_hidden": 32, "orient_hidden": 8})
     weights, _ = save_weights(build_model(cfg), root / "tiny_eq")
     return ds, seq, weights
+
+
+def street_map_with_queries(root: Path) -> dict[str, Path]:
+    """A map of the street (tiny oreos-eq weights, built by ``oreos build-map``) and a folder of two queries:
+    ``a_turned.bin`` (scan 2 turned by 90 deg) and ``b_broken.bin`` (not a scan)."""
+    from typer.testing import CliRunner
+
+    from oreos.cli.main import app
+    from oreos.geometry import rotate_points_yaw
+
+    ds, seq, weights = street_kitti_and_tiny_eq(root)
+    queries = root / "queries"
+    queries.mkdir()
+    rotate_points_yaw(ds.read_points(2), 90.0).astype(np.float32).tofile(queries / "a_turned.bin")
+    (queries / "b_broken.bin").write_bytes(b"\x01\x02\x03")
+    out = root / "map"
+    r = CliRunner().invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    return {"root": root, "seq": seq, "map": out, "queries": queries}

@@ -7,11 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from localize_helpers import street_kitti_and_tiny_eq
+from localize_helpers import street_map_with_queries
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
-from oreos.geometry import rotate_points_yaw
 from oreos.outputs import MARKER
 
 runner = CliRunner()
@@ -20,16 +19,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    root = tmp_path_factory.mktemp("plots")
-    ds, seq, weights = street_kitti_and_tiny_eq(root)
-    queries = root / "queries"
-    queries.mkdir()
-    rotate_points_yaw(ds.read_points(2), 90.0).astype(np.float32).tofile(queries / "a_turned.bin")
-    (queries / "b_broken.bin").write_bytes(b"\x01\x02\x03")
-    out = root / "map"
-    r = runner.invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
-    assert r.exit_code == 0, r.output
-    return {"root": root, "seq": seq, "map": out, "queries": queries}
+    return street_map_with_queries(tmp_path_factory.mktemp("plots"))
 
 
 def _png_size(data: bytes) -> tuple[int, int]:

@@ -7,29 +7,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
-from localize_helpers import street_kitti_and_tiny_eq
+from localize_helpers import street_map_with_queries
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
-from oreos.geometry import rotate_points_yaw
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    root = tmp_path_factory.mktemp("rerun")
-    ds, seq, weights = street_kitti_and_tiny_eq(root)
-    queries = root / "queries"
-    queries.mkdir()
-    rotate_points_yaw(ds.read_points(2), 90.0).astype(np.float32).tofile(queries / "a_turned.bin")
-    (queries / "b_broken.bin").write_bytes(b"\x01\x02\x03")
-    out = root / "map"
-    r = runner.invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
-    assert r.exit_code == 0, r.output
-    return {"root": root, "map": out, "queries": queries}
+    return street_map_with_queries(tmp_path_factory.mktemp("rerun"))
 
 
 def test_without_the_extra_it_is_one_error_line(setup, monkeypatch):
