@@ -1,121 +1,227 @@
-"""How close are simulated HDL-64E scans to the real KITTI 00 frames?
+"""How real are simulated scans? Every real frame of ../shared/data against simulated scans of its sensor.
 
-    .venv/bin/python scripts/realism.py [--scans 12] [--seed 0] [--out docs] [--with-real DIR]
+    .venv/bin/python scripts/realism.py [--seeds 0,1,2] [--docs docs/realism.md] [--with-real DIR]
 
-Simulates ``--scans`` scans along the real KITTI 00 trajectory (every 5th pose
-from ``--start``) and compares them with the real frames in
-``../shared/data/kitti/sequences/00/velodyne`` on:
+Cases (sensor: real frames / where the simulated scans are taken):
 
-* points per scan,
-* the fraction of empty pixels of a 64 x 900 OverlapNet-style range image
-  (fov +3 / -25 deg, 50 m, :func:`oreos.projection.project` with ``overlapnet``),
-* the range histogram (share of points in 0-5, 5-10, 10-20, 20-40, 40-80 m),
-* the fraction of ground points (z below -1.43 m in the sensor frame, i.e.
-  within 0.3 m of the road plane 1.73 m under the sensor),
-* intensity median.
+* ``hdl64``: the 13 KITTI frames (00: 0-5, 15, 94, 95, 198, 199; 08: 720, 1500) / the simulated
+  KITTI 00 replay at the poses of the 00 frames and 24 more poses spread over the drive;
+* ``os1-64`` and ``os1-64-mulran``: the 21 MulRan KAIST03 keyframes / the simulated KAIST03 replay at
+  the same 21 keyframe poses;
+* ``hdl32``: the HDL-32E pair and the NCLT scan / a simulated loop (three pairs of scans 1 m apart, 100 m apart).
 
-Writes ``OUT/realism_table.md`` and simulated range images
-``OUT/img/sim_range_*.png`` and a bird's-eye view. Real range images are drawn
-only with ``--with-real DIR`` (into DIR; they are KITTI's data, do not commit them).
+Each case is simulated in the worlds of ``--seeds`` (no training, validation or benchmark world uses
+0-9). Figures: :mod:`oreos.evaluation.realism`. The HDL-64E case is also simulated with the realism
+effects added one at a time (:mod:`oreos.sim.realism`): the before / after table of every effect.
+``--docs`` rewrites the generated sections of that page (between their ``<!-- realism:... -->``
+markers) and draws ``docs/img/sim_range_images.png`` and ``sim_bev.png``; real frames are drawn only
+with ``--with-real DIR`` (they are the datasets' data: never commit them).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
-from dataclasses import dataclass
+import sys
+import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from oreos.projection import EMPTY, project
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
 
-RANGE_BINS_M = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0)
-GROUND_Z_M = -1.43
+from oreos.evaluation import realism as R  # noqa: E402
+from oreos.io.readers import read_scan  # noqa: E402
+from oreos.projection import EMPTY, project  # noqa: E402
+from oreos.sim.realism import EFFECTS, Realism  # noqa: E402
 
-
-@dataclass
-class ScanStats:
-    points: int
-    empty_frac: float
-    range_hist: np.ndarray
-    ground_frac: float
-    intensity_median: float
-
-
-def scan_stats(points: np.ndarray) -> ScanStats:
-    """The compared figures of one ``(N, 4)`` scan."""
-    img = project(points, "overlapnet")
-    r = np.linalg.norm(points[:, :3], axis=1)
-    h, _ = np.histogram(r, bins=RANGE_BINS_M)
-    return ScanStats(
-        points=int(len(points)),
-        empty_frac=float((img == EMPTY).mean()),
-        range_hist=h / max(len(points), 1),
-        ground_frac=float((points[:, 2] < GROUND_Z_M).mean()),
-        intensity_median=float(np.median(points[:, 3])) if len(points) else 0.0,
-    )
+TARGETS: dict[str, tuple[str, ...]] = {
+    "repetition": ("sc_far", "sc_near"),
+    "attitude": ("pitch_deg",),
+}
+"""The figures each effect is meant to bring closer to the real frames."""
+LABELS: dict[str, str] = {
+    "points": "points per scan", "empty": "empty pixels (sensor's image)", "sensor_height_m": "sensor height over "
+    "the ground [m]", "ground": "ground points (within 0.25 m of the plane)", "low_clutter": "points 0.3-2 m above "
+    "the ground within 20 m", "pitch_deg": "ground plane pitch [deg]", "roll_abs_deg": "ground plane roll, size [deg]",
+    "ground_rms_m": "ground spread 4-15 m [m]", "ring_intensity_cv": "per-row intensity spread (CV)",
+    "mixed_edges": "depth edges with a return in between", "range_0_5": "range 0-5 m", "range_5_10": "range 5-10 m",
+    "range_10_20": "range 10-20 m", "range_20_40": "range 20-40 m", "range_40_120": "range 40-120 m",
+    "sc_near": "Scan Context distance, same place 0.5-2 m apart", "sc_far": "Scan Context distance, places 30 m or "
+    "more apart", "render_s": "simulation s a scan (median, this run)",
+}
 
 
 def shared_data() -> Path:
     env = os.environ.get("OREOS_SHARED_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    return Path(env) if env else ROOT.parent / "shared" / "data"
 
 
-def real_scans(root: Path) -> list[tuple[str, np.ndarray]]:
-    vel = root / "kitti" / "sequences" / "00" / "velodyne"
-    return [(f.stem, np.fromfile(f, np.float32).reshape(-1, 4)) for f in sorted(vel.glob("*.bin"))]
+@dataclass
+class Case:
+    sensor: str
+    real_name: str
+    real: list[np.ndarray]
+    real_xy: np.ndarray
+    near_crop_m: float = 0.0
+    """The real frames hold no point nearer than this (their dataset's processing): cut simulated scans alike."""
 
 
-def simulated_scans(n: int, seed: int = 0, start: int = 0, every: int = 5, sensor: str = "hdl64",
-                    azimuth_samples: int | None = None, first_poses: int | None = None) -> list[np.ndarray]:
-    """``n`` scans spread over the KITTI 00 drive (or its first ``first_poses`` poses: a smaller world)."""
+def kitti_case(root: Path) -> Case:
+    from oreos.datasets.kitti import kitti_poses_in_lidar_frame, read_calib_tr, read_kitti_poses
+
+    scans, xy = [], []
+    for seq, off in (("00", 0.0), ("08", 1e5)):
+        T = kitti_poses_in_lidar_frame(read_kitti_poses(root / "kitti" / "poses" / f"{seq}.txt"),
+                                       read_calib_tr(root / "kitti" / "sequences" / seq / "calib.txt"))
+        for f in sorted((root / "kitti" / "sequences" / seq / "velodyne").glob("*.bin")):
+            scans.append(read_scan(f))
+            xy.append(T[int(f.stem), :2, 3] + off)
+    return Case("hdl64", "KITTI 00 / 08", scans, np.asarray(xy))
+
+
+KITTI_SIM_FRAMES = (0, 1, 2, 3, 4, 5, 15, 94, 95, 198, 199) + tuple(range(300, 4500, 175))
+"""The real 00 frames' poses, then 24 more spread over the drive (more simulated scans: steadier medians)."""
+
+
+def mulran_case(root: Path, sensor: str) -> Case:
+    from oreos.datasets.kitti import read_kitti_poses
+
+    d = root / "mulran" / "KAIST03"
+    scans = [read_scan(f) for f in sorted((d / "Scans").glob("*.pcd"))]
+    # SC-A-LOAM saved the keyframes without their near points: cut the simulated ones where the real ones start
+    crop = float(np.percentile(np.concatenate([np.linalg.norm(s[:, :3], axis=1) for s in scans]), 0.1))
+    return Case(sensor, "MulRan KAIST03", scans, read_kitti_poses(d / "poses.txt")[:len(scans), :2, 3], crop)
+
+
+def hdl32_case(root: Path) -> Case:
+    d = root / "hdl32_pair"
+    scans = [read_scan(d / "251370668.pcd"), read_scan(d / "251371071.pcd")]
+    xy = [[0.0, 0.0], [0.49, 0.11]]  # relative.txt: the second scan 0.49, 0.11 m from the first
+    for f in sorted((root / "nclt").rglob("*.bin")):
+        scans.append(read_scan(f, fmt="nclt"))
+        xy.append([1e5, 0.0])
+    return Case("hdl32", "HDL-32E pair + NCLT", scans, np.asarray(xy))
+
+
+def simulate_case(case: Case, seed: int, realism: Realism) -> tuple[list[np.ndarray], np.ndarray, list[float]]:
+    """Simulated scans of the case's sensor in the world of ``seed``, their positions and render times."""
     from oreos.sim.sessions import SessionRenderer, build_world, make_trajectory, session_specs
-    from oreos.sim.trajectory import Trajectory, route_of
+    from oreos.sim.trajectory import LoopSpec, Trajectory, route_of
 
-    traj = make_trajectory("kitti00")
-    if first_poses is not None:
-        k = first_poses
+    if case.sensor == "hdl64":
+        traj, frames, k = make_trajectory("kitti00"), KITTI_SIM_FRAMES, None
+    elif case.sensor.startswith("os1-64"):
+        traj, frames, k = make_trajectory("mulran-kaist03"), tuple(range(21)), 80
+    else:
+        traj, frames, k = make_trajectory("loop", route_seed=seed, loop_spec=LoopSpec(length_m=400.0, laps=1)), \
+            (0, 1, 100, 101, 200, 201), None
+    if k is not None:
         traj = Trajectory(traj.name, traj.poses[:k], traj.times_s[:k], traj.source_frames[:k], traj.Tr, traj.info)
-    world = build_world(route_of(traj), seed)
-    sub = traj.subsample(every)
-    specs = session_specs(world, [sub], sensor, 0.0, seed, azimuth_samples)
+    world = build_world(route_of(traj), seed, **realism.world_kwargs())
+    specs = session_specs(world, [traj], case.sensor, 0.0, seed, realism=realism)
     rend = SessionRenderer(world, specs)
-    idx = np.linspace(start, len(sub) - 1, n).astype(int) if n > 1 else np.array([start])
-    return [rend.render(0, int(i)) for i in idx]
+    rend.render(0, frames[0])  # the scene of the first block: built before timing
+    scans, times = [], []
+    for f in frames:
+        t0 = time.process_time()
+        pts = rend.render(0, f)
+        times.append(time.process_time() - t0)
+        if case.near_crop_m:
+            pts = pts[np.linalg.norm(pts[:, :3], axis=1) >= case.near_crop_m]
+        scans.append(pts)
+    return scans, specs[0].poses[list(frames), :2, 3], times
 
 
-def summarize(stats: list[ScanStats]) -> dict[str, tuple[float, float, float]]:
-    """(median, min, max) of every figure."""
-    out: dict[str, tuple[float, float, float]] = {}
-
-    def add(name: str, vals) -> None:
-        v = np.asarray(vals, float)
-        out[name] = (float(np.median(v)), float(v.min()), float(v.max()))
-
-    add("points per scan", [s.points for s in stats])
-    add("empty pixels, 64x900", [s.empty_frac for s in stats])
-    add("ground points (z < -1.43 m)", [s.ground_frac for s in stats])
-    add("intensity median", [s.intensity_median for s in stats])
-    for k in range(len(RANGE_BINS_M) - 1):
-        add(f"range {RANGE_BINS_M[k]:g}-{RANGE_BINS_M[k + 1]:g} m", [s.range_hist[k] for s in stats])
+def figures(scans: list[np.ndarray], xy: np.ndarray, sensor: str) -> dict[str, list[float]]:
+    per = [R.scan_figures(s, sensor) for s in scans]
+    out = {k: [p[k] for p in per] for k in R.FIGURES}
+    out.update(R.pair_figures(scans, xy))
     return out
 
 
-def table(real: dict, sim: dict, n_real: int, n_sim: int) -> str:
-    def fmt(name: str, v: tuple[float, float, float]) -> str:
-        if name.startswith("points"):
-            return f"{v[0]:,.0f} ({v[1]:,.0f}-{v[2]:,.0f})"
-        return f"{v[0]:.3f} ({v[1]:.3f}-{v[2]:.3f})"
+def sim_figures(case: Case, seeds: list[int], realism: Realism) -> dict[str, list[float]]:
+    acc: dict[str, list[float]] = {}
+    for seed in seeds:
+        scans, xy, times = simulate_case(case, seed, realism)
+        for k, v in figures(scans, xy + 1e5 * seed, case.sensor).items():  # worlds never pair
+            acc.setdefault(k, []).extend(v)
+        acc.setdefault("render_s", []).extend(times)
+    return acc
 
-    lines = [f"| figure | real KITTI 00 ({n_real} frames) | simulated ({n_sim} scans) | inside real spread? |",
-             "|---|---|---|---|"]
-    for name in real:
-        r, s = real[name], sim[name]
-        inside = "yes" if r[1] <= s[0] <= r[2] else ("close" if abs(s[0] - r[0]) <= 0.15 * max(abs(r[0]), 1e-3)
-                                                     + 0.02 else "no")
-        lines.append(f"| {name} | {fmt(name, r)} | {fmt(name, s)} | {inside} |")
-    return "\n".join(lines) + "\n"
+
+def fmt(name: str, v: tuple[float, float, float, int], spread: bool = True) -> str:
+    if v[3] == 0:
+        return "-"
+    f = (lambda x: f"{x:,.0f}") if name == "points" else (lambda x: f"{x:.3f}")
+    return f"{f(v[0])} ({f(v[1])}-{f(v[2])})" if spread else f(v[0])
+
+
+def verdict(real: tuple, sim: tuple) -> str:
+    if real[3] == 0 or sim[3] == 0:
+        return "-"
+    if real[1] <= sim[0] <= real[2]:
+        return "yes"
+    return "close" if abs(sim[0] - real[0]) <= 0.15 * max(abs(real[0]), 1e-3) + 0.02 else "no"
+
+
+def sensor_table(case: Case, sim: dict[str, list[float]]) -> str:
+    real = figures(case.real, case.real_xy, case.sensor)
+    crop = (f"; simulated points nearer than {case.near_crop_m:.1f} m removed, as the real frames have none"
+            if case.near_crop_m else "")
+    lines = [f"#### `{case.sensor}` against {case.real_name} ({len(case.real)} real frames{crop})", "",
+             "| figure | real | simulated | inside real spread? |", "|---|---|---|---|"]
+    for k in list(R.FIGURES) + ["sc_near", "sc_far"]:
+        r, s = R.summarize(real.get(k, [])), R.summarize(sim.get(k, []))
+        lines.append(f"| {LABELS[k]} | {fmt(k, r)} | {fmt(k, s)} | {verdict(r, s)} |")
+    rs = R.summarize(sim["render_s"])
+    lines.append(f"| {LABELS['render_s']} | - | {rs[0]:.3f} | - |")
+    return "\n".join(lines)
+
+
+def effects_table(case: Case, seeds: list[int]) -> str:
+    real = figures(case.real, case.real_xy, case.sensor)
+    stages: list[tuple[str, Realism]] = [("none", Realism.none())]
+    cur = Realism.none()
+    for name in EFFECTS:
+        cur = replace(cur, **{name: True})
+        stages.append((f"+ {name}", cur))
+    sims = [(label, sim_figures(case, seeds, r)) for label, r in stages]
+    head = "| figure | real | " + " | ".join(label for label, _ in sims) + " |"
+    lines = [head, "|---" * (len(sims) + 2) + "|"]
+    for k in list(R.FIGURES) + ["sc_near", "sc_far", "render_s"]:
+        r = R.summarize(real.get(k, []))
+        cells = [fmt(k, R.summarize(s.get(k, [])), spread=False) for _, s in sims]
+        lines.append(f"| {LABELS[k]} | {fmt(k, r, spread=False)} | " + " | ".join(cells) + " |")
+    lines += ["", "| effect | figures it targets | before | after | real | closer? |", "|---|---|---|---|---|---|"]
+    for i, name in enumerate(EFFECTS, start=1):
+        for k in TARGETS[name]:
+            r = R.summarize(real[k])[0]
+            b, a = R.summarize(sims[i - 1][1][k])[0], R.summarize(sims[i][1][k])[0]
+            lines.append(f"| {name} | {LABELS[k]} | {b:.3f} | {a:.3f} | {r:.3f} | "
+                         f"{'yes' if abs(a - r) < abs(b - r) else '**no**'} |")
+    return "\n".join(lines), sims
+
+
+def digest() -> str:
+    h = hashlib.sha256()
+    for f in sorted((ROOT / "src" / "oreos" / "sim").glob("*.py")):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def write_section(page: Path, key: str, text: str) -> None:
+    start, end = f"<!-- realism:{key}:start -->", f"<!-- realism:{key}:end -->"
+    body = page.read_text(encoding="utf-8") if page.exists() else ""
+    block = f"{start}\n\n{text}\n\n{end}"
+    if start in body and end in body:
+        body = body[:body.index(start)] + block + body[body.index(end) + len(end):]
+    else:
+        body = body.rstrip() + "\n\n" + block + "\n"
+    page.write_text(body, encoding="utf-8")
 
 
 def save_range_png(path: Path, scans: list[np.ndarray], titles: list[str]) -> None:
@@ -127,9 +233,9 @@ def save_range_png(path: Path, scans: list[np.ndarray], titles: list[str]) -> No
     fig, axes = plt.subplots(len(scans), 1, figsize=(14, 1.25 * len(scans) + 0.4), squeeze=False)
     for ax, pts, title in zip(axes[:, 0], scans, titles):
         img = project(pts, "overlapnet")
-        show = np.where(img == EMPTY, np.nan, img)
-        ax.imshow(show, cmap="turbo", vmin=0, vmax=50, aspect="auto", interpolation="nearest")
-        ax.set_title(title, fontsize=8, loc="left")
+        ax.imshow(np.where(img == EMPTY, np.nan, img), cmap="turbo", vmin=0, vmax=50, aspect="auto",
+                  interpolation="nearest")
+        ax.set_title(title + " (colour = range 0-50 m, white = empty)", fontsize=8, loc="left")
         ax.axis("off")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -159,36 +265,35 @@ def save_bev_png(path: Path, scans: list[np.ndarray], titles: list[str]) -> None
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scans", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--start", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=Path("docs"))
-    ap.add_argument("--with-real", type=Path, default=None,
-                    help="also draw the real frames' range images into this folder (never commit them)")
+    ap.add_argument("--seeds", default="0,1,2,3")
+    ap.add_argument("--docs", type=Path, default=None)
+    ap.add_argument("--with-real", type=Path, default=None)
     a = ap.parse_args()
+    seeds = [int(s) for s in a.seeds.split(",")]
     root = shared_data()
-    real = real_scans(root)
-    if not real:
-        raise SystemExit(f"no real KITTI frames under {root}; set OREOS_SHARED_DATA")
-    sim = simulated_scans(a.scans, a.seed, a.start)
-    rs = summarize([scan_stats(p) for _, p in real])
-    ss = summarize([scan_stats(p) for p in sim])
-    text = table(rs, ss, len(real), len(sim))
-    a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "realism_table.md").write_text(text)
-    print(text)
-    k = min(4, len(sim))
-    save_range_png(a.out / "img" / "sim_range_images.png", sim[:k],
-                   [f"simulated HDL-64E, KITTI 00 trajectory, world seed {a.seed}, scan {i}" for i in range(k)])
-    save_bev_png(a.out / "img" / "sim_bev.png", sim[:3], [f"simulated scan {i} (top view, colour = z)"
-                                                          for i in range(3)])
+    if not (root / "kitti").is_dir():
+        raise SystemExit(f"no real frames under {root}; set OREOS_SHARED_DATA")
+    t0 = time.perf_counter()
+    kitti = kitti_case(root)
+    eff, sims = effects_table(kitti, seeds)
+    cases = [kitti, mulran_case(root, "os1-64"), mulran_case(root, "os1-64-mulran"), hdl32_case(root)]
+    tables = [sensor_table(kitti, sims[-1][1])] + [sensor_table(c, sim_figures(c, seeds, Realism())) for c in cases[1:]]
+    head = (f"Made by `.venv/bin/python scripts/realism.py --seeds {a.seeds} --docs docs/realism.md` in "
+            f"{time.perf_counter() - t0:.0f} s (simulator digest `{digest()}`; worlds {a.seeds}; every cell the "
+            f"median with the min-max spread in brackets).")
+    print(head, eff, *tables, sep="\n\n")
+    if a.docs:
+        write_section(a.docs, "effects", head + "\n\n" + eff)
+        write_section(a.docs, "sensors", head + "\n\n" + "\n\n".join(tables))
+        sim, _, _ = simulate_case(kitti, seeds[0], Realism())
+        img = a.docs.parent / "img"
+        names = [f"simulated HDL-64E at KITTI 00 frame {f}, world seed {seeds[0]}" for f in KITTI_SIM_FRAMES[6:10]]
+        save_range_png(img / "sim_range_images.png", sim[6:10], names)
+        save_bev_png(img / "sim_bev.png", sim[6:9], [f"simulated, KITTI 00 frame {f} (top view, colour = z)"
+                                                     for f in KITTI_SIM_FRAMES[6:9]])
     if a.with_real is not None:
-        save_range_png(a.with_real / "real_range_images.png", [p for _, p in real[:k]],
-                       [f"real KITTI 00 frame {n}" for n, _ in real[:k]])
-        save_bev_png(a.with_real / "real_bev.png", [p for _, p in real[:3]],
-                     [f"real KITTI 00 frame {n}" for n, _ in real[:3]])
-        save_range_png(a.with_real / "side_by_side.png", [sim[0], real[0][1], sim[1], real[6][1]],
-                       ["simulated", f"real {real[0][0]}", "simulated", f"real {real[6][0]}"])
+        save_range_png(a.with_real / "real_range_images.png", kitti.real[6:10], ["real KITTI frame"] * 4)
+        save_bev_png(a.with_real / "real_bev.png", kitti.real[6:9], ["real KITTI frame"] * 3)
 
 
 if __name__ == "__main__":

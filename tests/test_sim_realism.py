@@ -1,44 +1,101 @@
-"""Simulated HDL-64E scans land in a sane band around the real KITTI 00 frames."""
+"""Realism: the scan figures (hand-computed), the effects switch on and off, and simulated scans stay sane."""
 
 from __future__ import annotations
-
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "realism.py"
+from oreos.errors import ConfigError
+from oreos.evaluation import realism as R
+from oreos.projection import EMPTY
+from oreos.sim.realism import EFFECTS, Realism
+from oreos.sim.sessions import SessionRenderer, build_world, session_specs
+from oreos.sim.trajectory import LoopSpec, loop, route_of
+
+
+def _plane(pitch_deg: float, roll_deg: float, height_m: float, n: int = 4000) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-18, 18, (n, 2))
+    # ground normal (tan p, tan r, 1): z = -h - x tan p - y tan r
+    z = -height_m - xy[:, 0] * np.tan(np.radians(pitch_deg)) - xy[:, 1] * np.tan(np.radians(roll_deg))
+    return np.c_[xy, z, np.full(n, 0.3)].astype(np.float32)
+
+
+def test_ground_fit_recovers_a_known_plane():
+    pts = _plane(1.0, -0.5, 1.7)
+    # clutter above the road does not move the fit
+    box = np.c_[np.random.default_rng(1).uniform(5, 8, (800, 2)), np.random.default_rng(2).uniform(-1, 1, 800),
+                np.full(800, 0.3)].astype(np.float32)
+    gp = R.fit_ground(np.vstack([pts, box]))
+    assert gp.pitch_deg == pytest.approx(1.0, abs=0.02)
+    assert gp.roll_deg == pytest.approx(-0.5, abs=0.02)
+    assert gp.offset_m == pytest.approx(1.7, abs=0.01)
+
+
+def test_mixed_edges_counts_returns_between_two_depths():
+    img = np.full((1, 6), EMPTY, np.float32)
+    img[0] = [5.0, 5.0, 7.5, 10.0, 10.0, 10.0]  # one edge 5 -> 10 with a return at 7.5 in between
+    # triples (5, 5, 7.5), (5, 7.5, 10), (7.5, 10, 10) are edges (> 1 m end to end); only the middle one has a
+    # return between its ends
+    assert R.mixed_edge_share(img) == pytest.approx(1 / 3)
+    img[0, 2] = 5.0  # a clean edge: no return between
+    assert R.mixed_edge_share(img) == 0.0
+
+
+def test_scan_figures_of_a_flat_road():
+    f = R.scan_figures(_plane(0.0, 0.0, 1.73), "hdl64")
+    assert f["ground"] == pytest.approx(1.0) and f["low_clutter"] == 0.0
+    assert f["sensor_height_m"] == pytest.approx(1.73, abs=0.01)
+    assert f["points"] == 4000
+    assert sum(f[k] for k in R.FIGURES if k.startswith("range_")) == pytest.approx(1.0)
+
+
+def test_scancontext_distance_same_and_other_place():
+    a = _plane(0, 0, 1.7)
+    rng = np.random.default_rng(3)
+    b = a.copy()
+    b[:500, 2] += rng.uniform(0, 6, 500).astype(np.float32)  # other objects
+    assert R.scancontext_distance(a, a) == pytest.approx(0.0, abs=1e-9)
+    assert R.scancontext_distance(a, b) > 0.0
+    pairs = R.pair_figures([a, a, b], np.array([[0, 0], [1.0, 0], [50.0, 0]]))
+    assert len(pairs["sc_near"]) == 1 and len(pairs["sc_far"]) == 2
+
+
+def test_realism_parse():
+    assert Realism.parse("") == Realism()
+    assert not any(Realism.parse("all").as_dict().values())
+    r = Realism.parse("attitude")
+    assert r.attitude is False and r.repetition is True
+    assert set(Realism().as_dict()) == set(EFFECTS)
+    with pytest.raises(ConfigError, match="unknown realism effect"):
+        Realism.parse("fog")
 
 
 @pytest.fixture(scope="module")
-def realism():
-    spec = importlib.util.spec_from_file_location("oreos_realism_script", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
+def small_route():
+    return loop(LoopSpec(length_m=300.0, laps=1), seed=5)
 
 
-def test_scan_stats_hand_computed(realism):
-    pts = np.array([[3.0, 0, -1.6, 0.2], [0, 12.0, 0.5, 0.4], [-30.0, 0, 2.0, 0.6], [100.0, 0, 0, 0.1]],
-                   np.float32)
-    st = realism.scan_stats(pts)
-    assert st.points == 4
-    np.testing.assert_allclose(st.range_hist, [0.25, 0.0, 0.25, 0.25, 0.0])  # 100 m is beyond 80 m
-    assert st.ground_frac == 0.25 and st.intensity_median == pytest.approx(0.3)
-    assert st.empty_frac == pytest.approx(1 - 3 / (64 * 900))  # 100 m is beyond the image's 50 m
+def test_repetition_builds_rows_of_house_types(small_route):
+    w_rep = build_world(route_of(small_route), 5, repetition=True)
+    w_one = build_world(route_of(small_route), 5, repetition=False)
+    assert any(w_rep.catalogues) and not any(w_one.catalogues)
+    # a repeating town has many buildings of exactly the same height; one-offs almost never repeat
+    def repeated(world) -> float:
+        b = world.static.material == 3  # building
+        h = np.round(world.static.size[b, 2], 3)
+        _, counts = np.unique(h, return_counts=True)
+        return float(counts[counts > 1].sum() / max(len(h), 1))
+    assert repeated(w_rep) > 0.2 and repeated(w_one) < 0.05
 
 
-def test_simulated_figures_are_in_a_sane_band(realism, shared_data):
-    sim = realism.simulated_scans(2, seed=0, first_poses=300)
-    real = realism.summarize([realism.scan_stats(p) for _, p in realism.real_scans(shared_data)])
-    s = realism.summarize([realism.scan_stats(p) for p in sim])
-    assert 95_000 < s["points per scan"][0] < 135_000
-    assert abs(s["empty pixels, 64x900"][0] - real["empty pixels, 64x900"][0]) < 0.12
-    assert 0.35 < s["ground points (z < -1.43 m)"][0] < 0.85
-    assert abs(s["intensity median"][0] - real["intensity median"][0]) < 0.1
-    near = s["range 5-10 m"][0] + s["range 10-20 m"][0]
-    assert near > 0.45  # most points within 20 m, as in a street
-    assert s["range 40-80 m"][0] < 0.2
+def test_attitude_pitches_the_simulated_road(small_route):
+    world = build_world(route_of(small_route), 5)
+    sub = small_route.subsample(40)
+    level = session_specs(world, [sub], "hdl64", 0.0, 5, azimuth_samples=500, realism=Realism(attitude=False))[0]
+    tilted = session_specs(world, [sub], "hdl64", 0.0, 5, azimuth_samples=500, realism=Realism())[0]
+    assert level.params.mount_pitch_deg == 0.0
+    assert tilted.params.mount_pitch_deg == pytest.approx(-0.5, abs=0.31)  # the HDL-64E's, +- 0.3 a session
+    a = R.fit_ground(SessionRenderer(world, [level]).render(0, 1)).pitch_deg
+    b = R.fit_ground(SessionRenderer(world, [tilted]).render(0, 1)).pitch_deg
+    assert b - a == pytest.approx(tilted.params.mount_pitch_deg, abs=0.35)  # + 0.1 deg of suspension noise

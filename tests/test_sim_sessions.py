@@ -97,7 +97,8 @@ def test_kitti00_replay_matches_the_real_poses(shared_data, tmp_path):
         np.testing.assert_allclose(ds.poses[:, :2, 3], truth[:3, :2, 3], atol=1e-6)
         yaw_sim = [yaw_deg_of(T) for T in ds.poses]
         yaw_real = [yaw_deg_of(T) for T in truth[:3]]
-        np.testing.assert_allclose(yaw_sim, yaw_real, atol=1e-6)
+        # the heading is KITTI's; the mounting pitch on a rolled road turns it by hundredths of a degree
+        np.testing.assert_allclose(yaw_sim, yaw_real, atol=0.1)
         # height, pitch and roll are re-seated on the simulated road, close to the real ones
         assert np.all(np.abs(ds.poses[:, 2, 3] - truth[:3, 2, 3]) < 1.0)
         up = np.einsum("nij,nj->ni", ds.poses[:, :3, :3], np.tile([0, 0, 1.0], (3, 1)))
@@ -139,3 +140,26 @@ def test_cli(tmp_path):
     assert (tmp_path / "o/sequences/00/velodyne/000000.bin").stat().st_size > 16 * 1000
     r = CliRunner().invoke(app, ["simulate", "--out", str(tmp_path / "o"), "--sensor", "hdl128"])
     assert r.exit_code == 1 and "error:" in r.output and "unknown sensor 'hdl128'" in r.output
+
+
+def test_mulran_kaist03_replay_drives_the_real_trajectory(shared_data, tmp_path):
+    from oreos.sim.trajectory import mulran_kaist03
+
+    real = shared_data / "mulran" / "KAIST03" / "trajectory_poses_all.txt"
+    t = mulran_kaist03(real)
+    assert len(t) == 3179 and t.times_s[0] == 0.0 and np.all(np.diff(t.times_s) > 0)
+    length = np.linalg.norm(np.diff(t.xy, axis=0), axis=1).sum()
+    assert 5000 < length < 5800  # the 5.4 km drive
+    # thousands of revisits: keyframes within 3 m of one 100+ keyframes older; all of them in the same direction
+    # (no pair within 12 m heads the other way, although the data's README says both)
+    yaw = np.degrees(np.arctan2(t.poses[:, 1, 0], t.poses[:, 0, 0]))
+    d = np.linalg.norm(t.xy[:, None] - t.xy[None], axis=2)
+    old = np.arange(len(t))[:, None] - np.arange(len(t))[None] > 100
+    i, j = np.nonzero((d < 3.0) & old)
+    dyaw = np.abs((yaw[i] - yaw[j] + 180) % 360 - 180)
+    assert (dyaw < 30).sum() > 5000 and (dyaw > 150).sum() == 0
+    seqs = simulate(tmp_path / "m", trajectory="mulran-kaist03", sessions=1, sensor="os1-64", every=10, seed=0,
+                    workers=1, max_frames=2, azimuth_samples=128, poses_path=real)
+    ds = KittiSequence(seqs[0])
+    np.testing.assert_allclose(ds.poses[:, :2, 3], t.xy[::10][:2], atol=1e-6)
+    assert len(ds.read_points(1)) > 500

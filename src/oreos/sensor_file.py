@@ -12,6 +12,7 @@ The file holds one mapping::
     max_range_m: 100.0
     min_range_m: 0.5          # optional, default 0
     mount_height_m: 1.8       # optional (simulator), default 1.73
+    mount_pitch_deg: 0.0      # optional (simulator): the sensor's pitch on the vehicle, default 0
     range_noise_m: 0.03       # optional (simulator), default 0.02
     azimuth_samples: 1800     # optional (simulator), default cols
     platform: car             # optional (simulator): car, small or none
@@ -61,6 +62,7 @@ class SensorSpec(BaseModel):
     max_range_m: float = Field(gt=0.0, le=2000.0)
     min_range_m: float = Field(0.0, ge=0.0)
     mount_height_m: float = Field(1.73, gt=0.0, le=20.0)
+    mount_pitch_deg: float = Field(0.0, ge=-10.0, le=10.0)
     range_noise_m: float = Field(0.02, ge=0.0, le=1.0)
     azimuth_samples: int | None = Field(None, ge=8, le=65536)
     platform: Literal["car", "small", "none"] = "car"
@@ -164,7 +166,7 @@ def spec_to_preset(spec: SensorSpec) -> SensorPreset:
         name=spec.name, rows=spec.rows, cols=spec.cols, fov_up_deg=up, fov_down_deg=down,
         max_range_m=float(spec.max_range_m), min_range_m=float(spec.min_range_m), beam_elevations_deg=beams,
         azimuth_samples=int(spec.azimuth_samples or spec.cols), mount_height_m=float(spec.mount_height_m),
-        range_noise_m=float(spec.range_noise_m), description=spec.description,
+        mount_pitch_deg=float(spec.mount_pitch_deg), range_noise_m=float(spec.range_noise_m), description=spec.description,
         beam_z_offsets_m=tuple(float(z) for z in spec.beam_z_offsets_m or ()), platform=spec.platform,
     )
 
@@ -181,7 +183,8 @@ def sensor_record(sensor: SensorPreset) -> dict[str, Any]:
         "vertical_angles_deg": [float(a) for a in sensor.beam_elevations_deg or sensor.beam_elevations()],
         "fov_up_deg": float(sensor.fov_up_deg), "fov_down_deg": float(sensor.fov_down_deg),
         "max_range_m": float(sensor.max_range_m), "min_range_m": float(sensor.min_range_m),
-        "mount_height_m": float(sensor.mount_height_m), "range_noise_m": float(sensor.range_noise_m),
+        "mount_height_m": float(sensor.mount_height_m), "mount_pitch_deg": float(sensor.mount_pitch_deg),
+        "range_noise_m": float(sensor.range_noise_m),
         "azimuth_samples": int(sensor.azimuth_samples or sensor.cols), "platform": sensor.platform,
         "description": sensor.description,
     }

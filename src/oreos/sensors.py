@@ -14,8 +14,11 @@ repeatability +-1.5 / 3 / 10 cm at SNR 250 / 100 / 12, vertical field of view
 +-16.6 deg for 64 beams and +-22.5 deg for 128, 512 / 1024 / 2048 columns) and
 the Ouster OS0 datasheet (90 deg vertical field of view, about 50 m at 80 %
 reflectivity). Mount heights are of the platforms, not of the sensors: KITTI's
-1.73 m, and for the Ouster OS1-64 the height of the real MulRan scans'
-ground (1.63-1.66 m, measured on ../shared/data/mulran).
+1.73 m, and for the Ouster OS1-64 1.57 m, which puts the simulated scans' fitted
+road plane where the real MulRan scans have theirs (1.47 m under the sensor,
+``scripts/realism.py``; the fit sits about 0.1 m above the simulated road, on its
+camber and kerbs). The HDL-64E's mounting pitch (-0.5 deg) is the median pitch of
+the road plane in the real KITTI frames.
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ class SensorPreset:
     beam_elevations_deg: tuple[float, ...] = field(default=(), repr=False)
     azimuth_samples: int = 0
     mount_height_m: float = 1.73
+    mount_pitch_deg: float = 0.0
+    """Pitch of the sensor on its vehicle (simulator; measured as the road plane's pitch in real frames)."""
     range_noise_m: float = 0.02
     description: str = ""
     beam_z_offsets_m: tuple[float, ...] = field(default=(), repr=False)
@@ -136,7 +141,7 @@ SENSORS: dict[str, SensorPreset] = {
     "hdl64": SensorPreset(
         name="hdl64", rows=64, cols=900, fov_up_deg=2.0, fov_down_deg=-24.8,
         max_range_m=80.0, beam_elevations_deg=_hdl64_elevations(),
-        azimuth_samples=2083, mount_height_m=1.73, range_noise_m=0.02,
+        azimuth_samples=2083, mount_height_m=1.73, range_noise_m=0.02, mount_pitch_deg=-0.5,
         description="Velodyne HDL-64E S2 (KITTI), 10 Hz", beam_z_offsets_m=_HDL64_Z_OFFSETS,
     ),
     # HDL-32E user manual: 32 lasers +10.67..-30.67 deg, 1.33 deg apart; returns 5 cm - 100 m, +-2 cm
@@ -163,12 +168,12 @@ SENSORS: dict[str, SensorPreset] = {
     "os1-64": SensorPreset(
         name="os1-64", rows=64, cols=1024, fov_up_deg=16.6, fov_down_deg=-16.6,
         max_range_m=120.0, beam_elevations_deg=_uniform(16.6, -16.6, 64),
-        azimuth_samples=1024, mount_height_m=1.65, range_noise_m=0.03,
+        azimuth_samples=1024, mount_height_m=1.57, range_noise_m=0.03,
         description="Ouster OS1-64 (gen1 datasheet), 1024 x 10 Hz",
     ),
     "os1-64-mulran": _beam_preset(
         "os1-64-mulran", _MULRAN_OS1_64, 1024, max_range_m=120.0, min_range_m=0.8, azimuth_samples=1024,
-        mount_height_m=1.65, range_noise_m=0.03,
+        mount_height_m=1.57, range_noise_m=0.03,
         description="Ouster OS1-64 of MulRan (beam elevations measured on its scans), 1024 x 10 Hz",
     ),
     # OS1 gen1 datasheet, 128 beams: +22.5..-22.5 deg; Ouster's default mode 1024 x 10 Hz

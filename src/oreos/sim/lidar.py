@@ -58,6 +58,11 @@ class LidarParams:
     """Height of each laser's origin above the sensor frame's origin (HDL-64E: two blocks)."""
     ego_boxes_m: tuple[tuple[float, float, float, float, float, float], ...] = ()
     """The ego vehicle in the sensor frame as boxes x0 x1 y0 y1 z0 z1 (rays hitting it give no point)."""
+    mount_pitch_deg: float = 0.0
+    """The sensor's pitch on the vehicle (the preset's, varied per session when the attitude effect is on)."""
+    mount_roll_deg: float = 0.0
+    attitude_jitter_deg: float = 0.0
+    """Per-scan pitch and roll noise (suspension), standard deviation."""
 
     @staticmethod
     def from_sensor(sensor: str | SensorPreset, azimuth_samples: int | None = None) -> LidarParams:
@@ -75,11 +80,16 @@ class LidarParams:
         return LidarParams(preset.name, tuple(float(e) for e in preset.beam_elevations_deg), az,
                            float(preset.max_range_m), max(float(preset.min_range_m), 0.9),
                            float(preset.mount_height_m), float(preset.range_noise_m),
-                           ego_boxes_m=ego_boxes(preset.platform, preset.mount_height_m), beam_z_offsets_m=offs)
+                           ego_boxes_m=ego_boxes(preset.platform, preset.mount_height_m), beam_z_offsets_m=offs,
+                           mount_pitch_deg=float(preset.mount_pitch_deg))
 
-    def randomized(self, rng: np.random.Generator) -> LidarParams:
-        """The same sensor with per-session variation: height, noise, dropout (what real rigs vary)."""
-        return replace(
+    def randomized(self, rng: np.random.Generator, attitude: bool = True) -> LidarParams:
+        """The same sensor with per-session variation: height, noise, dropout (what real rigs vary).
+
+        ``attitude``: the mounting pitch and roll vary by up to 0.3 deg a session and every scan has 0.1 deg
+        of suspension noise; off, the sensor sits level on the vehicle (as before the effect was added).
+        """
+        drawn = replace(
             self,
             mount_height_m=self.mount_height_m + float(rng.uniform(-0.04, 0.04)),
             range_noise_m=float(self.range_noise_m * rng.uniform(0.6, 1.5)),
@@ -87,6 +97,11 @@ class LidarParams:
             grazing_dropout=float(rng.uniform(0.4, 0.8)),
             intensity_noise=float(rng.uniform(0.05, 0.12)),
         )
+        if not attitude:
+            return replace(drawn, mount_pitch_deg=0.0, mount_roll_deg=0.0, attitude_jitter_deg=0.0)
+        a = np.random.default_rng([int(rng.integers(1 << 31)), 7])  # its own stream: the draws above stay
+        return replace(drawn, mount_pitch_deg=self.mount_pitch_deg + float(a.uniform(-0.3, 0.3)),
+                       mount_roll_deg=self.mount_roll_deg + float(a.uniform(-0.3, 0.3)), attitude_jitter_deg=0.1)
 
     @property
     def n_beams(self) -> int:

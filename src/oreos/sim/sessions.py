@@ -38,6 +38,7 @@ from oreos.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
 from oreos.outputs import check_output, output_dir
 from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.realism import Realism
 from oreos.sim.trajectory import (
     MOUNT_HEIGHT_M,
     TRAJECTORIES,
@@ -45,6 +46,7 @@ from oreos.sim.trajectory import (
     Trajectory,
     kitti00,
     loop,
+    mulran_kaist03,
     road_attitude,
     route_of,
 )
@@ -74,6 +76,8 @@ def make_trajectory(name: str, *, session: int = 0, route_seed: int = 0, loop_sp
                     poses_path: str | Path | None = None) -> Trajectory:
     if name == "kitti00":
         return kitti00(poses_path)
+    if name == "mulran-kaist03":
+        return mulran_kaist03(poses_path)
     if name == "loop":
         return loop(loop_spec, seed=route_seed, session=session)
     raise ConfigError(f"unknown trajectory {name!r}; choose one of: {', '.join(TRAJECTORIES)}")
@@ -127,16 +131,38 @@ def agents_near(world: World, T: np.ndarray, rng: np.random.Generator, n_cars: i
 
 
 def session_specs(world: World, trajectories: list[Trajectory], sensor: str, change: float, seed: int,
-                  azimuth_samples: int | None = None) -> list[SessionSpec]:
+                  azimuth_samples: int | None = None, realism: Realism | None = None) -> list[SessionSpec]:
+    realism = realism or Realism()
     base = LidarParams.from_sensor(sensor, azimuth_samples)
     r = np.random.default_rng([seed, 501])
     traffic, peds = float(r.uniform(0.5, 1.5)), float(r.uniform(0.5, 2.0))
     specs = []
     for s, traj in enumerate(trajectories):
-        params = base.randomized(np.random.default_rng([seed, 401, s]))
+        params = base.randomized(np.random.default_rng([seed, 401, s]), attitude=realism.attitude)
         poses = seat_on_road(world, traj.poses, params.mount_height_m)
+        poses = mount_attitude(poses, params, np.random.default_rng([seed, 402, s]))
         specs.append(SessionSpec(s, traj, params, poses, change, seed, traffic, peds))
     return specs
+
+
+def mount_attitude(poses: np.ndarray, params: LidarParams, rng: np.random.Generator) -> np.ndarray:
+    """Poses of a sensor pitched and rolled on its vehicle (plus per-scan suspension noise).
+
+    Angles are those the road plane shows in the scan: a sensor of ``mount_pitch_deg = p`` sees the
+    ground's normal tilted by ``p`` towards +x (``atan2(n_x, n_z) = p``), and ``mount_roll_deg`` towards +y.
+    """
+    if not (params.mount_pitch_deg or params.mount_roll_deg or params.attitude_jitter_deg):
+        return poses
+    n = len(poses)
+    pitch = np.radians(params.mount_pitch_deg + params.attitude_jitter_deg * rng.standard_normal(n))
+    roll = np.radians(params.mount_roll_deg + params.attitude_jitter_deg * rng.standard_normal(n))
+    out = poses.copy()
+    for i in range(n):
+        cp, sp, cr, sr = np.cos(-pitch[i]), np.sin(-pitch[i]), np.cos(roll[i]), np.sin(roll[i])
+        Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+        Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+        out[i, :3, :3] = poses[i, :3, :3] @ Ry @ Rx
+    return out
 
 
 def seat_on_road(world: World, poses: np.ndarray, mount_height_m: float) -> np.ndarray:
@@ -210,7 +236,7 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
              progress: Progress | None = None, *, route_seed: int | None = None,
              loop_spec: LoopSpec | None = None, poses_path: str | Path | None = None,
              max_frames: int | None = None, azimuth_samples: int | None = None,
-             density: float | None = None, force: bool = False) -> list[Path]:
+             density: float | None = None, force: bool = False, realism: Realism | None = None) -> list[Path]:
     """Simulate ``sessions`` drives through the world of ``seed``; returns the sequence folders.
 
     ``trajectory`` is ``"kitti00"`` (the real KITTI 00 poses, from
@@ -219,6 +245,7 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
     default ``seed``). Every ``every``-th pose is rendered; ``max_frames`` cuts
     each session short (tests). ``progress(done, total)`` is called as scans
     are written. ``azimuth_samples`` overrides the sensor's (tests: fewer rays).
+    ``realism``: the realism effects (:class:`oreos.sim.realism.Realism`, default all).
 
     The root appears whole or not at all and replaces an earlier simulated
     root entirely; a root oreos did not make (a real dataset) is refused,
@@ -252,8 +279,9 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
             t = Trajectory(t.name, t.poses[:max_frames], t.times_s[:max_frames], t.source_frames[:max_frames],
                            t.Tr, t.info, t.route_xyz)
         trajs.append(t)
-    world = build_world(route, seed, density)
-    specs = session_specs(world, trajs, sensor, change, seed, azimuth_samples)
+    realism = realism or Realism()
+    world = build_world(route, seed, density, **realism.world_kwargs())
+    specs = session_specs(world, trajs, sensor, change, seed, azimuth_samples, realism=realism)
     global _RENDERER
     _RENDERER = SessionRenderer(world, specs)
     total = sum(len(t) for t in trajs)
@@ -268,7 +296,7 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
                 "format_version": FORMAT_VERSION, "oreos_version": __version__, "kind": "oreos-sim",
                 "seed": seed, "route_seed": rseed, "trajectory": trajectory, "sessions": sessions,
                 "sensor": sensor, "every": every, "change": change, "world": world.summary(),
-                "sequences": names, "frames": [len(s.poses) for s in specs],
+                "sequences": names, "frames": [len(s.poses) for s in specs], "realism": realism.as_dict(),
             })
     finally:
         _RENDERER = None

@@ -1,4 +1,4 @@
-"""Trajectories the simulated sensor drives: the real KITTI 00 replay and procedural loops.
+"""Trajectories the simulated sensor drives: the real KITTI 00 and MulRan KAIST03 replays and procedural loops.
 
 A :class:`Trajectory` holds LiDAR poses ``T_world_lidar`` (z up, the sensor's
 frame, KITTI's convention after ``T = Tr^-1 P Tr``) plus times. The road of the
@@ -20,7 +20,7 @@ from oreos.errors import ConfigError, DatasetError
 
 log = logging.getLogger(__name__)
 
-TRAJECTORIES: tuple[str, ...] = ("kitti00", "loop")
+TRAJECTORIES: tuple[str, ...] = ("kitti00", "mulran-kaist03", "loop")
 MOUNT_HEIGHT_M = 1.73
 """Nominal sensor height over the road of the trajectories (KITTI's HDL-64E)."""
 
@@ -97,6 +97,33 @@ def kitti00(poses_path: str | Path | None = None, calib_path: str | Path | None 
         times = np.arange(len(T)) * 0.1
     return Trajectory("kitti00", T, np.asarray(times, np.float64), np.arange(len(T)), Tr,
                       {"poses_path": str(poses_path)})
+
+
+def default_kaist03_poses() -> Path:
+    return default_shared_data() / "mulran" / "KAIST03" / "trajectory_poses_all.txt"
+
+
+def mulran_kaist03(poses_path: str | Path | None = None, times_path: str | Path | None = None) -> Trajectory:
+    """The real 5.4 km MulRan KAIST03 drive: 3,179 keyframe poses ``T_world_lidar`` (SC-A-LOAM's loop-closed SLAM).
+
+    Revisits come in both directions. ``poses_path`` defaults to
+    ``../shared/data/mulran/KAIST03/trajectory_poses_all.txt`` (one 3x4
+    row-major line a keyframe), the times to ``trajectory_times_all.txt``
+    next to it (seconds; counted from the first keyframe).
+    """
+    from oreos.datasets.kitti import read_kitti_poses, read_times
+
+    poses_path = Path(poses_path) if poses_path is not None else default_kaist03_poses()
+    if not poses_path.is_file():
+        raise DatasetError(f"{poses_path}: MulRan KAIST03 trajectory not found (pass --poses PATH or set "
+                           f"OREOS_SHARED_DATA)")
+    T = read_kitti_poses(poses_path)
+    times_path = Path(times_path) if times_path is not None else poses_path.with_name("trajectory_times_all.txt")
+    times = read_times(times_path) if times_path.is_file() else np.arange(len(T)) * 1.0
+    if len(times) != len(T):
+        raise DatasetError(f"{times_path}: {len(times)} times for the {len(T)} poses of {poses_path}")
+    times = np.asarray(times, np.float64) - float(times[0])
+    return Trajectory("mulran-kaist03", T, times, np.arange(len(T)), np.eye(4), {"poses_path": str(poses_path)})
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from oreos.errors import ConfigError
+from oreos.sim.streets import HouseType, draw_catalogue, pick_house
 
 log = logging.getLogger(__name__)
 
@@ -210,6 +211,8 @@ class WorldConfig:
     district_m: float = 110.0
     mount_height_m: float = 1.73
     """Height of the route above the road (the trajectory's nominal sensor height)."""
+    repetition: bool = True
+    """Realism: districts repeat a few house types and plant street trees at a fixed spacing (``sim.streets``)."""
 
     def validate(self) -> None:
         if not 10.0 <= self.tile_m <= 500.0:
@@ -298,6 +301,14 @@ class World:
         kinds = rng.choice(len(DISTRICTS), size=len(centers), p=_DISTRICT_WEIGHTS)
         self.district_centers = centers
         self.districts = [_draw_district(DISTRICTS[k], rng) for k in kinds]
+        # each district's house types, each from its own stream
+        self.catalogues = [draw_catalogue(d.kind, d.lot_m, d.depth_m, d.height_m, d.setback_m, d.gable_prob, d.front,
+                                          d.facade_albedo, d.garden_trees,
+                                          np.random.default_rng([self.seed, 111, k]))
+                           if cfg.repetition else [] for k, d in enumerate(self.districts)]
+        # each neighbourhood's trees: trunk height, crown diameter, crown aspect (with repetition)
+        self.tree_styles = [tuple(np.random.default_rng([self.seed, 112, k]).uniform([1.8, 3.0, 0.8], [3.5, 7.5, 1.4]))
+                            for k in range(len(self.districts))]
         self._dtree = cKDTree(centers)
         _, self.route_district = self._dtree.query(self.route[:, :2])
         self.half_width = np.array([self.districts[d].half_width_m for d in self.route_district])
@@ -495,10 +506,16 @@ class World:
             return float(self.ground_height(np.array([[x, y]]))[0])
 
         def tree_at(x, y, big=1.0):
-            trunk_h = rng.uniform(1.8, 3.5) * big
-            canopy_d = rng.uniform(3.0, 7.5) * big
-            trees.append((x, y, gz(x, y), trunk_h, rng.uniform(0.12, 0.3) * big, canopy_d,
-                          canopy_d * rng.uniform(0.8, 1.4)))
+            trunk_h = rng.uniform(1.8, 3.5)
+            canopy_d = rng.uniform(3.0, 7.5)
+            trunk_r = rng.uniform(0.12, 0.3)
+            aspect = rng.uniform(0.8, 1.4)
+            if cfg.repetition:  # a neighbourhood's trees are of one kind and age: its style, +-10 %
+                th, cd, asp = self.tree_styles[int(self._dtree.query([x, y])[1])]
+                trunk_h = th * (0.9 + 0.2 * (trunk_h - 1.8) / 1.7)
+                canopy_d = cd * (0.9 + 0.2 * (canopy_d - 3.0) / 4.5)
+                aspect = asp * (0.9 + 0.2 * (aspect - 0.8) / 0.6)
+            trees.append((x, y, gz(x, y), trunk_h * big, trunk_r * big, canopy_d * big, canopy_d * big * aspect))
 
         for side in (+1.0, -1.0):
             cursors = {"kerb": 0.0, "park": 0.0, "pole": rng.uniform(0, 20), "stree": rng.uniform(0, 8),
@@ -548,7 +565,8 @@ class World:
                                    rng.uniform(0.7, 1.0))
                 # street trees on the sidewalk
                 if dist.street_tree_m > 0 and sw >= 2.0 and s_acc >= cursors["stree"]:
-                    cursors["stree"] = s_acc + dist.street_tree_m * rng.uniform(0.8, 1.25) / max(dens, 0.2)
+                    cursors["stree"] = s_acc + dist.street_tree_m * (
+                        rng.uniform(0.97, 1.03) if cfg.repetition else rng.uniform(0.8, 1.25)) / max(dens, 0.2)
                     c = p + nrm * (hw + sw * 0.6)
                     if self._try_place(c, yaw, 1.2, 1.2, hw + 0.4):
                         tree_at(c[0], c[1])
@@ -568,9 +586,10 @@ class World:
                     sites.append((c[0], c[1], yaw, side))
                 # lots
                 if s_acc >= cursors["lot"]:
-                    lot = rng.uniform(*dist.lot_m)
+                    house = pick_house(dist.kind, self.catalogues[self.route_district[i]], rng)
+                    lot = house.lot_m * rng.uniform(0.98, 1.02) if house else rng.uniform(*dist.lot_m)
                     cursors["lot"] = s_acc + lot
-                    self._lot(st, trees, bushes, tree_at, gz, rng, p, t, nrm, yaw, hw, sw, lot, dist)
+                    self._lot(st, trees, bushes, tree_at, gz, rng, p, t, nrm, yaw, hw, sw, lot, dist, house)
         self._background(st, tree_at, rng)
         self.static = st.build()
         self.parking = np.array(parking, float).reshape(-1, 4)
@@ -594,56 +613,71 @@ class World:
             yaw = float(np.arctan2(t[1], t[0])) + (np.pi / 2 if rng.uniform() < 0.3 else 0.0) + rng.normal(0, 0.1)
             r = rng.uniform()
             if r < dist.build_prob * 0.55:
-                W, D = rng.uniform(8, 28), rng.uniform(*dist.depth_m)
-                H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
-                self._building(st, rng, pts[k], yaw, W, D, H, front[k] + 6.0, dist)
+                house = pick_house(dist.kind, self.catalogues[di[k]], rng)
+                if house:  # the district's own designs behind its street front too
+                    W, D, H = house.lot_m * house.width_frac, house.depth_m, house.height_m
+                else:
+                    W, D = rng.uniform(8, 28), rng.uniform(*dist.depth_m)
+                    H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
+                self._building(st, rng, pts[k], yaw, W, D, H, front[k] + 6.0, dist, house)
             elif r < dist.build_prob * 0.55 + 0.45 + 0.1 * dist.garden_trees:
                 if self._try_place(pts[k], 0.0, 2.0, 2.0, front[k] + 2.0):
                     tree_at(pts[k][0], pts[k][1], big=rng.uniform(1.0, 1.9))
 
-    def _lot(self, st, trees, bushes, tree_at, gz, rng, p, t, nrm, yaw, hw, sw, lot, dist: District) -> None:
+    def _lot(self, st, trees, bushes, tree_at, gz, rng, p, t, nrm, yaw, hw, sw, lot, dist: District,
+             house: HouseType | None = None) -> None:
         front = hw + sw
         center_along = p + t * lot / 2
-        # front boundary: hedge / fence / wall along the lot
+        # front boundary: hedge / fence / wall along the lot (a house type's own, continuous along a row)
         r = rng.uniform()
         acc = 0.0
-        for kind, prob in dist.front.items():
+        fronts = {house.front: 1.0} if house and house.front else ({} if house else dist.front)
+        for kind, prob in fronts.items():
             acc += prob
             if r < acc:
                 c = center_along + nrm * (front + 0.35)
-                L = lot * rng.uniform(0.7, 0.95)
+                L = lot * (0.98 if house else rng.uniform(0.7, 0.95))
                 if self._try_place(c, yaw, L, 0.5, front - 0.1):
                     z = gz(*c)
                     if kind == "hedge":
-                        h = rng.uniform(0.8, 2.0)
+                        h = house.front_h_m if house else rng.uniform(0.8, 2.0)
                         bushes.append((c[0], c[1], z - 0.1, L, rng.uniform(0.6, 1.2), h, yaw))
                     elif kind == "fence":
-                        st.add("box", (c[0], c[1], z), (L, 0.05, rng.uniform(1.0, 2.0)), yaw, "fence",
-                               rng.uniform(0.2, 0.35))
+                        st.add("box", (c[0], c[1], z), (L, 0.05, house.front_h_m if house else rng.uniform(1.0, 2.0)),
+                               yaw, "fence", rng.uniform(0.2, 0.35))
                     else:
-                        st.add("box", (c[0], c[1], z - 0.1), (L, 0.3, rng.uniform(0.6, 2.5)), yaw, "wall",
-                               rng.uniform(0.2, 0.4))
+                        h = house.front_h_m if house else rng.uniform(0.6, 2.5)
+                        st.add("box", (c[0], c[1], z - 0.1), (L, 0.3, h), yaw, "wall", rng.uniform(0.2, 0.4))
                 break
         # building
         if rng.uniform() < dist.build_prob:
-            W = lot * (rng.uniform(0.7, 0.98) if dist.kind in ("residential", "downtown") else rng.uniform(0.5, 0.9))
-            D = rng.uniform(*dist.depth_m)
-            setback = rng.uniform(*dist.setback_m)
-            H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
+            if house:
+                W, D, setback, H = lot * house.width_frac, house.depth_m, house.setback_m, house.height_m
+            else:
+                row = dist.kind in ("residential", "downtown")
+                W = lot * (rng.uniform(0.7, 0.98) if row else rng.uniform(0.5, 0.9))
+                D = rng.uniform(*dist.depth_m)
+                setback = rng.uniform(*dist.setback_m)
+                H = float(np.exp(rng.uniform(np.log(dist.height_m[0]), np.log(dist.height_m[1]))))
             c = center_along + nrm * (front + 1.2 + setback + D / 2)
-            byaw = yaw + rng.normal(0, 0.04)
-            self._building(st, rng, c, byaw, W, D, H, front + 0.6, dist)
+            byaw = yaw + (0.0 if house else rng.normal(0, 0.04))
+            self._building(st, rng, c, byaw, W, D, H, front + 0.6, dist, house)
             if rng.uniform() < dist.back_row_prob:
                 D2 = rng.uniform(*dist.depth_m)
                 c2 = c + nrm * (D / 2 + rng.uniform(3, 12) + D2 / 2)
                 self._building(st, rng, c2, byaw, lot * rng.uniform(0.5, 0.95), D2,
                                float(rng.uniform(*dist.height_m)), front + 5, dist)
         # garden / park vegetation
-        n_trees = rng.poisson(dist.garden_trees * self.config.density * lot / 15)
-        for _ in range(n_trees):
-            c = p + t * rng.uniform(0, lot) + nrm * (front + rng.uniform(2, 25))
-            if self._try_place(c, 0.0, 1.5, 1.5, front + 1.0):
-                tree_at(c[0], c[1], big=rng.uniform(0.8, 1.5))
+        if house:  # the type's own garden
+            for along, depth, big in house.garden:
+                c = p + t * along * lot + nrm * (front + depth)
+                if self._try_place(c, 0.0, 1.5, 1.5, front + 1.0):
+                    tree_at(c[0], c[1], big=big)
+        else:
+            for _ in range(rng.poisson(dist.garden_trees * self.config.density * lot / 15)):
+                c = p + t * rng.uniform(0, lot) + nrm * (front + rng.uniform(2, 25))
+                if self._try_place(c, 0.0, 1.5, 1.5, front + 1.0):
+                    tree_at(c[0], c[1], big=rng.uniform(0.8, 1.5))
         n_bush = rng.poisson(0.8 * self.config.density * lot / 15)
         for _ in range(n_bush):
             c = p + t * rng.uniform(0, lot) + nrm * (front + rng.uniform(0.8, 12))
@@ -651,13 +685,20 @@ class World:
             if self._try_place(c, yaw, sx, sy, front + 0.3):
                 bushes.append((c[0], c[1], gz(*c) - 0.15, sx, sy, rng.uniform(0.5, 1.8), yaw + rng.normal(0, 0.5)))
 
-    def _building(self, st, rng, c, yaw, W, D, H, clear, dist: District) -> bool:
+    def _building(self, st, rng, c, yaw, W, D, H, clear, dist: District, house: HouseType | None = None) -> bool:
         if not self._try_place(c, yaw, W, D, clear):
             if W * D < 60:
                 return False
             return self._building(st, rng, c, yaw, W * 0.7, D * 0.7, H, clear, dist)
         corners = self._rect_points(c, yaw, W, D, step=max(W, D))
         z = float(self.ground_height(corners).min()) - 0.3
+        if house:  # a row house: its type's facade, windows and roof; no wings
+            st.add("box", (c[0], c[1], z), (W, D, H + 0.3), yaw, "building", house.albedo, window=house.window)
+            if house.gable:
+                ryaw = yaw if W >= D else yaw + np.pi / 2
+                L, Wd = (W, D) if W >= D else (D, W)
+                st.add("gable", (c[0], c[1], z + H + 0.3), (L + 0.6, Wd + 0.6, house.roof_m), ryaw, "roof", 0.22)
+            return True
         alb = float(np.clip(dist.facade_albedo + rng.normal(0, 0.06), 0.08, 0.7))
         window = (rng.uniform(2.0, 4.0), rng.uniform(0.2, 0.6)) if rng.uniform() < 0.8 else (0.0, 0.0)
         st.add("box", (c[0], c[1], z), (W, D, H + 0.3), yaw, "building", alb, window=window)

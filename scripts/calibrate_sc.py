@@ -1,0 +1,170 @@
+"""Calibrate the simulator against published real results: loop closure on the simulated KITTI 00 replay.
+
+    .venv/bin/python scripts/calibrate_sc.py [--every 1] [--seed 940] [--data data/calibration]
+        [--without EFFECTS] [--models oreos-eq,oreos] [--docs docs/realism.md] [--json out/calibration.json]
+
+Simulates one session of the real KITTI 00 drive (every ``--every``-th pose,
+world seed ``--seed``: no training, validation or benchmark world uses 940-949)
+with the realism effects but ``--without``, then runs Scan Context's own loop
+closure protocol on it (:mod:`oreos.evaluation.loop_closure`: every frame a
+query against all frames older than 5 s, a match within 5 m is true) for Scan
+Context and the shipped models, and prints F1 max beside the published real
+KITTI 00 figures (Scan Context 0.835, OverlapNet 0.865, OverlapTransformer
+0.877). ``--docs`` rewrites the calibration section of that page (between its
+``<!-- calibration -->`` markers); ``--json`` keeps the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from oreos.baselines.scancontext import ScanContextMethod  # noqa: E402
+from oreos.evaluation import loop_closure as lc  # noqa: E402
+from oreos.sim.realism import Realism  # noqa: E402
+
+MARK_START, MARK_END = "<!-- calibration:start -->", "<!-- calibration:end -->"
+
+
+def simulator_digest() -> str:
+    h = hashlib.sha256()
+    for f in sorted((ROOT / "src" / "oreos" / "sim").glob("*.py")):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def make_world(data: Path, every: int, seed: int, realism: Realism, workers: int) -> Path:
+    """The simulated replay (made again unless the folder holds this simulator's run of the same settings)."""
+    from oreos.sim.sessions import simulate
+
+    want = {"every": every, "seed": seed, "realism": realism.as_dict(), "simulator": simulator_digest()}
+    stamp = data.parent / f"{data.name}.stamp.json"  # beside the world: a simulated root holds only oreos' files
+    if stamp.is_file() and json.loads(stamp.read_text()) == want:
+        return data
+    t0 = time.perf_counter()
+    simulate(data, trajectory="kitti00", sessions=1, every=every, seed=seed, change=0.0, workers=workers,
+             realism=realism, force=True)
+    stamp.parent.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(json.dumps(want))
+    print(f"simulated {data} in {time.perf_counter() - t0:.0f} s", flush=True)
+    return data
+
+
+def evaluate(data: Path, models: list[str], protocol: lc.LoopProtocol, rerank_n: int) -> dict[str, dict]:
+    import torch
+
+    from oreos.evaluation.benchmark import describe_all
+    from oreos.models.weights import load_default
+    from oreos.map_describe import scan_to_input
+    from oreos.sensors import get_sensor
+    from oreos.training.data import open_world
+
+    torch.set_num_threads(1)
+    ds = open_world(data)[0]
+    ends = lc.database_ends(ds.times_s, protocol.exclude_s)
+    xy = ds.poses[:, :2, 3]
+    scans = [ds.read_points(i) for i in range(len(ds))]
+    out: dict[str, dict] = {}
+    sc = ScanContextMethod()
+    t0 = time.perf_counter()
+    top1, dist = lc.scancontext_top1([sc.describe(s) for s in scans], ends)
+    res = lc.evaluate(top1, dist, xy, ends, protocol)
+    out["scancontext"] = summary(res, time.perf_counter() - t0)
+    for name in models:
+        model = load_default(name)
+        preset = get_sensor(model.config.sensor)
+        t0 = time.perf_counter()
+        imgs = np.stack([scan_to_input(s, preset, model.config.max_range_m).astype(np.float16) for s in scans])
+        v, w = describe_all(model, imgs)
+        rows = [("v", 0)] + ([("rerank", rerank_n)] if name == "oreos-eq" else [])
+        for label, n in rows:
+            top1, dist = lc.model_top1(model, v, w, ends, rerank_n=n)
+            out[f"{name} / {label}"] = summary(lc.evaluate(top1, dist, xy, ends, protocol), time.perf_counter() - t0)
+    return out
+
+
+def summary(res: lc.LoopResult, seconds: float) -> dict:
+    return {"f1_max": res.f1_max, "queries": len(res.queries), "revisits": res.revisits,
+            "top1_correct_on_revisits": float(res.correct[res.revisit].mean()) if res.revisits else float("nan"),
+            "seconds": seconds}
+
+
+def section(results: dict[str, dict], args: argparse.Namespace, realism: Realism, frames: int) -> str:
+    pub = lc.PUBLISHED_F1_KITTI00
+    sc = results["scancontext"]["f1_max"]
+    lines = [MARK_START, "",
+             f"Made by `.venv/bin/python scripts/calibrate_sc.py --every {args.every} --seed {args.seed}"
+             f"{' --without ' + args.without if args.without else ''} --docs docs/realism.md` "
+             f"(simulator digest `{simulator_digest()}`, effects on: "
+             f"{', '.join(k for k, v in realism.as_dict().items() if v) or 'none'}).",
+             f"The simulated KITTI 00 replay: {frames} scans (every {args.every}th pose of the real drive), world seed "
+             f"{args.seed}, one session. Protocol: every scan a query against all scans at least "
+             f"{lc.LoopProtocol().exclude_s:g} s older, a match within {lc.LoopProtocol().positive_m:g} m is true; "
+             f"{results['scancontext']['revisits']} queries are real revisits.", "",
+             "| method | F1 max, simulated replay | top-1 right on revisits | published F1 max, real KITTI 00 |",
+             "|---|---|---|---|"]
+    for name, r in results.items():
+        p = pub.get(name)
+        lines.append(f"| {name} | {r['f1_max']:.3f} | {100 * r['top1_correct_on_revisits']:.1f} % | "
+                     f"{p if p is not None else '-'} |")
+    for name in ("overlapnet", "overlaptransformer"):
+        lines.append(f"| {name} | not run here | - | {pub[name]} |")
+    ok = abs(sc - pub["scancontext"]) <= 0.05
+    lines += ["", f"Calibration target: Scan Context's F1 max within 0.05 of {pub['scancontext']}: "
+              f"**{sc:.3f}, {'met' if ok else 'not met'}**.", "", MARK_END]
+    return "\n".join(lines)
+
+
+def write_docs(path: Path, text: str) -> None:
+    page = path.read_text(encoding="utf-8") if path.exists() else ""
+    if MARK_START in page and MARK_END in page:
+        a, b = page.index(MARK_START), page.index(MARK_END) + len(MARK_END)
+        page = page[:a] + text + page[b:]
+    else:
+        page = page.rstrip() + "\n\n" + text + "\n"
+    path.write_text(page, encoding="utf-8")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--every", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=940)
+    ap.add_argument("--data", type=Path, default=None,
+                    help="world folder (default data/calibration/every<K>-seed<S>-without-<effects>)")
+    ap.add_argument("--without", default="", help="realism effects to leave out (comma-separated, or all)")
+    ap.add_argument("--models", default="oreos-eq,oreos")
+    ap.add_argument("--rerank", type=int, default=50)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--docs", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    realism = Realism.parse(args.without)
+    tag = "-".join(k for k, v in realism.as_dict().items() if not v) or "all"
+    data = args.data or ROOT / "data" / "calibration" / f"every{args.every}-seed{args.seed}-without-{tag}"
+    make_world(data, args.every, args.seed, realism, args.workers)
+    models = [m for m in args.models.split(",") if m]
+    results = evaluate(data, models, lc.LoopProtocol(), args.rerank)
+    frames = json.loads((data / "simulation.json").read_text())["frames"][0]
+    for name, r in results.items():
+        right = 100 * r["top1_correct_on_revisits"]
+        print(f"{name:22s} F1 max {r['f1_max']:.3f}  top-1 right on revisits {right:.1f} %"
+              f"  ({r['revisits']} revisits of {r['queries']} queries, {r['seconds']:.0f} s)")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
+                                         "realism": realism.as_dict(), "results": results}, indent=1))
+    if args.docs:
+        write_docs(args.docs, section(results, args, realism, frames))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,167 @@
+"""Statistics of LiDAR scans that say how real a simulated scan looks (compared with real frames of the same sensor).
+
+Every figure is a pure function of one ``(N, 4)`` scan (x y z intensity, the
+sensor frame, z up) and its sensor; nothing uses a pose, so real frames
+without ground truth count as well. The ground is found in the scan itself
+(:func:`fit_ground`), so the figures do not depend on a preset's nominal
+mounting height.
+
+- ``points``: returns per scan;
+- ``empty``: fraction of empty pixels of the sensor's range image;
+- ``ground``: fraction of points within 0.25 m of the fitted ground plane;
+- ``low_clutter``: fraction of points 0.3-2.0 m above the ground within 20 m (cars, hedges, fences, people);
+- ``sensor_height_m``: the sensor's height over the fitted ground plane;
+- ``pitch_deg`` / ``roll_abs_deg``: the ground plane's pitch (towards +x, signed) and roll (its size) in the
+  sensor frame: the mounting attitude plus the road's slope and camber;
+- ``ground_rms_m``: robust spread of the ground points around the plane within 4-15 m (range noise, kerbs);
+- ``ring_intensity_cv``: spread of the per-row median intensity over the rows (per-laser gain);
+- ``mixed_edges``: share of depth edges (> 1 m between azimuth neighbours) with a return in between;
+- ``range_*``: share of points per range bin.
+
+Pairs (:func:`scancontext_distance`): the Scan Context distance of two scans
+of the same place about 1 m apart, and of two different places; together they
+say how separable places are, which is what a loop-closure F1 measures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from oreos.baselines.scancontext import ScanContextConfig, refine_shift, scan_context, shift_distances
+from oreos.projection import EMPTY, project
+from oreos.sensors import SensorPreset, get_sensor
+
+RANGE_BINS_M = (0.0, 5.0, 10.0, 20.0, 40.0, 120.0)
+FIGURES: tuple[str, ...] = ("points", "empty", "sensor_height_m", "ground", "low_clutter", "pitch_deg", "roll_abs_deg",
+                            "ground_rms_m",
+                            "ring_intensity_cv", "mixed_edges") + tuple(
+    f"range_{a:g}_{b:g}" for a, b in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]))
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    normal: np.ndarray
+    """Unit normal (z > 0)."""
+    offset_m: float
+    """Plane: ``normal . p + offset_m = 0``; the sensor is ``offset_m`` above it."""
+
+    def height(self, pts: np.ndarray) -> np.ndarray:
+        return pts[:, :3] @ self.normal + self.offset_m
+
+    @property
+    def tilt_deg(self) -> float:
+        return float(np.degrees(np.arccos(np.clip(self.normal[2], -1.0, 1.0))))
+
+    @property
+    def pitch_deg(self) -> float:
+        return float(np.degrees(np.arctan2(self.normal[0], self.normal[2])))
+
+    @property
+    def roll_deg(self) -> float:
+        return float(np.degrees(np.arctan2(self.normal[1], self.normal[2])))
+
+
+def fit_ground(points: np.ndarray, r_min_m: float = 3.0, r_max_m: float = 20.0, iters: int = 4) -> GroundPlane:
+    """The road plane of a scan: least squares on the low points near the sensor, refined on its inliers."""
+    p = np.asarray(points[:, :3], np.float64)
+    r = np.hypot(p[:, 0], p[:, 1])
+    near = p[(r > r_min_m) & (r < r_max_m)]
+    if len(near) < 50:
+        return GroundPlane(np.array([0.0, 0.0, 1.0]), float(-np.percentile(p[:, 2], 5)) if len(p) else 0.0)
+    z0 = float(np.percentile(near[:, 2], 20))
+    sel = near[np.abs(near[:, 2] - z0) < 0.4]
+    a = b = 0.0
+    c = z0
+    for k in range(iters):
+        if len(sel) < 30:
+            break
+        A = np.c_[sel[:, 0], sel[:, 1], np.ones(len(sel))]
+        (a, b, c), *_ = np.linalg.lstsq(A, sel[:, 2], rcond=None)
+        res = near[:, 2] - (a * near[:, 0] + b * near[:, 1] + c)
+        sel = near[np.abs(res) < (0.3 if k < iters - 2 else 0.15)]
+    n = np.array([-a, -b, 1.0])
+    n /= np.linalg.norm(n)
+    return GroundPlane(n, float(-c * n[2]))
+
+
+def mixed_edge_share(img: np.ndarray, edge_m: float = 1.0) -> float:
+    """Share of depth edges between azimuth neighbours two pixels apart that have a return in between."""
+    left, mid, right = img[:, :-2], img[:, 1:-1], img[:, 2:]
+    ok = (left != EMPTY) & (right != EMPTY)
+    edge = ok & (np.abs(left - right) > edge_m)
+    if not edge.any():
+        return 0.0
+    lo, hi = np.minimum(left, right), np.maximum(left, right)
+    between = edge & (mid != EMPTY) & (mid > lo + 0.3) & (mid < hi - 0.3)
+    return float(between.sum() / edge.sum())
+
+
+def scan_figures(points: np.ndarray, sensor: str | SensorPreset) -> dict[str, float]:
+    """Every figure of :data:`FIGURES` for one scan."""
+    preset = get_sensor(sensor)
+    pts = np.asarray(points, np.float32)
+    pts = pts[np.isfinite(pts[:, :3]).all(1) & (np.linalg.norm(pts[:, :3], axis=1) > 0.5)]
+    img = project(pts, preset)
+    gp = fit_ground(pts)
+    h = gp.height(pts)
+    r = np.linalg.norm(pts[:, :3], axis=1)
+    rxy = np.hypot(pts[:, 0], pts[:, 1])
+    ring = (rxy > 4) & (rxy < 15) & (np.abs(h) < 0.3)
+    hr = h[ring]
+    rms = float(1.4826 * np.median(np.abs(hr - np.median(hr)))) if len(hr) else float("nan")
+    if pts.shape[1] > 3 and len(pts):
+        inten = np.asarray(pts[:, 3], np.float64)
+        # per-row intensity: the row a point falls in (the projection's own rows)
+        up, down = np.radians(preset.fov_up_deg), np.radians(preset.fov_down_deg)
+        el = np.arcsin(np.clip(pts[:, 2] / np.maximum(r, 1e-6), -1, 1))
+        row = np.clip(((up - el) / (up - down) * preset.rows).astype(np.int64), 0, preset.rows - 1)
+        med = [np.median(inten[row == k]) for k in range(preset.rows) if (row == k).sum() >= 200]
+        med = np.asarray(med)
+        cv = float(med.std() / med.mean()) if len(med) > 2 and med.mean() > 0 else float("nan")
+    else:
+        cv = float("nan")
+    out = {
+        "points": float(len(pts)),
+        "empty": float((img == EMPTY).mean()),
+        "ground": float((np.abs(h) < 0.25).mean()) if len(pts) else float("nan"),
+        "low_clutter": float(((h > 0.3) & (h < 2.0) & (rxy < 20)).mean()) if len(pts) else float("nan"),
+        "sensor_height_m": gp.offset_m,
+        "pitch_deg": gp.pitch_deg,
+        "roll_abs_deg": abs(gp.roll_deg),
+        "ground_rms_m": rms,
+        "ring_intensity_cv": cv,
+        "mixed_edges": mixed_edge_share(img),
+    }
+    hist, _ = np.histogram(r, bins=RANGE_BINS_M)
+    for (a, b), v in zip(zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]), hist / max(len(pts), 1)):
+        out[f"range_{a:g}_{b:g}"] = float(v)
+    return out
+
+
+def scancontext_distance(a: np.ndarray, b: np.ndarray, cfg: ScanContextConfig = ScanContextConfig()) -> float:
+    """Scan Context distance of two scans at their best relative yaw."""
+    return refine_shift(shift_distances(scan_context(a, cfg), scan_context(b, cfg))[0])[1]
+
+
+def pair_figures(scans: list[np.ndarray], xy: np.ndarray, *, near_m: tuple[float, float] = (0.5, 2.0),
+                 far_m: float = 30.0) -> dict[str, list[float]]:
+    """Scan Context distances of the pairs of ``scans`` (positions ``xy``) ``near_m`` apart and ``far_m`` or more."""
+    out: dict[str, list[float]] = {"sc_near": [], "sc_far": []}
+    for i in range(len(scans)):
+        for j in range(i + 1, len(scans)):
+            d = float(np.hypot(*(xy[i] - xy[j])))
+            if near_m[0] <= d <= near_m[1]:
+                out["sc_near"].append(scancontext_distance(scans[i], scans[j]))
+            elif d >= far_m:
+                out["sc_far"].append(scancontext_distance(scans[i], scans[j]))
+    return out
+
+
+def summarize(values: list[float]) -> tuple[float, float, float, int]:
+    """(median, min, max, count) of finite values (NaN when none)."""
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if not len(v):
+        return (float("nan"),) * 3 + (0,)
+    return float(np.median(v)), float(v.min()), float(v.max()), len(v)
