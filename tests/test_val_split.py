@@ -6,11 +6,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
-from oreos.errors import ConfigError
 from oreos.geometry import se2_to_matrix
 from oreos.training.cache import CachedSequence
 from oreos.training.trainer import curves_figure
@@ -46,9 +44,10 @@ def test_the_end_of_the_last_session_and_every_scan_near_it_validate_far_scans_t
     assert far > 20.0 - 3.0
 
 
-def test_an_area_too_small_to_split_is_one_error():
-    with pytest.raises(ConfigError, match="no training scans are left farther than 20 m.*--val"):
-        split_validation([(_line("s0", 10), 0)], ["tiny"])
+def test_an_area_too_small_to_split_trains_on_all_of_it_and_says_why():
+    seqs = [(_line("s0", 10), 0)]
+    train, val, record = split_validation(seqs, ["tiny"])
+    assert train == seqs and val == [] and "no training scan would be left farther than 20 m" in record["skipped"]
 
 
 def test_training_curves_tick_whole_epochs():
@@ -86,6 +85,12 @@ def test_cli_train_without_val_splits_records_and_validates(tmp_path):
     assert "val recall@1" in text and "(best val, epoch 1)" in text and "warning" not in text
     meta = json.loads((run / "model.json").read_text())
     assert meta["training_data"]["validation_split"]["worlds"][0]["stretch"]["session"] == "kitti-01"
+    # the same command with more epochs resumes the run (its split file is the run's own), with the same split
+    res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "world"), "--out", str(run),
+                                   "--config", str(tmp_path / "tiny.yaml"), "--epochs", "2"])
+    assert res.exit_code == 0, res.output
+    assert "resuming at epoch 2" in " ".join(res.output.split())
+    assert json.loads((run / "validation_split.json").read_text()) == record
 
 
 def test_cli_train_warns_when_validation_has_no_queries_and_names_no_best_epoch(tmp_path):

@@ -119,6 +119,10 @@ def _split(train_seqs: list[Any], train_info: list[dict[str, Any]], out: Path) -
 
     train_seqs, val_seqs, record = split_validation(train_seqs, [w["name"] for w in train_info])
     atomic_write_text(out / "validation_split.json", json.dumps(record, indent=1) + "\n")
+    if "skipped" in record:
+        console.print(f"[yellow]warning:[/] no --val and no validation split: {record['skipped']}; every scan "
+                      "trains and nothing validates (give --val WORLD)", highlight=False, soft_wrap=True)
+        return train_seqs, val_seqs, record
     n_val, n_train = sum(len(s) for s, _ in val_seqs), sum(len(s) for s, _ in train_seqs)
     stretches = ", ".join(f"{w['world']}/{w['stretch']['session']} frames "
                           + ",".join(f"{a}-{b}" for a, b in w["stretch"]["frames"]) for w in record["worlds"])

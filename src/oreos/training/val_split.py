@@ -8,7 +8,9 @@ and the other sessions' passes there), every scan farther than ``gap_m`` from
 all of them stays for training, and the scans between are used by neither, so
 no training scan sees a validation place. :func:`validate` then maps the
 area's first session and queries the others (one session: its first half maps,
-the second half queries; only revisits count).
+the second half queries; only revisits count). Data covering too small an
+area to leave any training scan is not split: all of it trains, nothing
+validates (the record says why).
 """
 
 from __future__ import annotations
@@ -87,10 +89,13 @@ def split_validation(seqs: list[tuple[CachedSequence, int]], world_names: list[s
                 "unused": int(len(seq) - is_train.sum() - is_val.sum()),
                 "validation_frames": _frame_ranges([seq.frame_ids[i] for i in np.flatnonzero(is_val)])})
         worlds.append(record)
-    if not train:
-        raise ConfigError(f"no training scans are left farther than {cfg.gap_m:g} m from the validation stretch "
-                          "(the data covers too small an area); give a validation world with --val")
+    head = {"made_from": "the training data (no --val)", "fraction": cfg.fraction, "area_m": cfg.area_m,
+            "gap_m": cfg.gap_m}
+    if not train:  # too small an area to keep a validation place apart: train on all of it, validate on nothing
+        why = (f"no training scan would be left farther than {cfg.gap_m:g} m from the validation stretch (the data "
+               "covers too small an area)")
+        log.warning("no validation split: %s", why)
+        return list(seqs), [], {**head, "skipped": why}
     log.info("validation split: %d of %d scans for validation, %d for training",
              sum(len(s) for s, _ in val), sum(len(s) for s, _ in seqs), sum(len(s) for s, _ in train))
-    return train, val, {"made_from": "the training data (no --val)", "fraction": cfg.fraction, "area_m": cfg.area_m,
-                        "gap_m": cfg.gap_m, "worlds": worlds}
+    return train, val, {**head, "worlds": worlds}
