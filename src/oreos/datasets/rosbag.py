@@ -129,7 +129,8 @@ def pose_of_message(msg: Any) -> np.ndarray:
 
 
 SAME_TIME_S = 1e-4
-"""A pose this close to a scan's stamp is the scan's own (a TUM file's 6 decimals round a stamp by up to 0.5 us)."""
+"""A pose this close to a scan's stamp is the scan's own where it cannot be interpolated (a TUM file's 6 decimals
+round a stamp by up to 0.5 us)."""
 
 
 def interpolate_poses(track: PoseTrack, times_s: np.ndarray, max_dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +145,8 @@ def interpolate_poses(track: PoseTrack, times_s: np.ndarray, max_dt_s: float) ->
         return out, found
     j = np.searchsorted(t, q)  # t[j-1] < q <= t[j]
     for i, (qi, ji) in enumerate(zip(q, j)):
-        same = [k for k in (ji - 1, ji) if 0 <= k < len(t) and abs(t[k] - qi) <= SAME_TIME_S]
-        if same:
-            out[i], found[i] = track.poses[min(same, key=lambda k: abs(t[k] - qi))], True
+        if ji < len(t) and t[ji] == qi:
+            out[i], found[i] = track.poses[ji], True
         elif 0 < ji < len(t):
             a, b = ji - 1, ji
             if t[b] - t[a] <= 2 * max_dt_s:
@@ -159,6 +159,10 @@ def interpolate_poses(track: PoseTrack, times_s: np.ndarray, max_dt_s: float) ->
             near = 0 if ji == 0 else len(t) - 1
             if abs(t[near] - qi) <= max_dt_s:
                 out[i], found[i] = track.poses[near], True
+        if not found[i]:  # between poses too far apart to interpolate: one at the stamp itself still counts
+            same = [k for k in (ji - 1, ji) if 0 <= k < len(t) and abs(t[k] - qi) <= SAME_TIME_S]
+            if same:
+                out[i], found[i] = track.poses[min(same, key=lambda k: abs(t[k] - qi))], True
     return out, found
 
 
