@@ -40,10 +40,14 @@ def project_pixels(points: np.ndarray, sensor) -> np.ndarray:
 def sim(tmp_path_factory):
     """Two simulated drives through one town; the map cloud is the first drive's scans in the world frame."""
     from oreos.datasets.factory import open_dataset
+    from oreos.sim.realism import Realism
     from oreos.sim.sessions import simulate
 
     root = tmp_path_factory.mktemp("cloudmap")
-    simulate(root / "sim", trajectory="loop", sessions=1, every=1, workers=1, max_frames=8, change=0.0, seed=3)
+    # no realism effects: with the mounting attitude (a pitch a session and a scan, c1f9049) only 86 % of a
+    # rendered scan's points lay within 25 cm of the real one; this test is about rendering, not the simulator
+    simulate(root / "sim", trajectory="loop", sessions=1, every=1, workers=1, max_frames=8, change=0.0, seed=3,
+             realism=Realism.none())
     drive = open_dataset(root / "sim" / "sequences" / "00")
     cloud = np.concatenate([np.c_[transform_points(drive.read_points(i)[:, :3], drive.poses[i]),
                                   drive.read_points(i)[:, 3]] for i in range(len(drive))]).astype(np.float32)
