@@ -14,6 +14,11 @@ user runs them:
 - ``wrong map``: each data set's queries in the other's maps (another city, the
   place is not in the map): every success there is a wrong pose.
 
+Every query is also damaged as the benchmark damages its queries
+(:mod:`oreos.evaluation.damage`: 30 % of the points dropped, a 90 deg sector
+occluded, every other ring removed (the sensor's own rings), 3 cm range noise,
+nothing beyond 30 m), each at the same 4 headings (``--conditions``).
+
 A localization is *right* when it succeeds within 0.3 m and 1 deg of the
 reference, *failed* when it answers ``success: false``, and a *wrong success*
 otherwise. Writes the table between the markers of ``docs/cross_sensor.md``::
@@ -30,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,9 +44,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine_line, write_between_markers  # noqa: E402
 
+from oreos.evaluation.damage import CONDITIONS, get_conditions, remove_rings  # noqa: E402
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of  # noqa: E402
 from oreos.io.readers import read_scan  # noqa: E402
 from oreos.io.writers import write_pcd  # noqa: E402
+from oreos.sensors import get_sensor  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADINGS_DEG: tuple[int, ...] = (0, 90, 180, 270)
@@ -51,14 +59,18 @@ BEGIN, END = "<!-- cross_sensor.py: begin -->", "<!-- cross_sensor.py: end -->"
 
 @dataclass
 class Case:
-    """One map and its queries: ``refs`` maps a query file's name to its reference ``T_world_lidar`` (None: the
-    place is not in the map, any success is wrong)."""
+    """One map and its queries, a folder per condition: ``refs`` maps a query file's name to its reference
+    ``T_world_lidar`` (None: the place is not in the map, any success is wrong)."""
 
     name: str
     sensor: str
+    preset: str
+    """The preset whose beams ``rings_half`` removes."""
     map_src: Path
-    queries: Path
+    work: Path
     refs: dict[str, np.ndarray | None] = field(default_factory=dict)
+    queries: dict[str, Path] = field(default_factory=dict)
+    """Condition -> the folder of its queries."""
 
 
 @dataclass
@@ -87,40 +99,50 @@ def _map_source(folder: Path, scans: list[Path], poses: list[np.ndarray]) -> Pat
     return folder
 
 
-def _turned_queries(folder: Path, scan: Path, T_ref: np.ndarray | None, refs: dict[str, np.ndarray | None]) -> None:
-    """The scan as seen by its sensor turned to each heading h (points rotated by -h about z; its pose by +h)."""
-    folder.mkdir(parents=True, exist_ok=True)
+def _damage(condition: str, preset: str) -> Callable[[np.ndarray, np.random.Generator], np.ndarray]:
+    if condition == "rings_half":  # the sensor's own rings, not the HDL-64E's
+        beams = get_sensor(preset).beam_elevations()
+        return lambda p, g: remove_rings(p, g, beams)
+    return CONDITIONS[condition].apply
+
+
+def _turned_queries(case: Case, scan: Path, T_ref: np.ndarray | None, conditions: list[str]) -> None:
+    """The scan as seen by its sensor turned to each heading h (points rotated by -h about z; its pose by +h),
+    damaged by each condition (seeded by the scan, heading and condition)."""
     pts = read_scan(scan)
     for h in HEADINGS_DEG:
         R = rot_z(float(h))
         turned = pts.copy()
         turned[:, :3] = pts[:, :3] @ R[:3, :3].astype(np.float32)  # R^T p, row by row
         name = f"{scan.stem}_h{h:03d}.pcd"
-        write_pcd(folder / name, turned)
-        refs[name] = None if T_ref is None else T_ref @ R
+        case.refs[name] = None if T_ref is None else T_ref @ R
+        for k, cond in enumerate(conditions):
+            folder = case.queries.setdefault(cond, case.work / f"queries_{cond}")
+            folder.mkdir(parents=True, exist_ok=True)
+            rng = np.random.default_rng([int(scan.stem), h, k])
+            write_pcd(folder / name, _damage(cond, case.preset)(turned, rng))
 
 
-def _mulran(data: Path, work: Path) -> Case:
+def _mulran(data: Path, work: Path, conditions: list[str]) -> Case:
     d = data / "mulran" / "KAIST03"
     poses = [np.vstack([p.reshape(3, 4), [0, 0, 0, 1]]) for p in np.loadtxt(d / "poses.txt")]
     scans = sorted((d / "Scans").glob("*.pcd"))
-    case = Case("mulran-kaist03", "Ouster OS1-64", _map_source(work / "mulran_src", scans[0::2], poses[0::2]),
-                work / "mulran_queries")
+    case = Case("mulran-kaist03", "Ouster OS1-64", "os1-64-mulran",
+                _map_source(work / "mulran_src", scans[0::2], poses[0::2]), work / "mulran")
     for i in range(1, len(scans), 2):
-        _turned_queries(case.queries, scans[i], poses[i], case.refs)
+        _turned_queries(case, scans[i], poses[i], conditions)
     return case
 
 
-def _hdl32(data: Path, work: Path) -> list[Case]:
+def _hdl32(data: Path, work: Path, conditions: list[str]) -> list[Case]:
     d = data / "hdl32_pair"
     a, b = d / "251370668.pcd", d / "251371071.pcd"
     rel = np.loadtxt(d / "relative.txt")  # points of b into the frame of a
     cases = []
     for place, query, T in ((a, b, rel), (b, a, np.linalg.inv(rel))):
-        case = Case(f"hdl32-pair ({place.stem} map)", "Velodyne HDL-32E",
-                    _map_source(work / f"hdl32_src_{place.stem}", [place], [np.eye(4)]),
-                    work / f"hdl32_queries_{place.stem}")
-        _turned_queries(case.queries, query, T, case.refs)
+        case = Case(f"hdl32-pair ({place.stem} map)", "Velodyne HDL-32E", "hdl32",
+                    _map_source(work / f"hdl32_src_{place.stem}", [place], [np.eye(4)]), work / f"hdl32_{place.stem}")
+        _turned_queries(case, query, T, conditions)
         cases.append(case)
     return cases
 
@@ -193,30 +215,39 @@ def main() -> None:
     default_data = Path(os.environ.get("OREOS_SHARED_DATA", ROOT.parent / "shared" / "data"))
     ap.add_argument("--data", type=Path, default=default_data, help="the shared real data (../shared/data)")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "cross_sensor.md", help="page to write the table in")
+    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="query damages (oreos.evaluation.damage; "
+                    "clean first)")
     args = ap.parse_args()
     if not (args.data / "mulran" / "KAIST03").is_dir() or not (args.data / "hdl32_pair").is_dir():
         raise SystemExit(f"{args.data}: no mulran/KAIST03 or hdl32_pair (the shared real data)")
     t0 = time.perf_counter()
+    conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    get_conditions(conditions)  # unknown names: one error
+    if conditions[0] != "clean":
+        raise SystemExit("--conditions: clean comes first (the first table is of clean queries)")
     with tempfile.TemporaryDirectory(prefix="oreos-cross-sensor-") as tmp:
         work = Path(tmp)
-        cases = [_mulran(args.data, work), *_hdl32(args.data, work)]
+        cases = [_mulran(args.data, work, conditions), *_hdl32(args.data, work, conditions)]
         maps: dict[str, Path] = {}
         for case in cases:
             maps[case.name] = work / f"map_{len(maps)}"
             _run(["build-map", str(case.map_src), "--out", str(maps[case.name]), "--every-m", "0"])
-        rows: list[tuple[str, str, Tally]] = []
-        for case in cases:
-            tally = Tally()
-            _localize(maps[case.name], case.queries, case.refs, tally)
-            rows.append((case.name, case.sensor, tally))
-        # wrong map: the other data set's queries, the place absent from the map
-        for case in cases:
-            tally = Tally()
-            for other in cases:
-                if other.sensor != case.sensor:
-                    _localize(maps[case.name], other.queries, dict.fromkeys(other.refs), tally)
-            rows.append((f"wrong map: other queries in {case.name}", "other data set", tally))
+        # by condition: each case's own queries, and (wrong map) the other data set's, absent from the map
+        by_cond: dict[str, list[tuple[str, str, Tally]]] = {}
+        for cond in conditions:
+            rows = by_cond.setdefault(cond, [])
+            for case in cases:
+                tally = Tally()
+                _localize(maps[case.name], case.queries[cond], case.refs, tally)
+                rows.append((case.name, case.sensor, tally))
+            for case in cases:
+                tally = Tally()
+                for other in cases:
+                    if other.sensor != case.sensor:
+                        _localize(maps[case.name], other.queries[cond], dict.fromkeys(other.refs), tally)
+                rows.append((f"wrong map: other queries in {case.name}", "other data set", tally))
     elapsed = time.perf_counter() - t0
+    rows = by_cond["clean"]
     lines = [
         f"Shipped default weights (`oreos-eq`), maps by `oreos build-map FOLDER --every-m 0`, queries by "
         f"`oreos localize MAP QUERIES --json`; right = success within {MAX_ERROR_M} m and {MAX_ERROR_DEG:g} deg of "
@@ -229,7 +260,17 @@ def main() -> None:
     for name, sensor, t in rows:
         lines.append(f"| {name} | {sensor} | {t.trials} | {t.right} | {_failed(t)} | **{t.wrong}** | "
                      f"{_fmt(t.err_m, 3)} | {_fmt(t.err_deg, 2)} | {np.median(t.ms):.1f} |")
-    wrong = [w for _, _, t in rows for w in t.wrong_lines]
+    if len(conditions) > 1:
+        lines += ["", "Damaged queries (right / `success: false` / **wrong success**; the same headings and maps; the "
+                  "wrong-map column sums the three maps):", "",
+                  "| condition | " + " | ".join(n for n, _, _ in by_cond["clean"][:len(cases)]) + " | wrong map |",
+                  "|---|" + "---|" * (len(cases) + 1)]
+        for cond in conditions[1:]:
+            own, other = by_cond[cond][:len(cases)], by_cond[cond][len(cases):]
+            cells = [f"{t.right} / {t.failed} / **{t.wrong}**" for _, _, t in own]
+            failed, wrong_n = sum(t.failed for _, _, t in other), sum(t.wrong for _, _, t in other)
+            lines.append(f"| {cond} | " + " | ".join(cells) + f" | - / {failed} / **{wrong_n}** |")
+    wrong = [f"{cond}: {w}" for cond, rows_c in by_cond.items() for _, _, t in rows_c for w in t.wrong_lines]
     lines += ["", "Wrong successes: " + ("none." if not wrong else "; ".join(wrong)), "",
               f"Command: `.venv/bin/python benchmarks/cross_sensor.py` ({elapsed:.0f} s), commit {_commit(args.docs)}, "
               f"{time.strftime('%Y-%m-%d', time.gmtime())}; {machine_line()}, load average "
