@@ -1,6 +1,6 @@
 """Speed of the LiDAR simulator: one scan, world building excluded.
 
-    .venv/bin/python benchmarks/bench_sim.py [--repeats 20] [--sensor hdl64] [--trajectory kitti00]
+    .venv/bin/python benchmarks/bench_sim.py [--repeats 20] [--sensor hdl64] [--trajectory kitti00] [--without all]
 
 Builds the world around the trajectory once, warms the scene cache up, then
 renders ``--repeats`` consecutive scans (every 5th KITTI 00 pose, so the tile
@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from oreos.sim import lidar as L
+from oreos.sim.realism import Realism
 from oreos.sim.sessions import SessionRenderer, build_world, make_trajectory, session_specs
 from oreos.sim.trajectory import LoopSpec, route_of
 
@@ -32,13 +33,15 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--start", type=int, default=0, help="first pose (after --every)")
     ap.add_argument("--compare-trimesh", action="store_true", help="also time trimesh's Embree ray queries")
+    ap.add_argument("--without", default="", help="realism effects left out (comma-separated, or all)")
     a = ap.parse_args()
+    realism = Realism.parse(a.without)
 
     t0 = time.perf_counter()
     traj = make_trajectory(a.trajectory, loop_spec=LoopSpec(length_m=800, laps=2))
-    world = build_world(route_of(traj), seed=0)
+    world = build_world(route_of(traj), seed=0, **realism.world_kwargs())
     sub = traj.subsample(a.every)
-    specs = session_specs(world, [sub], a.sensor, 0.3, 0)
+    specs = session_specs(world, [sub], a.sensor, 0.3, 0, realism=realism)
     rend = SessionRenderer(world, specs)
     rend.cache(0)
     t_world = time.perf_counter() - t0

@@ -139,7 +139,7 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=1)
     ap.add_argument("--seed", type=int, default=940)
     ap.add_argument("--data", type=Path, default=None,
-                    help="world folder (default data/calibration/every<K>-seed<S>-without-<effects>)")
+                    help="world folder (default data/calibration/every<K>-seed<S>-all-effects or -without-<effects>)")
     ap.add_argument("--without", default="", help="realism effects to leave out (comma-separated, or all)")
     ap.add_argument("--models", default="oreos-eq,oreos")
     ap.add_argument("--rerank", type=int, default=50)
@@ -148,8 +148,9 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     realism = Realism.parse(args.without)
-    tag = "-".join(k for k, v in realism.as_dict().items() if not v) or "all"
-    data = args.data or ROOT / "data" / "calibration" / f"every{args.every}-seed{args.seed}-without-{tag}"
+    off = [k for k, v in realism.as_dict().items() if not v]
+    tag = f"without-{'-'.join(off)}" if off else "all-effects"
+    data = args.data or ROOT / "data" / "calibration" / f"every{args.every}-seed{args.seed}-{tag}"
     make_world(data, args.every, args.seed, realism, args.workers)
     models = [m for m in args.models.split(",") if m]
     results = evaluate(data, models, lc.LoopProtocol(), args.rerank)

@@ -177,8 +177,6 @@ def sensor_table(case: Case, sim: dict[str, list[float]]) -> str:
     for k in list(R.FIGURES) + ["sc_near", "sc_far"]:
         r, s = R.summarize(real.get(k, [])), R.summarize(sim.get(k, []))
         lines.append(f"| {LABELS[k]} | {fmt(k, r)} | {fmt(k, s)} | {verdict(r, s)} |")
-    rs = R.summarize(sim["render_s"])
-    lines.append(f"| {LABELS['render_s']} | - | {rs[0]:.3f} | - |")
     return "\n".join(lines)
 
 
@@ -192,7 +190,7 @@ def effects_table(case: Case, seeds: list[int]) -> str:
     sims = [(label, sim_figures(case, seeds, r)) for label, r in stages]
     head = "| figure | real | " + " | ".join(label for label, _ in sims) + " |"
     lines = [head, "|---" * (len(sims) + 2) + "|"]
-    for k in list(R.FIGURES) + ["sc_near", "sc_far", "render_s"]:
+    for k in list(R.FIGURES) + ["sc_near", "sc_far"]:
         r = R.summarize(real.get(k, []))
         cells = [fmt(k, R.summarize(s.get(k, [])), spread=False) for _, s in sims]
         lines.append(f"| {LABELS[k]} | {fmt(k, r, spread=False)} | " + " | ".join(cells) + " |")
