@@ -202,3 +202,20 @@ def test_rerank_narrower_than_k_keeps_the_v_order_for_the_rest():
         assert sorted(r["rerank"].indices[q, :3]) == sorted(by_v[q, :3])  # the first 3 by v, re-ordered
         assert list(r["rerank"].indices[q, 3:]) == list(by_v[q, 3:])  # then the v order, never place 0 by default
         assert (r["rerank"].distances[q, 3:] == 2.0).all()
+
+
+def test_a_world_of_another_simulator_is_simulated_again(tmp_path):
+    import json
+
+    from oreos.evaluation import benchmark_worlds as bw
+
+    spec = bw.WorldSpec("tiny", "a tiny loop", "loop", 977, 1, 50, 0.0, loop_length_m=200.0, loop_laps=1,
+                        max_frames=2)
+    path, _ = bw.ensure_world(spec, tmp_path)
+    rec = path / "benchmark_world.json"
+    first = json.loads(rec.read_text())
+    assert bw.ensure_world(spec, tmp_path)[0] == path  # reused: same spec, same simulator
+    stale = dict(first, simulator_sha256="0" * 64)
+    rec.write_text(json.dumps(stale))
+    path2, _ = bw.ensure_world(spec, tmp_path)  # made again, not refused for holding our own record
+    assert json.loads(rec.read_text()) == first and len(list((path2 / "sequences" / "00" / "velodyne").iterdir())) == 2

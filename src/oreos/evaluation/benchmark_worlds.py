@@ -152,6 +152,7 @@ def ensure_world(spec: WorldSpec, root: Path, *, workers: int = 2,
             log.info("world %s: reusing %s", spec.name, path)
             return path, _read_sim_info(path, record)
     log.info("world %s: simulating into %s (seed %d)", spec.name, path, spec.seed)
+    rec_path.unlink(missing_ok=True)  # our own record of another simulator: the root is then a plain simulated one
     simulate(path, workers=workers, progress=progress, **spec.simulate_kwargs())
     atomic_write_json(rec_path, record)
     return path, _read_sim_info(path, record)
