@@ -15,8 +15,9 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
    (the estimate, then the estimate + each of ``yaw_offsets_deg``, default
    +180 deg, the typical failure of a yaw head, then -10 and +10 deg) and
    each candidate, VGICP from ``(0, 0, yaw)`` in the candidate's frame. The
-   first alignment whose fitness reaches ``accept_fitness`` ends the search;
-   otherwise the best fitness over all tries wins. The tries are budgeted
+   first alignment whose fitness reaches ``sure_fitness`` ends the search, one
+   reaching ``accept_fitness`` ends it after its round of candidates (the best
+   wins); otherwise the best fitness over all tries wins. The tries are budgeted
    (``max_icp_tries``; a candidate whose yaw the re-ranking is sure of gets
    no extra hypotheses, ``confident_yaw``; one far behind the best aligned
    similarity is not tried, ``max_similarity_gap``), so a hopeless query
@@ -91,7 +92,13 @@ class LocalizerConfig:
     right 0.68-0.97, wrong up to 0.50 (a scan cropped at 30 m: 0.43-0.48), which 0.4 let through as
     successes (5 wrong poses in 100 cropped queries, ``docs/results.md`` before this change)."""
     accept_fitness: float = 0.55
-    """A try reaching this fitness ends the search early."""
+    """A try reaching this fitness ends the search after its round (every candidate's try of the same hypothesis;
+    the best fitness wins); one reaching ``sure_fitness`` ends it at once."""
+    sure_fitness: float = 0.7
+    """A try reaching this fitness ends the search at once. Below it a first fit is not trusted alone: on a
+    simulated street of repeated houses (c1f9049) a query turned by 77 deg fitted a place 6 m away at 0.66, 0.53 m
+    off, and was reported a success; the next candidate fitted 0.88, 0 m off. Right alignments of real scans here
+    fit 0.75-0.89 (KITTI 08, MulRan, the HDL-32E pair: docs/cross_sensor.md), simulated ones 0.57-0.91."""
     max_correction_m: float = 20.0
     """ICP moving the query farther than this from the candidate place: ``success=False``. (In the
     demo, a correct alignment 10.3 m from its candidate, fitness 0.77, 4 mm error, was rejected at 10 m.)"""
@@ -160,8 +167,8 @@ class LocalizerConfig:
             raise ConfigError(f"k must be >= 1, got {self.k}")
         if self.rerank < 1:
             raise ConfigError(f"rerank must be >= 1 (1: no re-ranking), got {self.rerank}")
-        if not 0.0 <= self.min_fitness <= 1.0 or not 0.0 <= self.accept_fitness <= 1.0:
-            raise ConfigError("min_fitness and accept_fitness must lie in [0, 1]")
+        if not 0.0 <= self.min_fitness <= 1.0 or not 0.0 <= self.accept_fitness <= self.sure_fitness <= 1.0:
+            raise ConfigError("min_fitness, accept_fitness <= sure_fitness must lie in [0, 1]")
         if not self.max_slide_ratio >= 0 or not self.slide_m > 0:
             raise ConfigError("max_slide_ratio must be >= 0 (0: not checked) and slide_m > 0")
         if not self.cache_mb >= 0 or min(self.max_icp_tries, self.max_icp_tries_without_yaw) < 1 or self.preload < 0:
@@ -345,7 +352,7 @@ class Localizer:
                 for c in cands]
         no_yaw = any(not math.isfinite(c.yaw_delta_deg) for c in cands)
         budget = cfg.max_icp_tries_without_yaw if no_yaw else cfg.max_icp_tries
-        done = False
+        done = accepted = False
         for h in range(max(len(x) for x in hyps)):
             for cand, cand_hyps in zip(cands, hyps):
                 if h >= len(cand_hyps) or tries >= budget:
@@ -357,10 +364,11 @@ class Localizer:
                     cand.fitness = res.fitness
                 if best is None or res.fitness > best[0].fitness:
                     best = (res, cand, yaw0)
-                if res.fitness >= cfg.accept_fitness:
+                if res.fitness >= cfg.sure_fitness:
                     done = True
                     break
-            if done:
+                accepted = accepted or res.fitness >= cfg.accept_fitness
+            if done or accepted:
                 break
         timer.lap("icp")
         assert best is not None
