@@ -82,6 +82,7 @@ class Tally:
     wrong: int = 0
     err_m: list[float] = field(default_factory=list)
     err_deg: list[float] = field(default_factory=list)
+    fitness: list[float] = field(default_factory=list)
     ms: list[float] = field(default_factory=list)
     wrong_lines: list[str] = field(default_factory=list)
 
@@ -182,6 +183,7 @@ def _localize(map_dir: Path, queries: Path, refs: dict[str, np.ndarray | None], 
             tally.right += 1
             tally.err_m.append(err_m)
             tally.err_deg.append(err_deg)
+            tally.fitness.append(float(row["fitness"]))
         else:
             tally.wrong += 1
             tally.wrong_lines.append(f"{name} in {map_dir.name}: {err_m:.2f} m, {err_deg:.2f} deg off")
@@ -192,6 +194,10 @@ def _localize(map_dir: Path, queries: Path, refs: dict[str, np.ndarray | None], 
 def _failed(t: Tally) -> str:
     by = ", ".join(f"{n} {status}" for status, n in sorted(t.failed_by.items()))
     return f"{t.failed} ({by})" if by else str(t.failed)
+
+
+def _span(values: list[float]) -> str:
+    return "-" if not values else f"{min(values):.2f} / {max(values):.2f}"
 
 
 def _fmt(values: list[float], nd: int) -> str:
@@ -254,12 +260,12 @@ def main() -> None:
         f"the reference, at headings {', '.join(map(str, HEADINGS_DEG))} deg.",
         "",
         "| case | sensor | trials | right | failed (success: false) | wrong success | error median / max [m] "
-        "| yaw error median / max [deg] | latency median [ms] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| yaw error median / max [deg] | fitness of the right ones min / max | latency median [ms] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, sensor, t in rows:
         lines.append(f"| {name} | {sensor} | {t.trials} | {t.right} | {_failed(t)} | **{t.wrong}** | "
-                     f"{_fmt(t.err_m, 3)} | {_fmt(t.err_deg, 2)} | {np.median(t.ms):.1f} |")
+                     f"{_fmt(t.err_m, 3)} | {_fmt(t.err_deg, 2)} | {_span(t.fitness)} | {np.median(t.ms):.1f} |")
     if len(conditions) > 1:
         lines += ["", "Damaged queries (right / `success: false` / **wrong success**; the same headings and maps; the "
                   "wrong-map column sums the three maps):", "",
