@@ -144,11 +144,12 @@ SENSORS: dict[str, SensorPreset] = {
         azimuth_samples=2083, mount_height_m=1.73, range_noise_m=0.02, mount_pitch_deg=-0.5,
         description="Velodyne HDL-64E S2 (KITTI), 10 Hz", beam_z_offsets_m=_HDL64_Z_OFFSETS,
     ),
-    # HDL-32E user manual: 32 lasers +10.67..-30.67 deg, 1.33 deg apart; returns 5 cm - 100 m, +-2 cm
+    # HDL-32E user manual: 32 lasers +10.67..-30.67 deg, 1.33 deg apart; returns 5 cm - 100 m, +-2 cm;
+    # about 695,000 points a second, so 2,172 firings a turn at 10 Hz (the real pair of ../shared/data: 69k points)
     "hdl32": SensorPreset(
         name="hdl32", rows=32, cols=900, fov_up_deg=10.67, fov_down_deg=-30.67,
         max_range_m=70.0, beam_elevations_deg=_uniform(10.67, -30.67, 32),
-        azimuth_samples=1084, mount_height_m=1.2, range_noise_m=0.02,
+        azimuth_samples=2172, mount_height_m=1.2, range_noise_m=0.02,
         description="Velodyne HDL-32E (NCLT Segway), 10 Hz", platform="small",
     ),
     # VLP-16 user manual: 16 lasers +15..-15 deg, 2 deg apart; 100 m, +-3 cm; 0.2 deg at 10 Hz
