@@ -98,7 +98,10 @@ class LocalizerConfig:
     """A try reaching this fitness ends the search at once. Below it a first fit is not trusted alone: on a
     simulated street of repeated houses (c1f9049) a query turned by 77 deg fitted a place 6 m away at 0.66, 0.53 m
     off, and was reported a success; the next candidate fitted 0.88, 0 m off. Right alignments of real scans here
-    fit 0.75-0.89 (KITTI 08, MulRan, the HDL-32E pair: docs/cross_sensor.md), simulated ones 0.57-0.91."""
+    fit 0.75-0.89 (KITTI 08, MulRan, the HDL-32E pair: docs/cross_sensor.md), simulated ones 0.57-0.91. On the
+    quick benchmark's change and dense worlds (150 queries x clean / sector90 / rings_half / crop30 each,
+    ``benchmarks/sure_fitness.py``) 0.7 and 0.55 gave the same successes, no wrong one, and 1.00-1.45 ICP tries
+    a query on average (0.01 more at most)."""
     max_correction_m: float = 20.0
     """ICP moving the query farther than this from the candidate place: ``success=False``. (In the
     demo, a correct alignment 10.3 m from its candidate, fitness 0.77, 4 mm error, was rejected at 10 m.)"""
