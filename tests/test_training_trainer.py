@@ -305,6 +305,28 @@ def test_kill_between_tensor_and_json_write_still_resumes(tmp_path, monkeypatch)
     assert again.resumed and again.global_step == 2
 
 
+def test_a_second_checkpoint_at_the_same_step_cut_before_its_json_still_resumes(tmp_path, monkeypatch):
+    """The end of an epoch checkpoints again at the step a step's checkpoint was just written at; with other tensors
+    and a Ctrl-C before its JSON, the JSON's own tensors are still there and match."""
+    torch.set_num_threads(1)
+    import oreos.training.trainer as tr
+
+    run_to_end(tmp_path / "s", stop=2)
+    t = Trainer(tiny_config(), tiny_set(), tmp_path / "s")
+    with torch.no_grad():
+        next(t.model.parameters()).add_(1.0)  # other tensors at the same global step
+
+    def crash(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "atomic_write_json", crash)
+    with pytest.raises(KeyboardInterrupt):
+        t.checkpoint()
+    monkeypatch.undo()
+    again = Trainer(tiny_config(), tiny_set(), tmp_path / "s")  # loads and checks the tensors' SHA-256
+    assert again.resumed and again.global_step == 2
+
+
 def test_corrupt_checkpoint_is_named(tmp_path):
     torch.set_num_threads(1)
     run_to_end(tmp_path / "c", stop=2)

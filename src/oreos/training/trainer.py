@@ -342,7 +342,7 @@ def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
                     state: dict[str, Any]) -> None:
     """Model + optimizer tensors in safetensors, progress in JSON.
 
-    The tensors go to a new ``checkpoint-<step>.safetensors`` first, then the
+    The tensors go to a new ``checkpoint-<step>-<sha>.safetensors`` first, then the
     JSON that names them (with their SHA-256) replaces the old one, then older
     tensor files are removed: a kill at any moment leaves a JSON whose tensors
     exist and match.
@@ -359,13 +359,17 @@ def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
                 value = torch.tensor(value)
             tensors[f"opt.{pid}.{name}"] = value.detach().cpu().contiguous()
     data = save(tensors, metadata={"format": CHECKPOINT_FORMAT, "format_version": str(FORMAT_VERSION)})
-    tensors_file = f"checkpoint-{int(state.get('global_step', 0)):08d}.safetensors"
+    sha = hashlib.sha256(data).hexdigest()
+    # named by step and content: a second checkpoint at the same step (the end of an epoch after a step's
+    # checkpoint) whose tensors differ never replaces the file the current JSON names (a Ctrl-C between the two
+    # writes left a JSON whose tensors did not match: test_kill, 1 run in 8)
+    tensors_file = f"checkpoint-{int(state.get('global_step', 0)):08d}-{sha[:12]}.safetensors"
     meta = dict(state)
     meta.update({
         "format": CHECKPOINT_FORMAT, "format_version": FORMAT_VERSION,
         "param_groups": opt_state["param_groups"],
         "tensors_file": tensors_file,
-        "tensors_sha256": hashlib.sha256(data).hexdigest(),
+        "tensors_sha256": sha,
     })
     atomic_write_bytes(run_dir / tensors_file, data)
     atomic_write_json(run_dir / "checkpoint.json", meta)
