@@ -1,11 +1,12 @@
 """Calibrate the simulator against published real results: loop closure on the simulated KITTI 00 replay.
 
-    .venv/bin/python scripts/calibrate_sc.py [--every 1] [--seed 940] [--data data/calibration]
-        [--without EFFECTS] [--models oreos-eq,oreos] [--docs docs/realism.md] [--json out/calibration.json]
+    .venv/bin/python scripts/calibrate_sc.py [--every 1] [--seeds 940,941,942] [--without EFFECTS]
+        [--compare-without all] [--models oreos-eq,oreos] [--docs docs/realism.md] [--json out/calibration.json]
 
 Simulates one session of the real KITTI 00 drive (every ``--every``-th pose,
-world seed ``--seed``: no training, validation or benchmark world uses 940-949)
-with the realism effects but ``--without``, then runs Scan Context's own loop
+in the worlds of ``--seeds``: no training, validation or benchmark world uses 940-949)
+with the realism effects but ``--without`` (and, with ``--compare-without``, once more without those),
+into ``data/calibration/``, then runs Scan Context's own loop
 closure protocol on it (:mod:`oreos.evaluation.loop_closure`: every frame a
 query against all frames older than 5 s, a match within 5 m is true) for Scan
 Context and the shipped models, and prints F1 max beside the published real
@@ -98,29 +99,35 @@ def summary(res: lc.LoopResult, seconds: float) -> dict:
             "seconds": seconds}
 
 
-def section(results: dict[str, dict], args: argparse.Namespace, realism: Realism, frames: int) -> str:
+def section(runs: dict[str, dict[int, dict[str, dict]]], args: argparse.Namespace, frames: int) -> str:
+    """The calibration table: F1 max per method and world seed, for each realism setting run."""
     pub = lc.PUBLISHED_F1_KITTI00
-    sc = results["scancontext"]["f1_max"]
+    seeds = sorted(next(iter(runs.values())))
+    first = runs[next(iter(runs))][seeds[0]]["scancontext"]
+    cmd = (f"`.venv/bin/python scripts/calibrate_sc.py --every {args.every} --seeds {args.seeds}"
+           f"{' --compare-without ' + args.compare_without if args.compare_without else ''} --docs docs/realism.md`")
     lines = [MARK_START, "",
-             f"Made by `.venv/bin/python scripts/calibrate_sc.py --every {args.every} --seed {args.seed}"
-             f"{' --without ' + args.without if args.without else ''} --docs docs/realism.md` "
-             f"(simulator digest `{simulator_digest()}`, effects on: "
-             f"{', '.join(k for k, v in realism.as_dict().items() if v) or 'none'}).",
-             f"The simulated KITTI 00 replay: {frames} scans (every {args.every}th pose of the real drive), world seed "
-             f"{args.seed}, one session. Protocol: every scan a query against all scans at least "
-             f"{lc.LoopProtocol().exclude_s:g} s older, a match within {lc.LoopProtocol().positive_m:g} m is true; "
-             f"{results['scancontext']['revisits']} queries are real revisits.", "",
-             "| method | F1 max, simulated replay | top-1 right on revisits | published F1 max, real KITTI 00 |",
-             "|---|---|---|---|"]
-    for name, r in results.items():
-        p = pub.get(name)
-        lines.append(f"| {name} | {r['f1_max']:.3f} | {100 * r['top1_correct_on_revisits']:.1f} % | "
-                     f"{p if p is not None else '-'} |")
+             f"Made by {cmd} (simulator digest `{simulator_digest()}`). The simulated KITTI 00 replay: {frames} scans "
+             f"a world (one pose in {args.every} of the real drive), one session, world seeds {args.seeds}; about "
+             f"{first['revisits']} of {first['queries']} queries are real revisits.", "",
+             "| realism | method | " + " | ".join(f"F1 max, seed {s}" for s in seeds)
+             + " | mean | top-1 right on revisits (mean) | published F1 max, real KITTI 00 |",
+             "|---" * (len(seeds) + 5) + "|"]
+    sc_mean = None
+    for label, per_seed in runs.items():
+        for name in per_seed[seeds[0]]:
+            f1 = [per_seed[s][name]["f1_max"] for s in seeds]
+            right = np.mean([per_seed[s][name]["top1_correct_on_revisits"] for s in seeds])
+            p = pub.get(name)
+            lines.append(f"| {label} | {name} | " + " | ".join(f"{v:.3f}" for v in f1)
+                         + f" | **{np.mean(f1):.3f}** | {100 * right:.1f} % | {p if p is not None else '-'} |")
+            if name == "scancontext" and sc_mean is None:
+                sc_mean = float(np.mean(f1))
     for name in ("overlapnet", "overlaptransformer"):
-        lines.append(f"| {name} | not run here | - | {pub[name]} |")
-    ok = abs(sc - pub["scancontext"]) <= 0.05
-    lines += ["", f"Calibration target: Scan Context's F1 max within 0.05 of {pub['scancontext']}: "
-              f"**{sc:.3f}, {'met' if ok else 'not met'}**.", "", MARK_END]
+        lines.append(f"| - | {name} | " + " | ".join("-" for _ in seeds) + f" | not run here | - | {pub[name]} |")
+    ok = abs(sc_mean - pub["scancontext"]) <= 0.05
+    lines += ["", f"Calibration target: Scan Context's F1 max (mean over the seeds, all effects) within 0.05 of "
+              f"{pub['scancontext']}: **{sc_mean:.3f}, {'met' if ok else 'not met'}**.", "", MARK_END]
     return "\n".join(lines)
 
 
@@ -137,34 +144,44 @@ def write_docs(path: Path, text: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--every", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=940)
-    ap.add_argument("--data", type=Path, default=None,
-                    help="world folder (default data/calibration/every<K>-seed<S>-all-effects or -without-<effects>)")
+    ap.add_argument("--seeds", default="940", help="world seeds, comma-separated (no other world uses 940-949)")
     ap.add_argument("--without", default="", help="realism effects to leave out (comma-separated, or all)")
+    ap.add_argument("--compare-without", default="", help="also run without these effects (e.g. all: the "
+                    "simulator before them), in the same table")
     ap.add_argument("--models", default="oreos-eq,oreos")
     ap.add_argument("--rerank", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--docs", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
-    realism = Realism.parse(args.without)
-    off = [k for k, v in realism.as_dict().items() if not v]
-    tag = f"without-{'-'.join(off)}" if off else "all-effects"
-    data = args.data or ROOT / "data" / "calibration" / f"every{args.every}-seed{args.seed}-{tag}"
-    make_world(data, args.every, args.seed, realism, args.workers)
+    seeds = [int(v) for v in args.seeds.split(",")]
     models = [m for m in args.models.split(",") if m]
-    results = evaluate(data, models, lc.LoopProtocol(), args.rerank)
-    frames = json.loads((data / "simulation.json").read_text())["frames"][0]
-    for name, r in results.items():
-        right = 100 * r["top1_correct_on_revisits"]
-        print(f"{name:22s} F1 max {r['f1_max']:.3f}  top-1 right on revisits {right:.1f} %"
-              f"  ({r['revisits']} revisits of {r['queries']} queries, {r['seconds']:.0f} s)")
+    settings = [args.without] + ([args.compare_without] if args.compare_without else [])
+    runs: dict[str, dict[int, dict[str, dict]]] = {}
+    frames = 0
+    for without in settings:
+        realism = Realism.parse(without)
+        off = [k for k, v in realism.as_dict().items() if not v]
+        tag = f"without-{'-'.join(off)}" if off else "all-effects"
+        label = "all effects" if not off else ("none" if not any(realism.as_dict().values()) else f"without {without}")
+        runs[label] = {}
+        for seed in seeds:
+            data = ROOT / "data" / "calibration" / f"every{args.every}-seed{seed}-{tag}"
+            make_world(data, args.every, seed, realism, args.workers)
+            results = evaluate(data, models, lc.LoopProtocol(), args.rerank)
+            frames = json.loads((data / "simulation.json").read_text())["frames"][0]
+            runs[label][seed] = results
+            for name, r in results.items():
+                right = 100 * r["top1_correct_on_revisits"]
+                print(f"{label:12s} seed {seed} {name:20s} F1 max {r['f1_max']:.3f}  top-1 right on revisits "
+                      f"{right:.1f} %  ({r['revisits']} revisits of {r['queries']} queries)", flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
-                                         "realism": realism.as_dict(), "results": results}, indent=1))
+        args.json.write_text(json.dumps({"args": vars(args) | {"docs": str(args.docs), "json": str(args.json)},
+                                         "runs": {k: {str(s): r for s, r in v.items()} for k, v in runs.items()}},
+                                        indent=1))
     if args.docs:
-        write_docs(args.docs, section(results, args, realism, frames))
+        write_docs(args.docs, section(runs, args, frames))
 
 
 if __name__ == "__main__":
