@@ -392,3 +392,32 @@ def test_init_weights_of_another_model_is_refused(tmp_path):
     assert not (tmp_path / "x" / "checkpoint.json").exists()
     with pytest.raises(WeightsError, match="not found"):
         Trainer(tiny_config(), tiny_set(), tmp_path / "y", init_weights=tmp_path / "nope.safetensors")
+
+
+def test_cli_train_from_a_ros_bag_with_poses_from_a_topic(tmp_path):
+    """One command trains on a bag: scans of its PointCloud2 topic, poses of its Odometry topic, a split of it."""
+    pytest.importorskip("rosbags")
+    from oreos.cli.main import app
+    from oreos.io.bag_writer import scans_bag
+
+    n = 40
+    scans = [synthetic_scan(3000, seed=i) for i in range(n)]
+    poses = [se2_to_matrix(1.0 * i, 0.0, 0.0) for i in range(n)]  # a 39 m drive: room for a validation area
+    bag = scans_bag(tmp_path / "drive.bag", "ros1", scans, [1_700_000_000_000_000_000 + i * 100_000_000
+                                                              for i in range(n)], poses)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(json.dumps({"arch_options": {"channels": [2, 2, 2], "pools": [[2, 4], [2, 5], [2, 5]],
+                                                "fc_hidden": 8, "yaw_hidden": 4},
+                               "batch_size": 2, "steps_per_epoch": 2, "epochs": 1, "seed": 1}))
+    run = tmp_path / "run"
+    res = CliRunner().invoke(app, ["train", "--data", str(bag), "--topic", "/velodyne_points", "--pose-topic", "/odom",
+                                   "--out", str(run), "--config", str(cfg)])
+    assert res.exit_code == 0, res.output
+    info = json.loads((run / "model.json").read_text())
+    assert info["training_data"]["train_worlds"][0]["frames"] == n  # every scan of the bag, with its pose
+    assert (run / "validation_split.json").is_file()
+    # the bag options are refused for data that is not a bag
+    write_kitti_world(tmp_path / "world")
+    res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "world"), "--topic", "/points",
+                                   "--out", str(tmp_path / "r2"), "--config", str(cfg)])
+    assert res.exit_code == 1 and "are for ROS bags" in res.output

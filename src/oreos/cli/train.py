@@ -16,8 +16,9 @@ def register(app: typer.Typer) -> None:
     @app.command("train")
     @handle_errors
     def train_cmd(
-        data: list[Path] = typer.Option(..., "--data", "-d", help="Training world(s): a dataset folder, or a KITTI root "
-                                        "whose sequences/ are sessions of one world. Repeat for several."),
+        data: list[Path] = typer.Option(..., "--data", "-d", help="Training world(s): a dataset folder, a KITTI root "
+                                        "whose sequences/ are sessions of one world, or a ROS bag (with --topic, "
+                                        "--pose-topic or --poses). Repeat for several."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder (checkpoints, log.csv, curves.png, weights). "
                                  "An existing run there is resumed; a folder holding files oreos did not make is refused."),
         config: Path | None = typer.Option(None, "--config", "-c", help="YAML training config (see configs/)."),
@@ -35,6 +36,11 @@ def register(app: typer.Typer) -> None:
                                          "and lr schedule); ignored when --out holds a run to resume."),
         force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
                                    "simulated root...); never a folder holding files oreos did not make."),
+        topic: str = typer.Option(None, "--topic", help="Bag --data: the sensor_msgs/PointCloud2 topic of the scans "
+                                  "(default: the bag's only PointCloud2 topic)."),
+        pose_topic: str = typer.Option(None, "--pose-topic", help="Bag --data: the LiDAR's poses from a nav_msgs/Odometry "
+                                       "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
+        poses: Path = typer.Option(None, "--poses", help="Bag --data: a poses file (KITTI or TUM) matched by time."),
     ) -> None:
         """Train with the triplet (or contrastive) loss plus the yaw loss; validate each epoch on --val, or on a
         validation split of --data when --val is not given."""
@@ -48,14 +54,21 @@ def register(app: typer.Typer) -> None:
         torch.set_num_threads(cfg.threads)
         if out.exists() and not out.is_dir():
             raise ConfigError(f"--out {out}: exists and is not a folder")
-        inputs = [*data, *(val or []), config, init]
+        from oreos.cli.build_map import dataset_options
+
+        source = None
+        if topic or pose_topic or poses is not None:
+            sources = [dataset_options(d, topic, pose_topic, poses) for d in data]  # refuses them for a non-bag
+            source = next((o for o in sources if o), None)
+        inputs = [*data, *(val or []), config, init, poses]
         check_output(out, "train", force=force, inputs=inputs)
         with claim(out, "train", force=force, inputs=inputs):
             on_interrupt(f"the run in {out} is kept up to its last checkpoint; run the same command to resume it")
-            _train(cfg, data, val, out, cache or out / "cache", init)
+            _train(cfg, data, val, out, cache or out / "cache", init, source)
 
 
-def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_dir: Path, init: Path | None) -> None:
+def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_dir: Path, init: Path | None,
+           source: dict[str, Any] | None = None) -> None:
     """Cache the worlds, then train (resuming a run in ``out``), with progress bars."""
     from oreos.training.data import load_worlds
     from oreos.training.trainer import Trainer, TrainingSet
@@ -66,7 +79,7 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
         def cb(label: str, done: int, total: int) -> None:
             bar.update(task, total=total, completed=done, info=label)
 
-        train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb)
+        train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb, source=source)
         val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb)
     info: dict[str, Any] = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
     if not val:

@@ -23,8 +23,12 @@ from oreos.training.cache import CachedSequence, cache_dataset
 ProgressFn = Callable[[str, int, int], None]
 
 
-def open_world(path: str | Path, sensor: str | None = None) -> list[ScanDataset]:
-    """The datasets (sessions) of one world folder, see the module docstring."""
+def open_world(path: str | Path, sensor: str | None = None, source: dict[str, Any] | None = None) -> list[ScanDataset]:
+    """The datasets (sessions) of one world folder, see the module docstring.
+
+    ``source``: more arguments of :func:`oreos.datasets.factory.open_dataset` for a world that is one dataset (a
+    ROS bag's ``topic`` / ``pose_topic`` / ``poses_file``).
+    """
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such data folder")
@@ -34,7 +38,7 @@ def open_world(path: str | Path, sensor: str | None = None) -> list[ScanDataset]
         if not seqs:
             raise DatasetError(f"{seq_root}: no sequence folders inside")
         return [open_dataset(p, sensor=sensor) for p in seqs]
-    return [open_dataset(path, sensor=sensor)]
+    return [open_dataset(path, sensor=sensor, **(source or {}))]
 
 
 def world_info(path: str | Path, datasets: Sequence[ScanDataset]) -> dict[str, Any]:
@@ -58,13 +62,17 @@ def load_worlds(
     sensor: str,
     cache_dir: str | Path | None,
     progress: ProgressFn | None = None,
+    source: dict[str, Any] | None = None,
 ) -> tuple[list[tuple[CachedSequence, int]], list[dict[str, Any]]]:
-    """Cache every session of every world; returns ``[(sequence, world id)]`` and the worlds' info."""
+    """Cache every session of every world; returns ``[(sequence, world id)]`` and the worlds' info.
+
+    ``source``: see :func:`open_world` (applies to the worlds that are one dataset, such as a bag).
+    """
     preset = get_sensor(sensor)
     out: list[tuple[CachedSequence, int]] = []
     infos = []
     for g, p in enumerate(paths):
-        datasets = open_world(p, sensor=preset.name)
+        datasets = open_world(p, sensor=preset.name, source=source)
         infos.append(world_info(p, datasets))
         for ds in datasets:
             label = f"{Path(p).name}/{ds.name}"
