@@ -20,18 +20,16 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
 
-from oreos.baselines.scancontext import ScanContextMethod  # noqa: E402
-from oreos.evaluation import loop_closure as lc  # noqa: E402
-from oreos.sim.realism import Realism  # noqa: E402
+from oreos.baselines.scancontext import ScanContextMethod
+from oreos.evaluation import loop_closure as lc
+from oreos.sim.realism import Realism
 
 MARK_START, MARK_END = "<!-- calibration:start -->", "<!-- calibration:end -->"
 

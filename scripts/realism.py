@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,12 +30,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
 
-from oreos.evaluation import realism as R  # noqa: E402
-from oreos.io.readers import read_scan  # noqa: E402
-from oreos.projection import EMPTY, project  # noqa: E402
-from oreos.sim.realism import EFFECTS, Realism  # noqa: E402
+from oreos.evaluation import realism as R
+from oreos.io.readers import read_scan
+from oreos.projection import EMPTY, project
+from oreos.sim.realism import EFFECTS, Realism
 
 TARGETS: dict[str, tuple[str, ...]] = {
     "repetition": ("sc_far", "sc_near"),
