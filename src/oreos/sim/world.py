@@ -212,8 +212,7 @@ class WorldConfig:
     mount_height_m: float = 1.73
     """Height of the route above the road (the trajectory's nominal sensor height)."""
     repetition: bool = True
-    """Realism: districts repeat one or two house types and one kind of tree, street trees at a fixed spacing
-    (``sim.streets``; ``Realism.world_kwargs`` also makes the districts 300 m neighbourhoods)."""
+    """Realism: districts repeat a few house types and plant street trees at a fixed spacing (``sim.streets``)."""
 
     def validate(self) -> None:
         if not 10.0 <= self.tile_m <= 500.0:
