@@ -44,11 +44,12 @@ def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[objec
 
 
 def write_between_markers(page_path: Path, begin: str, end: str, text: str) -> None:
-    """Replace what lies between the ``begin`` and ``end`` marker lines of a Markdown page with ``text``
-    (a missing page is made of the markers); the rest of the page is left as it is."""
-    page = page_path.read_text() if page_path.exists() else f"{begin}\n{end}\n"
-    if begin not in page or end not in page:
-        raise SystemExit(f"{page_path}: no {begin} ... {end} markers to write between")
-    head, rest = page.split(begin, 1)
-    page_path.write_text(head + begin + "\n" + text + "\n" + end + rest.split(end, 1)[1])
+    """:func:`oreos.evaluation.pages.write_between_markers`, saying what it wrote (a script's message on error)."""
+    from oreos.errors import ConfigError
+    from oreos.evaluation.pages import write_between_markers as write
+
+    try:
+        write(page_path, begin, end, text)
+    except ConfigError as exc:
+        raise SystemExit(str(exc)) from None
     print(f"wrote {page_path}")

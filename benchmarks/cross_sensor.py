@@ -41,7 +41,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine_line, write_between_markers  # noqa: E402
 
 from oreos.evaluation.damage import CONDITIONS, get_conditions, remove_rings  # noqa: E402

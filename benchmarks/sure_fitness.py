@@ -11,13 +11,11 @@ damaged by a benchmark condition, every map place prepared for ICP first (one th
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine_line  # noqa: E402
 
 from oreos.datasets.factory import open_dataset  # noqa: E402

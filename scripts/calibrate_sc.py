@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from oreos.baselines.scancontext import ScanContextMethod
 from oreos.evaluation import loop_closure as lc
+from oreos.evaluation.pages import write_between_markers
 from oreos.sim.realism import Realism
 
 MARK_START, MARK_END = "<!-- calibration:start -->", "<!-- calibration:end -->"
@@ -104,8 +105,7 @@ def section(runs: dict[str, dict[int, dict[str, dict]]], args: argparse.Namespac
     first = runs[next(iter(runs))][seeds[0]]["scancontext"]
     cmd = (f"`.venv/bin/python scripts/calibrate_sc.py --every {args.every} --seeds {args.seeds}"
            f"{' --compare-without ' + args.compare_without if args.compare_without else ''} --docs docs/realism.md`")
-    lines = [MARK_START, "",
-             f"Made by {cmd} (simulator digest `{simulator_digest()}`). The simulated KITTI 00 replay: {frames} scans "
+    lines = [f"Made by {cmd} (simulator digest `{simulator_digest()}`). The simulated KITTI 00 replay: {frames} scans "
              f"a world (one pose in {args.every} of the real drive), one session, world seeds {args.seeds}; about "
              f"{first['revisits']} of {first['queries']} queries are real revisits.", "",
              "| realism | method | " + " | ".join(f"F1 max, seed {s}" for s in seeds)
@@ -125,18 +125,8 @@ def section(runs: dict[str, dict[int, dict[str, dict]]], args: argparse.Namespac
         lines.append(f"| - | {name} | " + " | ".join("-" for _ in seeds) + f" | not run here | - | {pub[name]} |")
     ok = abs(sc_mean - pub["scancontext"]) <= 0.05
     lines += ["", f"Calibration target: Scan Context's F1 max (mean over the seeds, all effects) within 0.05 of "
-              f"{pub['scancontext']}: **{sc_mean:.3f}, {'met' if ok else 'not met'}**.", "", MARK_END]
+              f"{pub['scancontext']}: **{sc_mean:.3f}, {'met' if ok else 'not met'}**."]
     return "\n".join(lines)
-
-
-def write_docs(path: Path, text: str) -> None:
-    page = path.read_text(encoding="utf-8") if path.exists() else ""
-    if MARK_START in page and MARK_END in page:
-        a, b = page.index(MARK_START), page.index(MARK_END) + len(MARK_END)
-        page = page[:a] + text + page[b:]
-    else:
-        page = page.rstrip() + "\n\n" + text + "\n"
-    path.write_text(page, encoding="utf-8")
 
 
 def main() -> None:
@@ -179,7 +169,7 @@ def main() -> None:
                                          "runs": {k: {str(s): r for s, r in v.items()} for k, v in runs.items()}},
                                         indent=1))
     if args.docs:
-        write_docs(args.docs, section(runs, args, frames))
+        write_between_markers(args.docs, MARK_START, MARK_END, "\n" + section(runs, args, frames) + "\n")
 
 
 if __name__ == "__main__":

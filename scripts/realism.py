@@ -32,6 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 from oreos.evaluation import realism as R
+from oreos.evaluation.pages import write_between_markers
 from oreos.io.readers import read_scan
 from oreos.projection import EMPTY, project
 from oreos.sim.realism import EFFECTS, Realism
@@ -210,14 +211,7 @@ def digest() -> str:
 
 
 def write_section(page: Path, key: str, text: str) -> None:
-    start, end = f"<!-- realism:{key}:start -->", f"<!-- realism:{key}:end -->"
-    body = page.read_text(encoding="utf-8") if page.exists() else ""
-    block = f"{start}\n\n{text}\n\n{end}"
-    if start in body and end in body:
-        body = body[:body.index(start)] + block + body[body.index(end) + len(end):]
-    else:
-        body = body.rstrip() + "\n\n" + block + "\n"
-    page.write_text(body, encoding="utf-8")
+    write_between_markers(page, f"<!-- realism:{key}:start -->", f"<!-- realism:{key}:end -->", f"\n{text}\n")
 
 
 def save_range_png(path: Path, scans: list[np.ndarray], titles: list[str]) -> None:
