@@ -40,8 +40,11 @@ from oreos.sim.realism import EFFECTS, Realism
 TARGETS: dict[str, tuple[str, ...]] = {
     "repetition": ("sc_far", "sc_near"),
     "attitude": ("pitch_deg",),
+    "rig": ("empty", "points"),
 }
 """The figures each effect is meant to bring closer to the real frames."""
+EFFECT_SENSOR: dict[str, str] = {"rig": "os1-64-mulran"}
+"""Effects that change nothing for the HDL-64E (its preset has nothing for them): measured on this sensor."""
 LABELS: dict[str, str] = {
     "points": "points per scan", "empty": "empty pixels (sensor's image)", "sensor_height_m": "sensor height over "
     "the ground [m]", "ground": "ground points (within 0.25 m of the plane)", "low_clutter": "points 0.3-2 m above "
@@ -183,9 +186,11 @@ def effects_table(case: Case, seeds: list[int]) -> str:
     real = figures(case.real, case.real_xy, case.sensor)
     stages: list[tuple[str, Realism]] = [("none", Realism.none())]
     cur = Realism.none()
-    for name in EFFECTS:
+    names = [n for n in EFFECTS if n not in EFFECT_SENSOR]
+    for name in names:
         cur = replace(cur, **{name: True})
         stages.append((f"+ {name}", cur))
+    stages[-1] = (stages[-1][0], replace(cur, **{n: True for n in EFFECT_SENSOR}))  # = Realism(): the same scans
     sims = [(label, sim_figures(case, seeds, r)) for label, r in stages]
     head = "| figure | real | " + " | ".join(label for label, _ in sims) + " |"
     lines = [head, "|---" * (len(sims) + 2) + "|"]
@@ -194,13 +199,30 @@ def effects_table(case: Case, seeds: list[int]) -> str:
         cells = [fmt(k, R.summarize(s.get(k, [])), spread=False) for _, s in sims]
         lines.append(f"| {LABELS[k]} | {fmt(k, r, spread=False)} | " + " | ".join(cells) + " |")
     lines += ["", "| effect | figures it targets | before | after | real | closer? |", "|---|---|---|---|---|---|"]
-    for i, name in enumerate(EFFECTS, start=1):
+    for i, name in enumerate(names, start=1):
         for k in TARGETS[name]:
             r = R.summarize(real[k])[0]
             b, a = R.summarize(sims[i - 1][1][k])[0], R.summarize(sims[i][1][k])[0]
             lines.append(f"| {name} | {LABELS[k]} | {b:.3f} | {a:.3f} | {r:.3f} | "
                          f"{'yes' if abs(a - r) < abs(b - r) else '**no**'} |")
     return "\n".join(lines), sims
+
+
+def other_effects_table(cases: dict[str, Case], seeds: list[int]) -> tuple[str, dict[str, dict[str, list[float]]]]:
+    """Before / after of the effects of :data:`EFFECT_SENSOR` on their sensor (and its simulated figures)."""
+    lines = ["| effect | sensor, real frames | figure | before | after | real | closer? |", "|---" * 7 + "|"]
+    after: dict[str, dict[str, list[float]]] = {}
+    for name, sensor in EFFECT_SENSOR.items():
+        case = cases[sensor]
+        real = figures(case.real, case.real_xy, case.sensor)
+        before = sim_figures(case, seeds, replace(Realism(), **{name: False}))
+        after[sensor] = sim_figures(case, seeds, Realism())
+        for k in TARGETS[name]:
+            r, b, a = (R.summarize(x[k])[0] for x in (real, before, after[sensor]))
+            lines.append(f"| {name} | `{sensor}`, {case.real_name} | {LABELS[k]} | {fmt(k, (b, b, b, 1), False)} | "
+                         f"{fmt(k, (a, a, a, 1), False)} | {fmt(k, (r, r, r, 1), False)} | "
+                         f"{'yes' if abs(a - r) < abs(b - r) else '**no**'} |")
+    return "\n".join(lines), after
 
 
 def digest() -> str:
@@ -267,7 +289,10 @@ def main() -> None:
     kitti = kitti_case(root)
     eff, sims = effects_table(kitti, seeds)
     cases = [kitti, mulran_case(root, "os1-64"), mulran_case(root, "os1-64-mulran"), hdl32_case(root)]
-    tables = [sensor_table(kitti, sims[-1][1])] + [sensor_table(c, sim_figures(c, seeds, Realism())) for c in cases[1:]]
+    other, after = other_effects_table({c.sensor: c for c in cases}, seeds)
+    eff += "\n\nEffects for other sensors (their presets carry what the effect adds; all other effects on):\n\n" + other
+    tables = [sensor_table(kitti, sims[-1][1])] + [
+        sensor_table(c, after[c.sensor] if c.sensor in after else sim_figures(c, seeds, Realism())) for c in cases[1:]]
     head = (f"Made by `.venv/bin/python scripts/realism.py --seeds {a.seeds} --docs docs/realism.md` in "
             f"{time.perf_counter() - t0:.0f} s (simulator digest `{digest()}`; worlds {a.seeds}; every cell the "
             f"median with the min-max spread in brackets).")

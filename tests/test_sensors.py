@@ -177,6 +177,10 @@ BAD = [
     ({"azimuth_samples": 4}, "azimuth_samples: Input should be greater than or equal to 8"),
     ({"platform": "boat"}, "platform: Input should be 'car', 'small' or 'none'"),
     ({"beam_z_offsets_m": [0.1, 0.2]}, "beam_z_offsets_m: 2 values for 16 beams"),
+    ({"blocked_fov_deg": [[10.0, -10.0, -90.0, 90.0]]}, "blocked_fov_deg: item 0: azimuth 10..-10 must rise"),
+    ({"blocked_fov_deg": [[-10.0, 10.0, 5.0, 95.0]]}, "blocked_fov_deg: item 0: elevation 5..95 must rise within"),
+    ({"blocked_fov_deg": [[-10.0, 10.0, 5.0]]},
+     "blocked_fov_deg: item 0: give .azimuth from, to, elevation from, to., not 3 numbers"),
     ({"max_range": 90.0}, r"max_range: unknown field \(did you mean max_range_m\?\)"),
 ]
 
@@ -355,3 +359,16 @@ def test_simulate_with_a_sensor_file(tmp_path):
 
 def test_rows_centred_fov_of_one_row():
     assert rows_centred_fov((3.0,), 1) == (3.5, 2.5)
+
+
+def test_yaml_sensor_with_a_blocked_field_simulates_no_return_there(town, tmp_path):
+    path = write_yaml(tmp_path / "my.yaml", MY | {"blocked_fov_deg": [[-45.0, 45.0, -90.0, 90.0]]})
+    s = get_sensor(str(path))
+    assert s.blocked_fov_deg == ((-45.0, 45.0, -90.0, 90.0),)
+    traj, cache = town
+    p = LidarParams.from_sensor(str(path), AZ)
+    pts = cast_scan(cache, traj.poses[2], p, np.random.default_rng(0))
+    az = np.degrees(np.arctan2(pts[:, 1], pts[:, 0]))
+    assert len(pts) > 0.2 * p.n_beams * AZ and not (np.abs(az) < 44.0).any()
+    free = cast_scan(cache, traj.poses[2], dataclasses.replace(p, blocked_fov_deg=()), np.random.default_rng(0))
+    assert (np.abs(np.degrees(np.arctan2(free[:, 1], free[:, 0]))) < 44.0).mean() > 0.1

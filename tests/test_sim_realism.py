@@ -99,3 +99,39 @@ def test_attitude_pitches_the_simulated_road(small_route):
     a = R.fit_ground(SessionRenderer(world, [level]).render(0, 1)).pitch_deg
     b = R.fit_ground(SessionRenderer(world, [tilted]).render(0, 1)).pitch_deg
     assert b - a == pytest.approx(tilted.params.mount_pitch_deg, abs=0.35)  # + 0.1 deg of suspension noise
+
+
+def _az_el_deg(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r = np.linalg.norm(pts[:, :3], axis=1)
+    return np.degrees(np.arctan2(pts[:, 1], pts[:, 0])), np.degrees(np.arcsin(pts[:, 2] / r))
+
+
+def test_rig_blocks_the_presets_field_and_nothing_else(small_route):
+    world = build_world(route_of(small_route), 5)
+    sub = small_route.subsample(40)
+    on, off = (session_specs(world, [sub], "os1-64-mulran", 0.0, 5, azimuth_samples=512, realism=r)[0]
+               for r in (Realism(), Realism(rig=False)))
+    assert off.params.blocked_fov_deg == () and on.params.blocked_fov_deg[0] == (-33.0, 38.0, -90.0, 90.0)
+    a, b = SessionRenderer(world, [on]).render(0, 1), SessionRenderer(world, [off]).render(0, 1)
+    az_a, el_a = _az_el_deg(a)
+    az_b, el_b = _az_el_deg(b)
+    ahead = (az_b > -32) & (az_b < 37)  # inside the first blocked range, at every elevation
+    low_front = (el_b < -9.5) & (np.abs(az_b) < 85)  # the roof ahead of MulRan's LiDAR
+    assert ahead.mean() > 0.1 and low_front.sum() > 100
+    assert not ((az_a > -32) & (az_a < 37)).any() and not ((el_a < -9.5) & (np.abs(az_a) < 85)).any()
+    # the rest of the scan is the same scan: the rig removes returns, it draws nothing
+    from oreos.sim.lidar import blocked_rays
+
+    d = b[:, :3] / np.linalg.norm(b[:, :3], axis=1, keepdims=True)
+    kept = b[~blocked_rays(d, on.params.blocked_fov_deg)]
+    assert len(kept) == pytest.approx(len(a), abs=0.01 * len(a))
+    assert len(a) < 0.8 * len(b)
+
+
+def test_simulate_help_names_every_effect():
+    from typer.testing import CliRunner
+
+    from oreos.cli.main import app
+
+    out = CliRunner().invoke(app, ["simulate", "--help"], terminal_width=200).output
+    assert all(name in out for name in EFFECTS), out

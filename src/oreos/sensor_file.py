@@ -17,6 +17,8 @@ The file holds one mapping::
     azimuth_samples: 1800     # optional (simulator), default cols
     platform: car             # optional (simulator): car, small or none
     beam_z_offsets_m: [...]   # optional (simulator): each laser's height above the origin
+    blocked_fov_deg: [[-30, 30, -90, 90]]   # optional (simulator): what the rig blocks, [azimuth from, to,
+                              #   elevation from, to] in degrees (azimuth counter-clockwise from +x)
     description: "..."        # optional
 
 With ``vertical_angles_deg`` alone the image's field of view is centred on the
@@ -67,6 +69,7 @@ class SensorSpec(BaseModel):
     azimuth_samples: int | None = Field(None, ge=8, le=65536)
     platform: Literal["car", "small", "none"] = "car"
     beam_z_offsets_m: list[float] | None = Field(None, max_length=2048)
+    blocked_fov_deg: list[list[float]] | None = Field(None, max_length=64)
     description: str = Field("", max_length=200)
 
     @field_validator("name")
@@ -87,6 +90,19 @@ class SensorSpec(BaseModel):
             if i and a >= v[i - 1]:
                 raise ValueError(f"must decrease, top beam first: item {i} ({a:g}) is not below item {i - 1} "
                                  f"({v[i - 1]:g})")
+        return v
+
+    @field_validator("blocked_fov_deg")
+    @classmethod
+    def _ranges(cls, v: list[list[float]] | None) -> list[list[float]] | None:
+        for i, item in enumerate(v or ()):
+            if len(item) != 4:
+                raise ValueError(f"item {i}: give [azimuth from, to, elevation from, to], not {len(item)} numbers")
+            a0, a1, e0, e1 = item
+            if not -180.0 <= a0 < a1 <= 180.0:
+                raise ValueError(f"item {i}: azimuth {a0:g}..{a1:g} must rise within -180..180 deg")
+            if not -90.0 <= e0 < e1 <= 90.0:
+                raise ValueError(f"item {i}: elevation {e0:g}..{e1:g} must rise within -90..90 deg")
         return v
 
     @model_validator(mode="after")
@@ -168,6 +184,7 @@ def spec_to_preset(spec: SensorSpec) -> SensorPreset:
         azimuth_samples=int(spec.azimuth_samples or spec.cols), mount_height_m=float(spec.mount_height_m),
         mount_pitch_deg=float(spec.mount_pitch_deg), range_noise_m=float(spec.range_noise_m), description=spec.description,
         beam_z_offsets_m=tuple(float(z) for z in spec.beam_z_offsets_m or ()), platform=spec.platform,
+        blocked_fov_deg=tuple(tuple(float(a) for a in b) for b in spec.blocked_fov_deg or ()),
     )
 
 
@@ -190,6 +207,8 @@ def sensor_record(sensor: SensorPreset) -> dict[str, Any]:
     }
     if sensor.beam_z_offsets_m:
         rec["beam_z_offsets_m"] = [float(z) for z in sensor.beam_z_offsets_m]
+    if sensor.blocked_fov_deg:
+        rec["blocked_fov_deg"] = [[float(a) for a in b] for b in sensor.blocked_fov_deg]
     return rec
 
 

@@ -62,6 +62,11 @@ class SensorPreset:
     """Height of each laser's origin above the sensor frame's origin (empty: all at the origin)."""
     platform: str = "car"
     """One of :data:`PLATFORMS`: the ego vehicle whose rays the simulator removes."""
+    blocked_fov_deg: tuple[tuple[float, float, float, float], ...] = field(default=(), repr=False)
+    """Parts of the field of view that the rig itself blocks in every scan (a radar or mast beside the
+    LiDAR, the roof ahead of it), as ``(azimuth_from, azimuth_to, elevation_from, elevation_to)`` in degrees
+    (sensor frame, azimuth counter-clockwise from +x): the simulator gives no return there (the ``rig``
+    realism effect)."""
 
     @property
     def fov_deg(self) -> float:
@@ -129,6 +134,14 @@ _MULRAN_OS1_64 = (
     -9.239, -9.675, -10.224, -10.78, -11.347, -11.803, -12.337, -12.908, -13.489, -13.947, -14.497,
     -15.062, -15.654)
 
+# What MulRan's rig blocks: the pixels of the os1-64-mulran image that hold no point in any of the 21
+# KAIST03 keyframes of ../shared/data (32 % of the image): a sector ahead of the LiDAR at every
+# elevation (az -33..+38 deg: the radar and its mount), widening below -5 deg to the whole front half
+# below -9 deg (the roof and bonnet ahead of the sensor). Measured per row; the steps are rounded.
+_MULRAN_BLOCKED: tuple[tuple[float, float, float, float], ...] = (
+    (-33.0, 38.0, -90.0, 90.0), (-41.0, 39.0, -90.0, -5.2), (-52.0, 46.0, -90.0, -6.4),
+    (-63.0, 55.0, -90.0, -7.3), (-74.0, 62.0, -90.0, -7.9), (-88.0, 86.0, -90.0, -8.9))
+
 
 def _beam_preset(name: str, beams: tuple[float, ...], cols: int, **kw) -> SensorPreset:
     """A preset with one image row per beam, rows centred on the beams (see :func:`rows_centred_fov`)."""
@@ -174,8 +187,9 @@ SENSORS: dict[str, SensorPreset] = {
     ),
     "os1-64-mulran": _beam_preset(
         "os1-64-mulran", _MULRAN_OS1_64, 1024, max_range_m=120.0, min_range_m=0.8, azimuth_samples=1024,
-        mount_height_m=1.57, range_noise_m=0.03,
-        description="Ouster OS1-64 of MulRan (beam elevations measured on its scans), 1024 x 10 Hz",
+        mount_height_m=1.57, range_noise_m=0.03, blocked_fov_deg=_MULRAN_BLOCKED,
+        description="Ouster OS1-64 of MulRan (beam elevations and what its rig blocks measured on its scans), "
+                    "1024 x 10 Hz",
     ),
     # OS1 gen1 datasheet, 128 beams: +22.5..-22.5 deg; Ouster's default mode 1024 x 10 Hz
     "os1-128": _beam_preset(

@@ -58,6 +58,8 @@ class LidarParams:
     """Height of each laser's origin above the sensor frame's origin (HDL-64E: two blocks)."""
     ego_boxes_m: tuple[tuple[float, float, float, float, float, float], ...] = ()
     """The ego vehicle in the sensor frame as boxes x0 x1 y0 y1 z0 z1 (rays hitting it give no point)."""
+    blocked_fov_deg: tuple[tuple[float, float, float, float], ...] = ()
+    """Azimuth / elevation ranges the rig blocks (:attr:`oreos.sensors.SensorPreset.blocked_fov_deg`): no point."""
     mount_pitch_deg: float = 0.0
     """The sensor's pitch on the vehicle (the preset's, varied per session when the attitude effect is on)."""
     mount_roll_deg: float = 0.0
@@ -81,7 +83,8 @@ class LidarParams:
                            float(preset.max_range_m), max(float(preset.min_range_m), 0.9),
                            float(preset.mount_height_m), float(preset.range_noise_m),
                            ego_boxes_m=ego_boxes(preset.platform, preset.mount_height_m), beam_z_offsets_m=offs,
-                           mount_pitch_deg=float(preset.mount_pitch_deg))
+                           mount_pitch_deg=float(preset.mount_pitch_deg),
+                           blocked_fov_deg=tuple(tuple(float(a) for a in b) for b in preset.blocked_fov_deg))
 
     def randomized(self, rng: np.random.Generator, attitude: bool = True) -> LidarParams:
         """The same sensor with per-session variation: height, noise, dropout (what real rigs vary).
@@ -415,10 +418,23 @@ def _base_rays(params: LidarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 @functools.lru_cache(maxsize=8)
 def _ego_mask(params: LidarParams) -> np.ndarray:
     """Rays that hit the ego vehicle (fixed in the sensor frame; the azimuth phase, < 1 column, is ignored)."""
-    m = _ego_hits(params.ray_origins(), params.directions(0.5), params, np.full(
-        params.n_beams * params.azimuth_samples, np.inf, np.float32))
+    d = params.directions(0.5)
+    m = _ego_hits(params.ray_origins(), d, params, np.full(params.n_beams * params.azimuth_samples, np.inf,
+                                                           np.float32))
+    if params.blocked_fov_deg:
+        m |= blocked_rays(d, params.blocked_fov_deg)
     m.setflags(write=False)
     return m
+
+
+def blocked_rays(d_s: np.ndarray, blocked_fov_deg: tuple[tuple[float, float, float, float], ...]) -> np.ndarray:
+    """Rays (unit directions, sensor frame) inside any ``(az_from, az_to, el_from, el_to)`` range, degrees."""
+    az = np.degrees(np.arctan2(d_s[:, 1], d_s[:, 0]))
+    el = np.degrees(np.arcsin(np.clip(d_s[:, 2], -1.0, 1.0)))
+    hit = np.zeros(len(d_s), bool)
+    for a0, a1, e0, e1 in blocked_fov_deg:
+        hit |= (az >= a0) & (az <= a1) & (el >= e0) & (el <= e1)
+    return hit
 
 
 def _ego_hits(o_s: np.ndarray, d_s: np.ndarray, params: LidarParams, t: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ import logging
 import multiprocessing as mp
 import signal
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -134,6 +134,8 @@ def session_specs(world: World, trajectories: list[Trajectory], sensor: str, cha
                   azimuth_samples: int | None = None, realism: Realism | None = None) -> list[SessionSpec]:
     realism = realism or Realism()
     base = LidarParams.from_sensor(sensor, azimuth_samples)
+    if not realism.rig:
+        base = replace(base, blocked_fov_deg=())
     r = np.random.default_rng([seed, 501])
     traffic, peds = float(r.uniform(0.5, 1.5)), float(r.uniform(0.5, 2.0))
     specs = []
