@@ -28,9 +28,12 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 
 The result is a success when the best fitness (share of query points within
 ``inlier_distance_m`` of the map place's cloud) reaches ``min_fitness``, ICP
-did not wander more than ``max_correction_m`` from the candidate and the pose
-is finite; otherwise ``success=False`` with the reason, no pose, and ICP's
-best alignment only under ``best_guess``. Bad scans (empty, too few points,
+did not wander more than ``max_correction_m`` from the candidate, the pose
+is finite, does not slide (``max_slide_ratio``) and no alignment at a pose
+far from it fits nearly as well (``min_distinctness``, the ambiguity check
+of :mod:`oreos.verification`; after a sure fit, ``rival_tries`` more ICP
+tries to find out); otherwise ``success=False`` with the reason, no pose,
+and ICP's best alignment only under ``best_guess``. Bad scans (empty, too few points,
 only NaN, another sensor than the map's) and unreadable files give
 ``success=False`` with a reason and never a pose (result types:
 :mod:`oreos.localization_result`).
@@ -66,6 +69,7 @@ from oreos.registration import (
     slide_ratio,
 )
 from oreos.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
+from oreos.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +154,28 @@ class LocalizerConfig:
     clean) right alignments gave 0.35-0.83 and the one wrong success (4.6 m off along a street, fitness
     0.67) 1.02 (``registration.slide_ratio``)."""
     slide_m: float = 2.0
+    min_distinctness: float = 0.5
+    """The ambiguity check (0: off): the accepted alignment must explain at least this share of the query's points
+    that its strongest rival (the best other try whose pose lies more than ``rival_m`` away) leaves unexplained,
+    ``(f - f_rival) / (1 - f_rival)`` (:func:`oreos.verification.distinctness`); else ``not_verified``, no pose,
+    and a reason naming both places and fits. On the full benchmark's dense world (streets of repeated houses)
+    4 of 100 queries cropped at 30 m were wrong successes without it: fits 0.58-0.62 on look-alike places 7-30 m
+    from the truth (the true place not among the k candidates; from the truth it fits 0.94-0.96), rivals 0.40-0.52,
+    distinctness 0.19-0.33. Right successes of the dense (6 conditions) and change worlds (clean, sector90,
+    rings_half, crop30), 100 queries each: 0.59 or more. ``benchmarks/ambiguity.py`` (dense x 6, change x
+    sector90 / crop30): the 4 wrong successes refused, no other query refused, the same right successes."""
+    rival_m: float = 5.0
+    """Alignments whose poses lie farther apart than this are rivals (``min_distinctness``): closer, ICP from
+    neighbouring places converging onto (nearly) the same pose, which agrees with the accepted one."""
+    rival_tries: int = 1
+    """A sure fit ends the search before the other candidates are tried; then up to this many of them whose place
+    lies more than ``rival_m`` from its pose are tried (at their yaw estimate) as its rivals (0: the check sees only
+    the search's tries; an unsure fit's round has tried every candidate already). It is what catches a place
+    mapped twice (the same scan at two poses). Cost (``benchmarks/ambiguity.py``, dense x 6 conditions, change
+    x sector90 / crop30, 100 queries each): 0.42-0.61 more ICP tries a query on average (1.55-4.35 without the check,
+    the most still 12), median CPU time 1.4-14 ms more on a loaded 2-core machine (32-56 ms without; that run's
+    noise: 0, the same ICP work as no check, came out 1.8 ms faster to 5.2 ms slower); with 0 no extra try
+    and still the same 4 refusals there."""
     max_similarity_gap: float = 1.0
     """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
     verified (1: all ``k`` are)."""
@@ -174,6 +200,8 @@ class LocalizerConfig:
             raise ConfigError("min_fitness, accept_fitness <= sure_fitness must lie in [0, 1]")
         if not self.max_slide_ratio >= 0 or not self.slide_m > 0:
             raise ConfigError("max_slide_ratio must be >= 0 (0: not checked) and slide_m > 0")
+        if not 0 <= self.min_distinctness <= 1 or not self.rival_m > 0 or self.rival_tries < 0:
+            raise ConfigError("min_distinctness must lie in [0, 1] (0: not checked), rival_m > 0, rival_tries >= 0")
         if not self.cache_mb >= 0 or min(self.max_icp_tries, self.max_icp_tries_without_yaw) < 1 or self.preload < 0:
             raise ConfigError("cache_mb must be >= 0, max_icp_tries(_without_yaw) >= 1 and preload >= 0")
 
@@ -197,24 +225,6 @@ class _Timer:
         self.ms["total"] = 1e3 * (time.perf_counter() - self.t0)
         self.cpu_ms["total"] = 1e3 * (time.process_time() - self.c0)
         return self.ms
-
-
-def judge_alignment(fitness: float, correction_m: float, T_world: np.ndarray, place: int, tries: int,
-                    config: LocalizerConfig, slide: float | None = None) -> str:
-    """Why ICP's best alignment is not a localization (``""``: it is one). ``slide``: its
-    :func:`~oreos.registration.slide_ratio` (None: not measured)."""
-    if not fitness >= config.min_fitness:  # also NaN
-        return (f"no candidate verified: best ICP fitness {fitness:.2f} < {config.min_fitness:.2f} "
-                f"(place {place}, {tries} tries)")
-    if correction_m > config.max_correction_m:
-        return f"ICP moved {correction_m:.1f} m from place {place}, more than {config.max_correction_m:g} m"
-    if not np.isfinite(T_world).all():
-        return f"the pose is not finite (NaN or inf in the map's pose of place {place}?)"
-    if slide is not None and not slide < config.max_slide_ratio:  # also NaN
-        return (f"the alignment on place {place} is not unique: slid {config.slide_m:g} m it fits "
-                f"{slide:.2f} times as well (at most {config.max_slide_ratio:g}; a straight street seen "
-                f"only near by?)")
-    return ""
 
 
 def _pose_fields(T_world: np.ndarray) -> dict[str, Any]:
@@ -350,7 +360,8 @@ class Localizer:
 
         source = prepare_source(pts, cfg.registration)
         best: tuple[Any, Candidate, float] | None = None
-        tries = 0
+        aligned: list[Alignment] = []  # every try, in the world frame (the ambiguity check's rivals)
+        tries = best_i = 0
         hyps = [self._hypotheses(c.yaw_delta_deg)[:2 if c.yaw_confidence >= cfg.confident_yaw else None]
                 for c in cands]
         no_yaw = any(not math.isfinite(c.yaw_delta_deg) for c in cands)
@@ -363,10 +374,11 @@ class Localizer:
                 yaw0 = cand_hyps[h]
                 res = register(self._target(cand.index, pending), source, rot_z(yaw0), cfg.registration)
                 tries += 1
+                aligned.append(self._aligned(cand.index, res))
                 if not math.isfinite(cand.fitness) or res.fitness > cand.fitness:
                     cand.fitness = res.fitness
                 if best is None or res.fitness > best[0].fitness:
-                    best = (res, cand, yaw0)
+                    best, best_i = (res, cand, yaw0), len(aligned) - 1
                 if res.fitness >= cfg.sure_fitness:
                     done = True
                     break
@@ -385,6 +397,10 @@ class Localizer:
             slide = slide_ratio(self._target(cand.index, pending), fit_pts, res.T_target_source, cfg.slide_m,
                                 inlier_distance_m=cfg.registration.inlier_distance_m)
         reason = judge_alignment(res.fitness, correction, T_world, cand.index, tries, cfg, slide)
+        if not reason and cfg.min_distinctness > 0:
+            reason, extra = self._ambiguity(aligned, best_i, cands, source, pending)
+            tries += extra
+            timer.lap("icp")
         ok = not reason
         yaw_estimate = float(wrap_deg(yaw_deg_of(T_place) + cand.yaw_delta_deg))
         pose = _pose_fields(T_world)
@@ -399,6 +415,29 @@ class Localizer:
             fitness=res.fitness, rmse_m=res.rmse_m, icp_iterations=res.iterations, icp_converged=res.converged,
             icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms,
         )
+
+    def _aligned(self, place: int, res: Any) -> Alignment:
+        return Alignment(place, res.fitness, np.asarray(self.map.poses[place], dtype=np.float64) @ res.T_target_source)
+
+    def _ambiguity(self, aligned: list[Alignment], best_i: int, cands: list[Candidate], source: Any,
+                   pending: dict[int, Any]) -> tuple[str, int]:
+        """Why the accepted alignment ``aligned[best_i]`` is ambiguous (``""``: it is not) and the extra ICP
+        tries made to tell: first each untried candidate whose place lies more than ``rival_m`` from the
+        accepted pose, at its yaw estimate (at most ``rival_tries``)."""
+        cfg, best = self.config, aligned[best_i]
+        far = [c for c in cands if not math.isfinite(c.fitness)
+               and np.hypot(*(np.asarray(self.map.poses[c.index])[:2, 3] - best.T_world[:2, 3])) > cfg.rival_m]
+        for cand in far[:cfg.rival_tries]:
+            yaw0 = self._hypotheses(cand.yaw_delta_deg)[0]
+            res = register(self._target(cand.index, pending), source, rot_z(yaw0), cfg.registration)
+            cand.fitness = res.fitness
+            aligned.append(self._aligned(cand.index, res))
+        extra = len(far[:cfg.rival_tries])
+        rival = strongest_rival(best, aligned, cfg.rival_m)
+        if rival is not None:
+            log.debug("ambiguity check: place %d fits %.3f, rival place %d %.3f at %.1f m (%d extra tries)",
+                      best.place, best.fitness, rival.place, rival.fitness, best.distance_m(rival), extra)
+        return ambiguity_reason(best, rival, cfg.min_distinctness), extra
 
     def _hypotheses(self, delta_deg: float) -> list[float]:
         """Initial yaws to try on one candidate, in order: the estimate, then the offsets.
