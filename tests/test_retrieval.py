@@ -106,12 +106,16 @@ def test_localizer_verifies_the_reranked_candidates(eq):
     world = street_world()
     pm = PlaceMap.build(StreetDataset(world, n=8), eq, every_m=None)
     scan = scan_at(world, 47.0, 0.5, 30.0)
-    v, w = describe_images(eq, scan_to_input(scan, get_sensor("hdl64"), 80.0)[None])
-    by_v = np.argsort(np.linalg.norm(pm.v - v[0], axis=1), kind="stable")
+    _, w = describe_images(eq, scan_to_input(scan, get_sensor("hdl64"), 80.0)[None])
+    # this untrained model's places lie within float32 noise of each other in v (the index's
+    # |q|^2 - 2 q.v + |v|^2 of unit descriptors is about 1e-7 off; their squared distances are 2-4e-7), so
+    # which of them the v search puts first differs between CPUs: the plain order is only checked to be
+    # the search's own, and the re-ranking runs over every place, whatever their order by v
     plain = Localizer(pm, eq, LocalizerConfig(k=3, rerank=1)).localize(scan)
-    assert [c.index for c in plain.candidates] == by_v[:3].tolist()
-    want = rerank(eq, w[0], by_v[:6], pm.w).indices[:3]
-    ranked = Localizer(pm, eq, LocalizerConfig(k=3, rerank=6)).localize(scan)
+    dist = [c.descriptor_distance for c in plain.candidates]
+    assert len({c.index for c in plain.candidates}) == 3 and dist == sorted(dist)
+    want = rerank(eq, w[0], np.arange(len(pm)), pm.w).indices[:3]
+    ranked = Localizer(pm, eq, LocalizerConfig(k=3, rerank=len(pm))).localize(scan)
     assert [c.index for c in ranked.candidates] == want.tolist()
     # the yaw read from the re-ranking's correlation curves is the model's own estimate of each pair
     w_m = torch.from_numpy(pm.w[want].astype(np.float32))
