@@ -389,7 +389,7 @@ class Localizer:
         assert best is not None
         res, cand, yaw0 = best
         T_place = np.asarray(self.map.poses[cand.index], dtype=np.float64)
-        T_world = T_place @ res.T_target_source
+        T_world = aligned[best_i].T_world
         correction = float(np.hypot(*res.T_target_source[:2, 3]))
         slide = None
         if res.fitness >= cfg.min_fitness and cfg.max_slide_ratio > 0:
@@ -427,12 +427,13 @@ class Localizer:
         cfg, best = self.config, aligned[best_i]
         far = [c for c in cands if not math.isfinite(c.fitness)
                and np.hypot(*(np.asarray(self.map.poses[c.index])[:2, 3] - best.T_world[:2, 3])) > cfg.rival_m]
-        for cand in far[:cfg.rival_tries]:
+        far = far[:cfg.rival_tries]
+        for cand in far:
             yaw0 = self._hypotheses(cand.yaw_delta_deg)[0]
             res = register(self._target(cand.index, pending), source, rot_z(yaw0), cfg.registration)
             cand.fitness = res.fitness
             aligned.append(self._aligned(cand.index, res))
-        extra = len(far[:cfg.rival_tries])
+        extra = len(far)
         rival = strongest_rival(best, aligned, cfg.rival_m)
         if rival is not None:
             log.debug("ambiguity check: place %d fits %.3f, rival place %d %.3f at %.1f m (%d extra tries)",
