@@ -31,8 +31,8 @@ from oreos.evaluation.benchmark_worlds import MODES, ensure_world, world_split
 from oreos.evaluation.damage import get_conditions
 from oreos.evaluation.protocols import rotated_query_pose
 from oreos.geometry import wrap_deg, yaw_deg_of
-from oreos.localize import Localizer, LocalizerConfig, load_model
-from oreos.mapping import PlaceMap
+from oreos.localization.localizer import Localizer, LocalizerConfig, load_model
+from oreos.map.place_map import PlaceMap
 
 SETTINGS: dict[str, dict[str, float]] = {
     "off": {"min_distinctness": 0.0},

@@ -59,7 +59,7 @@ address); no multi-machine cluster was at hand."""
 
 
 def run_local(ds, model, frames: str) -> tuple[object, float]:
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     t0 = time.perf_counter()
     pm = PlaceMap.build(ds, model, every_m=None, frames=frames)
@@ -87,7 +87,7 @@ def main() -> None:
     import torch
 
     from oreos.datasets.factory import open_dataset
-    from oreos.localize import load_model
+    from oreos.localization.localizer import load_model
 
     model = load_model()
     ds = open_dataset(args.data)

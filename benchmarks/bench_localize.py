@@ -37,8 +37,8 @@ import torch
 from common import machine_line, print_table
 
 from oreos.geometry import rotate_points_yaw, wrap_deg, yaw_deg_of
-from oreos.localize import STAGES, Localizer, LocalizerConfig, load_model
-from oreos.mapping import DescriptorIndex, PlaceMap
+from oreos.localization.localizer import STAGES, Localizer, LocalizerConfig, load_model
+from oreos.map.place_map import DescriptorIndex, PlaceMap
 from oreos.registration import RegistrationConfig, prepare_target
 
 SHARED = Path(os.environ.get("OREOS_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from common import median_ms, print_table
 
-from oreos.projection import project
+from oreos.sensors.projection import project
 from oreos.sensors import SENSORS
 
 REAL = Path(__file__).resolve().parents[2] / "shared/data/kitti/sequences/00/velodyne/000000.bin"

@@ -82,7 +82,7 @@ def cmd_real(args: argparse.Namespace) -> None:
 
     from oreos.datasets.factory import open_dataset
     from oreos.geometry import wrap_deg, yaw_deg_of
-    from oreos.localize import Localizer, LocalizerConfig
+    from oreos.localization.localizer import Localizer, LocalizerConfig
 
     torch.set_num_threads(1)
     ds = open_dataset(args.queries)
@@ -125,10 +125,10 @@ def cmd_make(args: argparse.Namespace) -> None:
     import torch
 
     from oreos.datasets.factory import open_dataset
-    from oreos.localize import Localizer
-    from oreos.map_index import DescriptorIndex
-    from oreos.map_ops import Part, compose
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import Localizer
+    from oreos.map.index import DescriptorIndex
+    from oreos.map.ops import Part, compose
+    from oreos.map.place_map import PlaceMap
 
     torch.set_num_threads(1)
     real = PlaceMap.load(args.map)
@@ -138,7 +138,7 @@ def cmd_make(args: argparse.Namespace) -> None:
     if not qv.is_file():  # real revisit descriptors: session 01's scans described by the map's model
         loc = Localizer.load(args.map, weights=args.weights)
         ds = open_dataset(args.queries)
-        from oreos.mapping import describe_images, scan_to_input
+        from oreos.map.place_map import describe_images, scan_to_input
 
         vs = [describe_images(loc.model, scan_to_input(ds.read_points(p), real.sensor,
                                                        float(loc.model.config.max_range_m))[None])[0][0]
@@ -165,7 +165,7 @@ def cmd_make(args: argparse.Namespace) -> None:
 
 
 def _tiled_source(real, tiles: int, v_real: np.ndarray, poses_real: np.ndarray, shared: bool):
-    """An object with the PlaceMap attributes :func:`oreos.map_ops.compose` reads, for ``tiles`` tiles."""
+    """An object with the PlaceMap attributes :func:`oreos.map.ops.compose` reads, for ``tiles`` tiles."""
     from types import SimpleNamespace
 
     n_real = len(real)
@@ -248,8 +248,8 @@ def cmd_child(args: argparse.Namespace) -> None:
     import torch
 
     from oreos.datasets.factory import open_dataset
-    from oreos.localize import Localizer
-    from oreos.map_index import DescriptorIndex
+    from oreos.localization.localizer import Localizer
+    from oreos.map.index import DescriptorIndex
 
     torch.set_num_threads(1)
     import_s = time.perf_counter() - t_imp

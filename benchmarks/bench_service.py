@@ -264,7 +264,7 @@ def main() -> None:
 
     from oreos.datasets.factory import open_dataset
     from oreos.geometry import yaw_deg_of
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     places = PlaceMap.read_manifest(args.map)["num_places"]
     ds = open_dataset(args.queries)

@@ -29,7 +29,7 @@ from common import print_table
 from oreos.datasets.sampling import nearest_within, sample_by_distance
 from oreos.geometry import wrap_deg
 from oreos.models.weights import load_default, load_weights
-from oreos.projection import normalize_range, project, yaw_to_shift
+from oreos.sensors.projection import normalize_range, project, yaw_to_shift
 from oreos.training.data import load_worlds
 from oreos.training.sampling import augmented_yaw_deg, relative_yaw_batch_deg, roll_images
 from oreos.training.trainer import describe

@@ -39,7 +39,7 @@ def main() -> None:
     from oreos.service.payload import ScanPayload, ScratchDir, json_line
 
     torch.set_num_threads(1)
-    from oreos.localize import Localizer
+    from oreos.localization.localizer import Localizer
 
     cfg = ServiceConfig(map_dir=args.map, cache_mb=args.cache_mb, preload=args.preload)
     loc = Localizer.load(args.map, config=cfg.localizer_config())

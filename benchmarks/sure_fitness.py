@@ -21,8 +21,8 @@ from common import machine_line  # noqa: E402
 from oreos.datasets.factory import open_dataset  # noqa: E402
 from oreos.evaluation.damage import get_conditions  # noqa: E402
 from oreos.geometry import rotate_points_yaw, wrap_deg, yaw_deg_of  # noqa: E402
-from oreos.localize import Localizer, LocalizerConfig, load_model  # noqa: E402
-from oreos.mapping import PlaceMap  # noqa: E402
+from oreos.localization.localizer import Localizer, LocalizerConfig, load_model  # noqa: E402
+from oreos.map.place_map import PlaceMap  # noqa: E402
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ import torch
 from oreos.datasets.kitti import KittiSequence
 from oreos.geometry import relative_yaw_deg, wrap_deg
 from oreos.models.weights import load_default, load_weights
-from oreos.projection import normalize_range, project, rotate_image
+from oreos.sensors.projection import normalize_range, project, rotate_image
 
 
 def main() -> int:

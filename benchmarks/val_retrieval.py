@@ -20,7 +20,7 @@ from oreos.evaluation.benchmark import ModelRow, evaluate_world, prepare_world, 
 from oreos.evaluation.benchmark_report import mean_of
 from oreos.evaluation.benchmark_worlds import world_split
 from oreos.evaluation.damage import get_conditions
-from oreos.localize import load_model
+from oreos.localization.localizer import load_model
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 # oreos-eq fine-tuned for retrieval under damage (issue 12): the shipped oreos-eq architecture, started from its
 # weights (--init), trained with image-space damage of the anchors (oreos.training.augment) and an aligned place
-# loss on w (the similarity oreos.retrieval re-ranks by). See docs/training.md, "oreos-eq: robust retrieval".
+# loss on w (the similarity oreos.localization.retrieval re-ranks by). See docs/training.md, "oreos-eq: robust retrieval".
 # Train: .venv/bin/oreos train --config configs/oreos-eq-robust.yaml --init src/oreos/weights/oreos-eq.safetensors \
 #        --data data/train/train/world_160 ... --val data/train/val/world_210 --out runs/eq-robust
 arch: oreos-eq

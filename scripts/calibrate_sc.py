@@ -124,7 +124,7 @@ def evaluate(data: Path, models: list[str], rerank_n: int, workers: int) -> dict
 
     from oreos.evaluation.benchmark import describe_all
     from oreos.models.weights import load_default
-    from oreos.map_describe import scan_to_input
+    from oreos.map.describe import scan_to_input
     from oreos.sensors import get_sensor
     from oreos.training.data import open_world
 

@@ -22,7 +22,7 @@ from oreos.datasets.factory import open_dataset
 from oreos.errors import OreosError
 from oreos.io.bag_writer import KINDS, scans_bag
 from oreos.io.trajectory_writers import StampedPose, write_trajectory
-from oreos.mapping import parse_frames
+from oreos.map.place_map import parse_frames
 
 
 def main(argv: list[str] | None = None) -> int:

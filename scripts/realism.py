@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from oreos.evaluation import realism as R
 from oreos.evaluation.pages import write_between_markers
 from oreos.io.readers import read_scan
-from oreos.projection import EMPTY, project
+from oreos.sensors.projection import EMPTY, project
 from oreos.sim.realism import EFFECTS, Realism
 from oreos.sim.version import simulator_digest
 

@@ -11,8 +11,8 @@ import oreos
 
 
 def test_lazy_names_resolve():
-    from oreos.localize import Localizer, load_model
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import Localizer, load_model
+    from oreos.map.place_map import PlaceMap
 
     assert oreos.Localizer is Localizer and oreos.PlaceMap is PlaceMap and oreos.load_model is load_model
     assert set(oreos.__all__) >= {"read_scan", "open_dataset", "project", "PlaceMap", "Localizer", "load_model"}

@@ -18,7 +18,7 @@ from oreos.geometry import rotate_points_yaw, se2_to_matrix
 from oreos.models.base import ModelConfig
 from oreos.models.locnet import LocNet, ring_histograms
 from oreos.models.registry import build_model
-from oreos.projection import normalize_range, project
+from oreos.sensors.projection import normalize_range, project
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import torch
 from oreos.evaluation.benchmark_pose import FPFH, fpfh_available, pose_table, subset, summary
 from oreos.evaluation.benchmark_real import DISTRACTOR_OFFSET_M, REAL_HEADINGS_DEG, real_cases
 from oreos.evaluation.damage import get_conditions
-from oreos.localize import load_model
+from oreos.localization.localizer import load_model
 
 
 def test_summary_counts_a_missing_estimate_as_wrong():

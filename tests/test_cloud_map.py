@@ -31,7 +31,7 @@ def test_render_keeps_the_nearest_point_of_a_pixel_and_the_field_of_view():
 
 
 def project_pixels(points: np.ndarray, sensor) -> np.ndarray:
-    from oreos.projection import _pixel_coordinates
+    from oreos.sensors.projection import _pixel_coordinates
 
     return _pixel_coordinates(points, sensor)[0]
 
@@ -75,8 +75,8 @@ def test_a_pose_outside_the_map_is_one_error(sim, tmp_path):
 
 
 def test_a_map_from_the_cloud_localizes_the_scans_between_its_places(sim):
-    from oreos.localize import Localizer, load_model
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import Localizer, load_model
+    from oreos.map.place_map import PlaceMap
 
     model = load_model()  # the shipped weights
     pm = PlaceMap.build(CloudMapDataset(sim["cloud"], sim["traj"], sensor="hdl64"), model, every_m=None)
@@ -114,7 +114,7 @@ def test_from_cloud_is_the_positional_cloud_and_needs_its_poses(sim):
     from typer.testing import CliRunner
 
     from oreos.cli.main import app
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     runner = CliRunner()
     outs = [sim["root"] / "map_pos", sim["root"] / "map_opt"]

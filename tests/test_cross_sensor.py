@@ -15,9 +15,9 @@ from oreos.cli.main import app
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
 from oreos.io.readers import read_scan
 from oreos.io.writers import write_pcd
-from oreos.localize import LocalizerConfig
-from oreos.map_describe import median_fit, outside_fov_share, row_share
-from oreos.scan_checks import check_image_fit, check_scan
+from oreos.localization.localizer import LocalizerConfig
+from oreos.map.describe import median_fit, outside_fov_share, row_share
+from oreos.localization.scan_checks import check_image_fit, check_scan
 from oreos.sensors import get_sensor
 
 

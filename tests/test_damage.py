@@ -18,7 +18,7 @@ from oreos.evaluation.damage import (
     remove_rings,
     ring_of,
 )
-from oreos.projection import project, to_uint16
+from oreos.sensors.projection import project, to_uint16
 from oreos.sensors import get_sensor
 from oreos.training.augment import DamageAugment, beam_rows
 

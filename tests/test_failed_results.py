@@ -12,9 +12,9 @@ from oreos.baselines.factory import make_method
 from oreos.cli.localize import EXIT_NOT_LOCALIZED, EXIT_UNREADABLE, summarize, table_row
 from oreos.cli.main import app
 from oreos.errors import ConfigError, WeightsError
-from oreos.localization_result import BestGuess, LocalizationResult
-from oreos.localize import LocalizerConfig
-from oreos.scan_checks import check_image_fit
+from oreos.localization.result import BestGuess, LocalizationResult
+from oreos.localization.localizer import LocalizerConfig
+from oreos.localization.scan_checks import check_image_fit
 from oreos.sensors import get_sensor
 
 
@@ -120,8 +120,8 @@ def test_evaluate_fpfh_error_names_the_option(tmp_path, monkeypatch):
 
 
 def test_points_at_float32_max_are_not_called_nan():
-    from oreos.localize import LocalizerConfig
-    from oreos.scan_checks import check_scan
+    from oreos.localization.localizer import LocalizerConfig
+    from oreos.localization.scan_checks import check_scan
     from oreos.sensors import get_sensor
 
     big = np.full((5000, 4), np.finfo(np.float32).max, dtype=np.float32)

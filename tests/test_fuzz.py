@@ -26,8 +26,8 @@ from oreos.cli.main import app
 from oreos.errors import OreosError
 from oreos.io.readers import read_scan
 from oreos.io.writers import write_kitti_bin, write_pcd, write_ply
-from oreos.manifest import with_digest
-from oreos.mapping import PlaceMap
+from oreos.map.manifest import with_digest
+from oreos.map.place_map import PlaceMap
 from oreos.models.weights import load_weights
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True, database=None,
@@ -184,7 +184,7 @@ def map_setup(tmp_path_factory):
     import torch
 
     from localize_helpers import StreetDataset, street_world
-    from oreos.localize import load_model
+    from oreos.localization.localizer import load_model
     from oreos.models.base import ModelConfig
     from oreos.models.registry import build_model
     from oreos.models.weights import save_weights

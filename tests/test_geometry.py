@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from oreos.atomic import atomic_directory, atomic_write_json
+from oreos.storage.atomic import atomic_directory, atomic_write_json
 from oreos.geometry import (invert, planar_distance_m, pose2d, relative, relative_yaw_deg, rotate_points_yaw,
                             se2_to_matrix, wrap_deg)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oreos.mapping import PlaceMap
+from oreos.map.place_map import PlaceMap
 from oreos.training.data import open_world
 from conftest import ROOT, synthetic_scan
 from test_outputs import scan_folder

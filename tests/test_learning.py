@@ -18,7 +18,7 @@ from oreos.evaluation.benchmark_report import mean_of
 from oreos.evaluation.benchmark_real import REAL_HEADINGS_DEG, real_cases
 from oreos.evaluation.benchmark_worlds import session_split
 from oreos.evaluation.damage import get_conditions
-from oreos.localize import load_model
+from oreos.localization.localizer import load_model
 
 CONDITIONS = ("sector90", "rings_half", "drop30")
 

@@ -11,8 +11,8 @@ from localize_helpers import ProfileModel, StreetDataset, scan_at, street_world
 
 from oreos.errors import LocalizationError, MapError
 from oreos.geometry import invert, rotate_points_yaw, wrap_deg, yaw_deg_of
-from oreos.localize import STAGES, LocalizationResult, Localizer, LocalizerConfig
-from oreos.mapping import PlaceMap
+from oreos.localization.localizer import STAGES, LocalizationResult, Localizer, LocalizerConfig
+from oreos.map.place_map import PlaceMap
 
 
 @pytest.fixture(scope="module")
@@ -208,7 +208,7 @@ def _load_shipped_model():
     from oreos.errors import OreosError
 
     try:
-        from oreos.localize import load_model
+        from oreos.localization.localizer import load_model
 
         return load_model()  # shipped oreos-eq, else oreos
     except (OreosError, ImportError) as exc:

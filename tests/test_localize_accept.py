@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from localize_helpers import ProfileModel, StreetDataset, street_world
 
-import oreos.localize as localize_mod
+import oreos.localization.localizer as localize_mod
 from oreos.errors import ConfigError
-from oreos.localize import Localizer, LocalizerConfig
-from oreos.mapping import PlaceMap
+from oreos.localization.localizer import Localizer, LocalizerConfig
+from oreos.map.place_map import PlaceMap
 from oreos.registration import RegistrationResult
 
 

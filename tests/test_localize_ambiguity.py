@@ -10,9 +10,9 @@ from localize_helpers import ProfileModel, StreetDataset, street_world
 
 from oreos.errors import ConfigError
 from oreos.geometry import rotate_points_yaw, se2_to_matrix
-from oreos.localize import Localizer, LocalizerConfig
-from oreos.mapping import PlaceMap
-from oreos.verification import Alignment, ambiguity_reason, distinctness, strongest_rival
+from oreos.localization.localizer import Localizer, LocalizerConfig
+from oreos.map.place_map import PlaceMap
+from oreos.localization.verification import Alignment, ambiguity_reason, distinctness, strongest_rival
 
 FAR_M = 200.0
 

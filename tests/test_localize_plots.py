@@ -11,7 +11,7 @@ from localize_helpers import street_map_with_queries
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
-from oreos.outputs import MARKER
+from oreos.storage.outputs import MARKER
 
 runner = CliRunner()
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -56,7 +56,7 @@ def test_plot_writes_a_picture_per_scan_and_the_trajectory(setup):
 
 
 def test_scan_figure_titles_say_the_verdict():
-    from oreos.localization_result import LocalizationResult
+    from oreos.localization.result import LocalizationResult
     from oreos.plots.localization import picture_name, scan_figure, verdict
 
     ok = LocalizationResult(True, "ok", x_m=1.0, y_m=2.0, yaw_deg=30.0, T_world_scan=np.eye(4), fitness=0.9,

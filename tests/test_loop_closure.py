@@ -75,7 +75,7 @@ def _walls(n: int = 4000, seed: int = 0) -> np.ndarray:
 
 
 def test_overlap_of_a_scan_with_itself_with_half_of_it_and_with_another_place():
-    from oreos.projection import project
+    from oreos.sensors.projection import project
 
     scan = _walls()
     img = project(scan, "overlapnet")

@@ -18,13 +18,13 @@ import torch
 from conftest import synthetic_scan
 from oreos.errors import ConfigError, MapError, ScanReadError, WeightsError
 from oreos.io.readers import read_scan
-from oreos.mapping import DescriptorIndex, PlaceMap
+from oreos.map.place_map import DescriptorIndex, PlaceMap
 from oreos.models.base import ModelConfig
 from oreos.models.oreos import OreosNet
 from oreos.models.registry import build_model
 from oreos.models.weights import load_weights, save_weights
 from oreos.training.trainer import load_checkpoint, load_config, save_checkpoint
-from oreos.validation import is_sha256
+from oreos.storage.validation import is_sha256
 from oreos.io.writers import write_kitti_bin, write_pcd, write_ply
 
 PTS = synthetic_scan(200)
@@ -140,7 +140,7 @@ def saved_map(tmp_path, n: int = 5):
 
 def rewrite_manifest(out, change, *, digest: bool = True) -> None:
     """Apply ``change`` to the manifest of map ``out``; re-sign it unless ``digest`` is False."""
-    from oreos.manifest import with_digest
+    from oreos.map.manifest import with_digest
 
     m = json.loads((out / "manifest.json").read_text())
     change(m)

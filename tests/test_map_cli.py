@@ -10,7 +10,7 @@ from localize_helpers import street_kitti_and_tiny_eq
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
-from oreos.mapping import PlaceMap
+from oreos.map.place_map import PlaceMap
 
 runner = CliRunner()
 

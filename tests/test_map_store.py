@@ -10,13 +10,13 @@ import pytest
 from localize_helpers import ProfileModel, StreetDataset, scan_at, street_world
 from test_mapping import tiny_map
 
-from oreos import map_ops
+from oreos.map import ops as map_ops
 from oreos.errors import MapError
-from oreos.localize import Localizer, LocalizerConfig
-from oreos.manifest import manifest_digest
-from oreos.map_index import INDEX_FILE, DescriptorIndex
-from oreos.map_store import Rows
-from oreos.mapping import PlaceMap
+from oreos.localization.localizer import Localizer, LocalizerConfig
+from oreos.map.manifest import manifest_digest
+from oreos.map.index import INDEX_FILE, DescriptorIndex
+from oreos.map.store import Rows
+from oreos.map.place_map import PlaceMap
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +31,8 @@ def model():
 
 def test_load_reads_no_array(tmp_path, monkeypatch):
     out = tiny_map(6).save(tmp_path / "map")
-    import oreos.map_store as store
-    import oreos.mapping as mapping
+    import oreos.map.store as store
+    import oreos.map.place_map as mapping
 
     def no_reading(*args, **kwargs):
         raise AssertionError("an array was read or hashed at load")
@@ -204,13 +204,13 @@ def test_icp_tries_are_budgeted_and_a_hopeless_query_still_fails(world, model):
 
 
 def test_save_auto_keeps_an_approximate_index_but_not_an_exact_one_of_a_large_map(tmp_path, monkeypatch):
-    import oreos.mapping as mapping
+    import oreos.map.place_map as mapping
 
     pm = tiny_map(400)
     pm.index("hnsw")
     out = pm.save(tmp_path / "a")  # auto keeps the index the map has
     assert json.loads((out / "manifest.json").read_text())["index"]["kind"] == "hnsw"
-    import oreos.map_index as map_index
+    import oreos.map.index as map_index
 
     monkeypatch.setattr(mapping, "AUTO_APPROX_MIN_PLACES", 100)  # 400 places count as a large map
     monkeypatch.setattr(map_index, "AUTO_APPROX_MIN_PLACES", 100)

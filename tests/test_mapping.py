@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from localize_helpers import ProfileModel, StreetDataset, street_world
 
-from oreos.atomic import FORMAT_VERSION
+from oreos.storage.atomic import FORMAT_VERSION
 from oreos.errors import ConfigError, MapError, SensorError
 from oreos.geometry import se2_to_matrix
-from oreos.mapping import (
+from oreos.map.place_map import (
     CLOUD_SCALE_M,
     DescriptorIndex,
     PlaceMap,
@@ -161,7 +161,7 @@ def test_save_replaces_an_existing_map(tmp_path):
 def test_exception_mid_write_leaves_old_map(tmp_path, monkeypatch):
     old = tiny_map(5)
     old.save(tmp_path / "map")
-    from oreos.map_store import NpyWriter
+    from oreos.map.store import NpyWriter
 
     calls = {"n": 0}
     real_write = NpyWriter.write
@@ -188,7 +188,7 @@ def test_process_killed_mid_write_leaves_old_map(tmp_path):
     here = Path(__file__).resolve().parent
     script = textwrap.dedent(f"""
         import os
-        from oreos.map_store import NpyWriter
+        from oreos.map.store import NpyWriter
         from test_mapping import tiny_map
         real = NpyWriter.write
         n = [0]

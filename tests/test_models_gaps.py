@@ -9,7 +9,7 @@ from oreos.evaluation.damage import remove_rings
 from oreos.models.base import ModelConfig
 from oreos.models.gaps import fill_vertical_gaps
 from oreos.models.registry import build_model
-from oreos.projection import normalize_range, project
+from oreos.sensors.projection import normalize_range, project
 from oreos.sensors import get_sensor
 
 

@@ -20,7 +20,7 @@ from oreos.models.oreos_eq import (
     normalize_orientation,
     parabolic_peak,
 )
-from oreos.projection import normalize_range, project, shift_to_yaw, yaw_to_shift
+from oreos.sensors.projection import normalize_range, project, shift_to_yaw, yaw_to_shift
 from oreos.sensors import get_sensor
 
 DEG_PER_COL = 360.0 / 900

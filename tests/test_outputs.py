@@ -17,8 +17,8 @@ from conftest import synthetic_scan
 from oreos.cli.main import app
 from oreos.datasets.factory import open_dataset
 from oreos.errors import OutputError
-from oreos.mapping import PlaceMap
-from oreos.outputs import MARKER, check_output, clean_stale, inspect
+from oreos.map.place_map import PlaceMap
+from oreos.storage.outputs import MARKER, check_output, clean_stale, inspect
 from oreos.sim.sessions import simulate
 from oreos.sim.trajectory import LoopSpec
 from test_mapping import tiny_map
@@ -170,7 +170,7 @@ def test_a_second_concurrent_writer_is_refused_naming_the_first(tmp_path):
     holder = subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(f"""
             import sys
-            from oreos.outputs import locked
+            from oreos.storage.outputs import locked
             with locked({str(out)!r}):
                 print("locked", flush=True)
                 sys.stdin.readline()
@@ -215,7 +215,7 @@ def test_an_old_map_stranded_by_a_kill_between_two_renames_is_put_back(tmp_path)
 
 
 def test_the_two_rename_fallback_also_replaces(tmp_path, monkeypatch):
-    monkeypatch.setattr("oreos.atomic.exchange", lambda a, b: False)
+    monkeypatch.setattr("oreos.storage.atomic.exchange", lambda a, b: False)
     out = tiny_map(5).save(tmp_path / "map")
     assert len(PlaceMap.load(tiny_map(8).save(out))) == 8
     assert sorted(p.name for p in tmp_path.iterdir()) == ["map"]

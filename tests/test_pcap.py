@@ -76,7 +76,7 @@ def test_turns_ranges_beams_and_times(capture):
 
 
 def test_detect_on_a_decoded_turn(capture):
-    from oreos.sensor_detect import best_preset, detect_sensor
+    from oreos.sensors.detect import best_preset, detect_sensor
 
     det = detect_sensor(open_dataset(capture).read_points(0))
     assert det.rings == 16 and best_preset(det).name == "vlp16"
@@ -132,6 +132,6 @@ def test_sensor_detect_reads_the_first_turn_of_a_pcap(capture, tmp_path):
     r = runner.invoke(app, ["sensor", "detect", str(capture), "--out", str(out), "--name", "puck"])
     assert r.exit_code == 0, r.output
     assert "16 rings" in r.output and "best fit: preset vlp16" in r.output
-    from oreos.sensor_file import load_sensor_file
+    from oreos.sensors.file import load_sensor_file
 
     assert (load_sensor_file(out).rows, load_sensor_file(out).cols) == (16, 900)

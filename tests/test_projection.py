@@ -9,7 +9,7 @@ from conftest import synthetic_scan
 from oreos.errors import SensorError
 from oreos.geometry import rotate_points_yaw
 from oreos.io.readers import read_scan
-from oreos.projection import EMPTY, from_uint16, normalize_range, project, rotate_image, shift_to_yaw, to_uint16, yaw_to_shift
+from oreos.sensors.projection import EMPTY, from_uint16, normalize_range, project, rotate_image, shift_to_yaw, to_uint16, yaw_to_shift
 from oreos.sensors import SENSORS, get_sensor
 
 

@@ -79,7 +79,7 @@ def test_ray_map_equals_the_local_one(street, local_ray):
     assert m_ray["build"]["engine"]["name"] == "ray" and m_ray["build"]["engine"]["workers"] == 2
     assert m_ray["build"]["median_image_fill"] == m_local["build"]["median_image_fill"]
 
-    from oreos.localize import Localizer
+    from oreos.localization.localizer import Localizer
 
     queries = [rotate_points_yaw(street["ds"].read_points(i), yaw) for i, yaw in ((3, 90.0), (11, -45.0), (17, 0.0))]
     loc_local, loc_ray = Localizer.load(local), Localizer.load(on_ray)
@@ -121,7 +121,7 @@ def test_a_worker_without_the_dataset_is_one_line_naming_it(street, local_ray, t
     from oreos.datasets.factory import open_dataset
     from oreos.distributed.ray_build import DatasetSource, RayBuildOptions, build_map_ray
     from oreos.errors import DatasetError
-    from oreos.localize import load_model
+    from oreos.localization.localizer import load_model
 
     elsewhere = tmp_path / "not-on-this-node"
     with pytest.raises(DatasetError, match="not-on-this-node"):

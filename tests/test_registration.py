@@ -170,7 +170,7 @@ def test_slide_ratio_tells_a_pinned_pose_from_a_corridor():
         else:
             assert r > 0.95, r  # along the corridor the fit stays as good
     # the localizer refuses such an alignment with its own reason, never a pose
-    from oreos.localize import LocalizerConfig, judge_alignment
+    from oreos.localization.localizer import LocalizerConfig, judge_alignment
 
     cfg_l = LocalizerConfig()
     assert judge_alignment(0.9, 0.5, np.eye(4), 3, 1, cfg_l, slide=1.01).startswith("the alignment on place 3 is not unique")

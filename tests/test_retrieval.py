@@ -12,8 +12,8 @@ from conftest import synthetic_scan
 from oreos.models.base import ModelConfig
 from oreos.models.oreos_eq import OreosEq, normalize_orientation
 from oreos.models.registry import build_model
-from oreos.projection import normalize_range, project
-from oreos.retrieval import aligned_similarity, can_rerank, rerank
+from oreos.sensors.projection import normalize_range, project
+from oreos.localization.retrieval import aligned_similarity, can_rerank, rerank
 from oreos.training.losses import aligned_triplet_loss
 
 
@@ -40,7 +40,7 @@ def test_rerank_puts_the_rolled_copy_first_and_reads_its_yaw(eq):
     assert out.similarity[0] == pytest.approx(1.0, abs=2e-3)  # float16 storage
     assert np.all(np.diff(out.similarity) <= 0)  # best first
     # a roll by +100 columns turns the scan by -40 deg: the query's pose is +40 deg in the place's frame,
-    # as the model's own yaw estimate says (oreos.projection's convention)
+    # as the model's own yaw estimate says (oreos.sensors.projection's convention)
     assert out.delta_deg[0] == pytest.approx(40.0, abs=0.41)
     est, _conf = eq.estimate_yaw(torch.from_numpy(query), torch.from_numpy(w_map[3].astype(np.float32)))
     assert out.delta_deg[0] == pytest.approx(float(est[0]), abs=0.41)
@@ -99,8 +99,8 @@ def test_oreos_eq_place_descriptor_is_normalised(eq):
 def test_localizer_verifies_the_reranked_candidates(eq):
     from localize_helpers import StreetDataset, scan_at, street_world
 
-    from oreos.localize import Localizer, LocalizerConfig
-    from oreos.mapping import PlaceMap, describe_images, scan_to_input
+    from oreos.localization.localizer import Localizer, LocalizerConfig
+    from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
     from oreos.sensors import get_sensor
 
     world = street_world()

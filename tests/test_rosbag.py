@@ -314,7 +314,7 @@ def bag_map(street):
 
 
 def test_build_map_from_a_bag_uses_the_interpolated_poses(street, bag_map):
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     pm = PlaceMap.load(bag_map, verify=False)
     np.testing.assert_allclose(pm.poses, street["ds"].poses, atol=1e-5)
@@ -416,7 +416,7 @@ def test_localize_shows_a_progress_bar_on_a_terminal_and_keeps_stdout_clean(stre
 
 def test_build_map_from_a_bag_with_a_tum_poses_file(street, tmp_path):
     from oreos.io.trajectory_writers import StampedPose, write_trajectory
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     tum = tmp_path / "gt.tum"
     write_trajectory(tum, [StampedPose((T0_NS + i * 100_000_000) / 1e9, T) for i, T in enumerate(street["ds"].poses)], "tum")

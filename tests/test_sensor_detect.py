@@ -9,8 +9,8 @@ from typer.testing import CliRunner
 
 from oreos.cli.main import app
 from oreos.io.readers import read_scan
-from oreos.sensor_detect import best_preset, detect_sensor, detected_sensor, rank_presets, ring_ids_of_file
-from oreos.sensor_file import load_sensor_file
+from oreos.sensors.detect import best_preset, detect_sensor, detected_sensor, rank_presets, ring_ids_of_file
+from oreos.sensors.file import load_sensor_file
 from oreos.sensors import SENSORS
 
 runner = CliRunner()

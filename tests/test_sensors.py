@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 from oreos.cli.main import app
 from oreos.errors import SensorError
 from oreos.io.readers import read_scan
-from oreos.projection import EMPTY, project
-from oreos.sensor_file import load_sensor_file, sensor_record, sensor_to_yaml, write_sensor_file
+from oreos.sensors.projection import EMPTY, project
+from oreos.sensors.file import load_sensor_file, sensor_record, sensor_to_yaml, write_sensor_file
 from oreos.sensors import SENSORS, SensorPreset, get_sensor, rows_centred_fov
 from oreos.sim.lidar import SIM_SENSORS, LidarParams, SceneCache, _ego_mask, cast_scan
 from oreos.sim.trajectory import LoopSpec, loop
@@ -216,7 +216,7 @@ def test_a_folder_is_not_a_sensor_file(tmp_path):
 def test_map_of_a_yaml_sensor_loads_without_the_file(tmp_path):
     from test_mapping import tiny_map
 
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     path = write_yaml(tmp_path / "my.yaml", MY | {"cols": 900})
     mine = get_sensor(str(path))

@@ -33,7 +33,7 @@ from oreos.cli.main import app
 from oreos.errors import ConfigError, MapError
 from oreos.geometry import rotate_points_yaw
 from oreos.io.writers import write_pcd, write_ply
-from oreos.localization_result import LocalizationResult
+from oreos.localization.result import LocalizationResult
 from oreos.service.client import OreosClient
 from oreos.service.config import ServiceConfig, is_loopback
 from oreos.service.engine import LocalizationService
@@ -52,8 +52,8 @@ JSON_KEYS = {"scan", "x", "y", "yaw_deg", "candidate", "candidate_frame_id", "ya
 @pytest.fixture(scope="module")
 def street(tmp_path_factory) -> dict[str, Any]:
     """A 6-place simulated street mapped with the shipped oreos-eq, and query files in every format."""
-    from oreos.localize import load_model
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import load_model
+    from oreos.map.place_map import PlaceMap
 
     root = tmp_path_factory.mktemp("service")
     ds = StreetDataset(street_world(), n=6, step_m=12.0)
@@ -423,7 +423,7 @@ def test_the_client(street, server):
 
 
 def test_the_localizer_options_reach_every_worker(street):
-    from oreos.localize import LocalizerConfig
+    from oreos.localization.localizer import LocalizerConfig
 
     default = _config(street).localizer_config()
     assert default.cache_mb == LocalizerConfig().cache_mb and default.preload == 0
@@ -537,8 +537,8 @@ def _load_queries(street: dict[str, Any]) -> tuple[Path, list[Query]]:
         return street["map"], [Query(p.name, p.read_bytes(), street["truth"]) for p in files.values()] + [bad]
     from oreos.datasets.factory import open_dataset
     from oreos.geometry import yaw_deg_of
-    from oreos.localize import load_model
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import load_model
+    from oreos.map.place_map import PlaceMap
 
     ds = open_dataset(kitti)
     out = street["root"] / "kitti_map"

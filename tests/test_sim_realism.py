@@ -7,7 +7,7 @@ import pytest
 
 from oreos.errors import ConfigError
 from oreos.evaluation import realism as R
-from oreos.projection import EMPTY
+from oreos.sensors.projection import EMPTY
 from oreos.sim.realism import EFFECTS, Realism
 from oreos.sim.sessions import SessionRenderer, build_world, session_specs
 from oreos.sim.trajectory import LoopSpec, loop, route_of

@@ -5,16 +5,16 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-import oreos.sensors
+import oreos.sensors.presets
 import oreos.sim.lidar
 from oreos.sim import version
 
 
 def test_digest_covers_the_simulator_and_the_sensor_presets():
     names = [p.name for p in version.simulator_sources()]
-    assert Path(oreos.sensors.__file__).resolve() in version.simulator_sources()
+    assert Path(oreos.sensors.presets.__file__).resolve() in version.simulator_sources()
     assert Path(oreos.sim.lidar.__file__).resolve() in version.simulator_sources()
-    assert {"lidar.py", "world.py", "sessions.py", "realism.py", "sensors.py"} <= set(names)
+    assert {"lidar.py", "world.py", "sessions.py", "realism.py", "presets.py"} <= set(names)
 
 
 def test_digest_changes_when_a_sensor_preset_changes(tmp_path, monkeypatch):

@@ -11,7 +11,7 @@ import pytest
 from conftest import synthetic_scan
 from oreos.datasets.base import ScanDataset
 from oreos.errors import DatasetError
-from oreos.projection import normalize_range, project
+from oreos.sensors.projection import normalize_range, project
 from oreos.training.cache import cache_dataset
 
 

@@ -8,7 +8,7 @@ import pytest
 from conftest import synthetic_scan
 from oreos.errors import ConfigError
 from oreos.geometry import relative_yaw_deg, rotate_points_yaw, se2_to_matrix
-from oreos.projection import project, shift_to_yaw
+from oreos.sensors.projection import project, shift_to_yaw
 from oreos.sensors import get_sensor
 from oreos.training.sampling import (
     ScanPool,

@@ -13,7 +13,7 @@ behind :class:`Method`, so that the evaluation protocols treat them alike:
 4. ``estimate_yaw(query, map_index)`` returns the yaw difference ``delta_deg``
    of the query relative to that map place (the yaw of the query's pose in the
    map scan's frame, ``p_map = Rz(delta) p_query``, see
-   :mod:`oreos.projection`), or ``None`` when the method has no yaw;
+   :mod:`oreos.sensors.projection`), or ``None`` when the method has no yaw;
    ``estimate_pose`` turns it into the 4x4 initial guess of the shared ICP.
 
 Each call is timed into ``method.timer`` under the paper's Table I stage

@@ -18,8 +18,8 @@ import torch
 from oreos.baselines.base import Method, Retrieval, top_k_euclidean
 from oreos.errors import ConfigError
 from oreos.models.base import DescriptorModel
-from oreos.projection import normalize_range, project
-from oreos.sensors import get_sensor
+from oreos.sensors.projection import normalize_range, project
+from oreos.sensors.lookup import get_sensor
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,8 @@ def register(app: typer.Typer) -> None:
 
         from oreos.evaluation.benchmark_report import check_docs_page, targets, write_report
         from oreos.evaluation.benchmark_run import git_commit, run_benchmark
-        from oreos.localize import load_model
-        from oreos.outputs import check_output, output_dir
+        from oreos.localization.localizer import load_model
+        from oreos.storage.outputs import check_output, output_dir
 
         torch.set_num_threads(1)
         check_output(out, "benchmark", force=force, inputs=[data])

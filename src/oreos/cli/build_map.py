@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
                                         "scans (default: one a CPU of the Ray cluster, one a GPU where it has GPUs)."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
-        from oreos.outputs import check_output, locked
+        from oreos.storage.outputs import check_output, locked
 
         data = _data_or_cloud(data, from_cloud, poses)
         ray = _ray_options(engine, address, ray_cpus, ray_workers)
@@ -141,8 +141,8 @@ def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | Non
     """The place map of ``data`` (with a progress bar) and the dataset it came from; on Ray with ``ray``
     (:class:`~oreos.distributed.ray_build.RayBuildOptions`)."""
     from oreos.datasets.factory import open_dataset
-    from oreos.localize import load_model
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import load_model
+    from oreos.map.place_map import PlaceMap
 
     model = load_model(weights, arch)
     dataset = open_dataset(data, sensor=sensor, **(source or {}))

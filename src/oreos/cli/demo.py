@@ -74,7 +74,7 @@ def _plots(out: Path, map_xy: np.ndarray, rows: list[dict[str, Any]]) -> tuple[P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from oreos.atomic import atomic_write_bytes
+    from oreos.storage.atomic import atomic_write_bytes
 
     def save(fig: Any, path: Path) -> Path:
         buf = io.BytesIO()
@@ -150,9 +150,9 @@ def register(app: typer.Typer) -> None:
 
         from oreos.datasets.factory import open_dataset
         from oreos.geometry import rot_z, rotate_points_yaw, wrap_deg, yaw_deg_of
-        from oreos.localize import STAGES, Localizer, LocalizerConfig, load_model
-        from oreos.mapping import PlaceMap
-        from oreos.outputs import check_output, output_dir
+        from oreos.localization.localizer import STAGES, Localizer, LocalizerConfig, load_model
+        from oreos.map.place_map import PlaceMap
+        from oreos.storage.outputs import check_output, output_dir
 
         t_start = time.perf_counter()
         torch.set_num_threads(1)  # measured faster than 2 on this shared 2-core machine (describe 5 vs 12-20 ms)
@@ -199,7 +199,7 @@ def register(app: typer.Typer) -> None:
                     })
                     bar.update(task, completed=i + 1, info=f"{sum(r['outcome'] == 'correct' for r in rows)} correct")
             _plots(work, map_xy, rows)
-            from oreos.atomic import atomic_write_json
+            from oreos.storage.atomic import atomic_write_json
 
             n = len(rows)
             n_correct = sum(r["outcome"] == "correct" for r in rows)

@@ -76,7 +76,7 @@ def register(app: typer.Typer) -> None:
 
         import torch
 
-        from oreos.outputs import check_output, output_dir
+        from oreos.storage.outputs import check_output, output_dir
 
         inputs = [Path(p) for spec in data for p in spec.split(",") if p] + [Path(w.split("=", 1)[-1]) for w in weights]
         check_output(out, "evaluate", force=force, inputs=inputs)

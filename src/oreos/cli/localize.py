@@ -20,8 +20,8 @@ if TYPE_CHECKING:
     import numpy as np
     from rich.progress import Progress
 
-    from oreos.localization_result import LocalizationResult
-    from oreos.localize import Localizer
+    from oreos.localization.result import LocalizationResult
+    from oreos.localization.localizer import Localizer
 
 EXIT_UNREADABLE = 1
 """Some scan file could not be read (also: a bad map or option, with one ``error:`` line)."""
@@ -178,7 +178,7 @@ def register(app: typer.Typer) -> None:
 
         from oreos.errors import ConfigError
         from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
-        from oreos.localize import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
+        from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
 
         torch.set_num_threads(threads)
         if poses_format is not None and poses_out is None:
@@ -190,7 +190,7 @@ def register(app: typer.Typer) -> None:
 
         scans = expand_folders(scans)
         if plot is not None:
-            from oreos.outputs import check_output
+            from oreos.storage.outputs import check_output
 
             check_output(plot, "plots", inputs=[map_dir, *scans], option="--plot")
         if rerun is not None:

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import numpy as np
 
-    from oreos.localization_result import LocalizationResult
-    from oreos.localize import Localizer
+    from oreos.localization.result import LocalizationResult
+    from oreos.localization.localizer import Localizer
 
 
 @dataclass(frozen=True)
@@ -52,8 +52,8 @@ def file_time_s(path: Path, cache: dict[Path, Any]) -> float | None:
 
 
 def _unreadable(why: str, t0: float) -> LocalizationResult:
-    from oreos.localization_result import LocalizationResult
-    from oreos.localize import UNREADABLE_PREFIX
+    from oreos.localization.result import LocalizationResult
+    from oreos.localization.localizer import UNREADABLE_PREFIX
 
     return LocalizationResult(False, UNREADABLE_PREFIX + why, status="unreadable",
                               timings_ms={"total": 1e3 * (time.perf_counter() - t0)})

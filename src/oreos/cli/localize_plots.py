@@ -1,7 +1,7 @@
 """``oreos localize --plot DIR``: the pictures of a run, written into an oreos output folder.
 
 The folder is checked, locked and built in a hidden temp sibling like every
-oreos output (:func:`oreos.outputs.output_dir`): it appears whole at the end of
+oreos output (:func:`oreos.storage.outputs.output_dir`): it appears whole at the end of
 the run, a Ctrl-C leaves the old one, and a folder holding the user's files is
 refused before anything is localized.
 """
@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from oreos.localization_result import LocalizationResult
-    from oreos.localize import Localizer
+    from oreos.localization.result import LocalizationResult
+    from oreos.localization.localizer import Localizer
 
 log = logging.getLogger(__name__)
 
@@ -25,9 +25,9 @@ Runner = Callable[[Callable[[int, Any, "LocalizationResult"], None]], tuple[list
 def run_with_pictures(plot: Path, loc: Localizer, map_dir: Path, inputs: Sequence[Path | None],
                       run: Runner) -> tuple[list[LocalizationResult], list[Any]]:
     """``run(on_result)`` with a picture written after each scan, then the batch's trajectory picture."""
-    from oreos.atomic import atomic_write_bytes
+    from oreos.storage.atomic import atomic_write_bytes
     from oreos.errors import OreosError
-    from oreos.outputs import output_dir
+    from oreos.storage.outputs import output_dir
     from oreos.plots.localization import (TRAJECTORY_PNG, picture_name, place_picture, scan_figure,
                                           trajectory_figure)
 

@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from oreos.localization_result import LocalizationResult
-    from oreos.localize import Localizer
+    from oreos.localization.result import LocalizationResult
+    from oreos.localization.localizer import Localizer
 
 OnResult = Callable[[int, Any, "LocalizationResult"], None]
 Runner = Callable[[OnResult | None], tuple[list["LocalizationResult"], list[Any]]]

@@ -30,7 +30,7 @@ def _size(path: Path) -> int:
 
 def map_summary(map_dir: Path) -> dict[str, Any]:
     """What ``oreos map info`` prints, as a dict (no array is read)."""
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     manifest = PlaceMap.read_manifest(map_dir)
     pm = PlaceMap.load(map_dir)
@@ -69,7 +69,7 @@ def verify_cmd(map_dir: Path = typer.Argument(..., help="Map folder.")) -> None:
     """Check every file's SHA-256 and that poses and descriptors are finite (reads the whole map)."""
     import time
 
-    from oreos.mapping import PlaceMap
+    from oreos.map.place_map import PlaceMap
 
     t0 = time.perf_counter()
     pm = PlaceMap.load(map_dir, verify=True)
@@ -93,10 +93,10 @@ def add_cmd(
     """Add a session to a map without rebuilding it: only the new scans are described."""
     from oreos.cli.build_map import dataset_options
     from oreos.datasets.factory import open_dataset
-    from oreos.localize import load_map_model
-    from oreos.map_ops import add_session
-    from oreos.mapping import PlaceMap, check_model_matches
-    from oreos.outputs import check_output, locked
+    from oreos.localization.localizer import load_map_model
+    from oreos.map.ops import add_session
+    from oreos.map.place_map import PlaceMap, check_model_matches
+    from oreos.storage.outputs import check_output, locked
 
     manifest = PlaceMap.read_manifest(map_dir)
     check_output(map_dir, "map", inputs=[data, weights, poses])
@@ -130,8 +130,8 @@ def merge_cmd(
     force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
 ) -> None:
     """Merge two maps of the same model into a new one."""
-    from oreos.map_ops import merge_maps
-    from oreos.outputs import check_output
+    from oreos.map.ops import merge_maps
+    from oreos.storage.outputs import check_output
 
     check_output(out, "map", force=force, inputs=[a, b])
     kept_as_it_was(out)
@@ -148,8 +148,8 @@ def remove_cmd(
     session: int = typer.Option(..., "--session", help="Id of the session to remove (see `oreos map info`)."),
 ) -> None:
     """Remove a session's places from a map."""
-    from oreos.map_ops import remove_session
-    from oreos.outputs import locked
+    from oreos.map.ops import remove_session
+    from oreos.storage.outputs import locked
 
     kept_as_it_was(map_dir)
     with locked(map_dir):
@@ -167,8 +167,8 @@ def index_cmd(
                              "(exact below 50,000 places)."),
 ) -> None:
     """Rebuild and save the map's search index."""
-    from oreos.map_ops import reindex
-    from oreos.outputs import locked
+    from oreos.map.ops import reindex
+    from oreos.storage.outputs import locked
 
     kept_as_it_was(map_dir)
     with locked(map_dir):
@@ -185,8 +185,8 @@ def show_cmd(
 ) -> None:
     """Draw the places' trajectory, one colour a session, as a PNG."""
     from oreos.errors import OutputError
-    from oreos.map_plot import trajectory_png
-    from oreos.mapping import PlaceMap
+    from oreos.plots.map import trajectory_png
+    from oreos.map.place_map import PlaceMap
 
     if out.suffix.lower() != ".png":
         raise OutputError(f"--out {out}: must end in .png")

@@ -10,8 +10,9 @@ import typer
 from oreos.cli.common import console, err_console, handle_errors
 from oreos.errors import ConfigError, OreosError, ScanReadError
 from oreos.io.readers import read_scan
-from oreos.projection import EMPTY, project
-from oreos.sensors import SENSORS, get_sensor
+from oreos.sensors.projection import EMPTY, project
+from oreos.sensors.presets import SENSORS
+from oreos.sensors.lookup import get_sensor
 
 
 def save_range_png(path: Path, image: np.ndarray, title: str = "") -> None:
@@ -23,7 +24,7 @@ def save_range_png(path: Path, image: np.ndarray, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from oreos.atomic import atomic_write_bytes
+    from oreos.storage.atomic import atomic_write_bytes
 
     rows, cols = image.shape
     masked = np.ma.masked_where(image == EMPTY, image)
@@ -101,7 +102,7 @@ def register(app: typer.Typer) -> None:
         points = read_scan(scan)
         image = project(points, preset, with_intensity=intensity)
         if out.suffix.lower() == ".npy":
-            from oreos.atomic import atomic_save_npy
+            from oreos.storage.atomic import atomic_save_npy
 
             atomic_save_npy(out, image)
         else:
@@ -112,7 +113,7 @@ def register(app: typer.Typer) -> None:
         console.print(f"wrote {out}: {rng.shape[0]}x{rng.shape[1]} {preset.name} range image, "
                       f"{len(points)} points, {filled:.1%} pixels filled, {rows_hit}/{rng.shape[0]} rows hold returns",
                       highlight=False, soft_wrap=True)
-        from oreos.map_describe import outside_fov_share
+        from oreos.map.describe import outside_fov_share
 
         if rows_hit < 0.9 * rng.shape[0] or outside_fov_share(points, preset, margin_deg=1.0) > 0.05:
             from oreos.cli.sensor import fitting_preset_hint

@@ -12,8 +12,8 @@ from oreos.cli.common import console, handle_errors
 if TYPE_CHECKING:
     import numpy as np
 
-    from oreos.sensor_detect import DetectedSensor
-    from oreos.sensors import SensorPreset
+    from oreos.sensors.detect import DetectedSensor
+    from oreos.sensors.presets import SensorPreset
 
 sensor_app = typer.Typer(name="sensor", help="Sensors: guess one from a scan (detect).", no_args_is_help=True)
 
@@ -37,7 +37,7 @@ def first_scan(path: Path) -> np.ndarray:
 
 def detect_file(scan: Path) -> tuple[np.ndarray, DetectedSensor]:
     """The points of ``scan`` and what they tell of its LiDAR (laser ids where the file holds them)."""
-    from oreos.sensor_detect import detect_sensor, ring_ids_of_file
+    from oreos.sensors.detect import detect_sensor, ring_ids_of_file
 
     points = first_scan(scan)
     ids = ring_ids_of_file(scan)
@@ -47,7 +47,7 @@ def detect_file(scan: Path) -> tuple[np.ndarray, DetectedSensor]:
 def fitting_preset_hint(points: np.ndarray, sensor: SensorPreset, scan: str) -> str:
     """``""`` when ``points`` fit ``sensor``'s rings, else a sentence naming the preset that fits (if one does)."""
     from oreos.errors import SensorError
-    from oreos.sensor_detect import best_preset, detect_sensor, rank_presets
+    from oreos.sensors.detect import best_preset, detect_sensor, rank_presets
 
     try:
         det = detect_sensor(points)
@@ -86,9 +86,9 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from oreos.io.trajectory_writers import check_trajectory_out
-        from oreos.sensor_detect import best_preset, detected_sensor, rank_presets
-        from oreos.atomic import atomic_write_text
-        from oreos.sensor_file import sensor_from_dict, sensor_record, sensor_to_yaml
+        from oreos.sensors.detect import best_preset, detected_sensor, rank_presets
+        from oreos.storage.atomic import atomic_write_text
+        from oreos.sensors.file import sensor_from_dict, sensor_record, sensor_to_yaml
 
         if out is not None:
             if out.suffix.lower() not in (".yaml", ".yml"):

@@ -46,8 +46,8 @@ def register(app: typer.Typer) -> None:
         waiting get 503). Exit status: 0 after SIGTERM, 1 if the map cannot be
         loaded or the port cannot be had, 130 after Ctrl-C.
         """
-        from oreos.mapping import PlaceMap
-        from oreos.service import require_extra
+        from oreos.map.place_map import PlaceMap
+        from oreos.service.extra import require_extra
 
         require_extra("fastapi", "uvicorn", "multipart")
         from oreos.service.config import ServiceConfig

@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
         from oreos.sim.sessions import simulate
         from oreos.sim.trajectory import LoopSpec
 
-        from oreos.outputs import check_output
+        from oreos.storage.outputs import check_output
 
         check_output(out, "sim", force=force, inputs=[poses])
         kept_as_it_was(out)

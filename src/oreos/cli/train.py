@@ -46,7 +46,7 @@ def register(app: typer.Typer) -> None:
         validation split of --data when --val is not given."""
         import torch
 
-        from oreos.outputs import check_output, claim
+        from oreos.storage.outputs import check_output, claim
         from oreos.training.trainer import load_config
 
         cfg = load_config(config, {"arch": arch, "device": device, "epochs": epochs, "threads": threads,
@@ -127,7 +127,7 @@ def _split(train_seqs: list[Any], train_info: list[dict[str, Any]], out: Path) -
     """The validation split of the training data (no --val), said and recorded in ``out/validation_split.json``."""
     import json
 
-    from oreos.atomic import atomic_write_text
+    from oreos.storage.atomic import atomic_write_text
     from oreos.training.val_split import split_validation
 
     train_seqs, val_seqs, record = split_validation(train_seqs, [w["name"] for w in train_info])

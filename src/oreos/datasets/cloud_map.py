@@ -28,7 +28,8 @@ import numpy as np
 from oreos.datasets.base import ScanDataset
 from oreos.errors import DatasetError, ScanReadError
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +37,7 @@ log = logging.getLogger(__name__)
 def render_scan(cloud_lidar: np.ndarray, sensor: SensorPreset) -> np.ndarray:
     """The points of ``cloud_lidar`` (``(N, 4)``, in the LiDAR frame) that ``sensor`` sees: within its range
     and vertical field of view, the nearest of each range-image pixel; ``(M, 4)`` float32, far pixels first."""
-    from oreos.projection import _pixel_coordinates  # the pixels of oreos.projection.project, exactly
+    from oreos.sensors.projection import _pixel_coordinates  # the pixels of oreos.sensors.projection.project, exactly
 
     pts = np.asarray(cloud_lidar, dtype=np.float32)
     xyz = pts[:, :3].astype(np.float64)

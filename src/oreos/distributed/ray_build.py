@@ -1,15 +1,15 @@
 """``oreos build-map --engine ray``: scan reading, projection and description as a Ray Data pipeline.
 
 The driver (this process) opens the dataset, chooses the places exactly as
-the local build does (:func:`oreos.mapping.select_frames`) and hands their
+the local build does (:func:`oreos.map.place_map.select_frames`) and hands their
 positions to Ray Data in blocks. :class:`ScanDescriber`, a callable class run
 by ``map_batches`` on an actor pool (one copy of the model a worker, torch at
 one thread, one GPU a worker where the cluster has GPUs), reads each scan,
-projects it (:func:`oreos.mapping.scan_to_input`), describes the batch
-(:func:`oreos.mapping.describe_images`) and downsamples its cloud for ICP
+projects it (:func:`oreos.map.place_map.scan_to_input`), describes the batch
+(:func:`oreos.map.place_map.describe_images`) and downsamples its cloud for ICP
 (:func:`oreos.registration.downsample`, 1 cm ``int16`` as the map stores it).
 The driver gathers the rows back in place order into a
-:class:`~oreos.mapping.PlaceMap`, which the caller writes with
+:class:`~oreos.map.place_map.PlaceMap`, which the caller writes with
 :meth:`PlaceMap.save` like any map: the same folder, whole or not at all.
 
 Where Ray runs: no address starts a local Ray on this machine with
@@ -41,7 +41,7 @@ import numpy as np
 
 from oreos import __version__
 from oreos.errors import ConfigError, MapError, OreosError
-from oreos.mapping import (
+from oreos.map.place_map import (
     CLOUD_SCALE_M,
     PlaceMap,
     check_model_sensor,
@@ -53,7 +53,8 @@ from oreos.mapping import (
     select_frames,
 )
 from oreos.models.base import DescriptorModel
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +111,7 @@ class ScanDescriber:
 
     A batch holds ``data`` (row numbers into ``positions``); the answer holds, per
     row, ``i``, ``v`` (float32), ``w`` (float16, as the map stores it), ``fit``
-    (how the scan fits the sensor, :func:`~oreos.map_describe.scan_fit`) and ``cloud`` (the ICP cloud as the bytes of
+    (how the scan fits the sensor, :func:`~oreos.map.describe.scan_fit`) and ``cloud`` (the ICP cloud as the bytes of
     an ``(n, 3)`` int16 array in centimetres).
     """
 

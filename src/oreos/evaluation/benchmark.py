@@ -8,12 +8,12 @@ for every query:
 * a learned model (each shipped model and the same architecture at random
   initialisation, two seeds) by the distance of ``v`` (ranker ``v``) and,
   where ``w`` is yaw-equivariant, by ``v`` then the aligned correlation of
-  ``w`` over the first candidates (ranker ``rerank``, :mod:`oreos.retrieval`);
+  ``w`` over the first candidates (ranker ``rerank``, :mod:`oreos.localization.retrieval`);
 * Scan Context (ring key, then the column-shift distance).
 
 Retrieval metrics are computed at k = 1 from the ranking alone (recall@1,
 @5, @1 %, F1 max and AUC over the top-1 distance), separately from the
-*verified* result of the whole :class:`~oreos.localize.Localizer` (default k,
+*verified* result of the whole :class:`~oreos.localization.localizer.Localizer` (default k,
 ICP) on a subset of the queries: success, wrong pose reported as success,
 latency median / p90.
 
@@ -39,10 +39,10 @@ from oreos.evaluation.benchmark_worlds import POSITIVE_RADIUS_M
 from oreos.evaluation.damage import Condition
 from oreos.evaluation.protocols import EvalSplit, rotated_query_pose
 from oreos.geometry import relative_yaw_deg, rotate_points_yaw, wrap_deg
-from oreos.mapping import describe_images, scan_to_input
+from oreos.map.place_map import describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
-from oreos.retrieval import can_rerank, rerank
-from oreos.sensors import get_sensor
+from oreos.localization.retrieval import can_rerank, rerank
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 

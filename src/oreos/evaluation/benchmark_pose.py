@@ -28,9 +28,9 @@ from oreos.evaluation.benchmark import damaged_query, query_seed
 from oreos.evaluation.damage import Condition
 from oreos.evaluation.protocols import EvalSplit, rotated_query_pose
 from oreos.geometry import relative, wrap_deg, yaw_deg_of
-from oreos.mapping import describe_images, scan_to_input
+from oreos.map.place_map import describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
-from oreos.sensors import get_sensor
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 

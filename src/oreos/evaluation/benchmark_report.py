@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from oreos.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from oreos.storage.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from oreos.evaluation.benchmark import SCANCONTEXT
 
 DEFAULT_RANKER = "rerank"
@@ -112,10 +112,10 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         f"- machine: {m['cpus']} CPUs ({m['cpu']}), Python {m['python']}, load average at the start "
         f"{', '.join(f'{x:.2f}' for x in m['load_average'])}, at the end "
         f"{', '.join(f'{x:.2f}' for x in result.get('load_average_end') or [])}; torch uses 1 thread",
-        f"- simulator: SHA-256 of `src/oreos/sim/*.py` and `src/oreos/sensors.py` `{result['simulator_sha256'][:16]}...`",
+        f"- simulator: SHA-256 of `src/oreos/sim/*.py` and `src/oreos/sensors/presets.py` `{result['simulator_sha256'][:16]}...`",
         f"- a retrieved place within {result['positive_radius_m']:g} m of the query is a true match; every query is "
         "turned to a random heading (its own seed); `rerank`: the first "
-        f"{result['rerank']} places by `v`, re-ranked by the peak circular correlation of `w` (`oreos.retrieval`)",
+        f"{result['rerank']} places by `v`, re-ranked by the peak circular correlation of `w` (`oreos.localization.retrieval`)",
         "- rows: each shipped model, the same architecture at random initialisation (seeds 0 and 1: the control), "
         + (", ".join(f"`{k}`" for k in result.get("baselines", {})) + " (baselines, shipped weights), "
            if result.get("baselines") else "")

@@ -93,14 +93,14 @@ PREPARED = "places prepared"
 
 def localize_world(split: EvalSplit, row: ModelRow, conditions: list[Condition], n_queries: int,
                    world: str, *, prepared: bool = False) -> dict[str, dict[str, float]]:
-    """The :class:`~oreos.localize.Localizer` of ``row``'s model on ``n_queries`` queries per condition.
+    """The :class:`~oreos.localization.localizer.Localizer` of ``row``'s model on ``n_queries`` queries per condition.
 
     Default config: places are prepared for ICP when first tried (a bounded cache, the first candidate in a
     helper thread). ``prepared``: every place prepared before the first query and no helper thread: the
     localization itself on one core, as a service that preloads its map (``oreos serve --preload``) runs it.
     """
-    from oreos.localize import Localizer, LocalizerConfig
-    from oreos.mapping import PlaceMap
+    from oreos.localization.localizer import Localizer, LocalizerConfig
+    from oreos.map.place_map import PlaceMap
 
     ds = split.datasets[0]
     frames = [int(ds.frame_ids[i]) for d, i in split.map_refs if d == 0]
@@ -167,7 +167,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
 
         raise ConfigError(f"unknown benchmark mode {mode!r}; choose {', '.join(MODES)}")
     spec = MODES[mode]
-    from oreos.localize import LocalizerConfig
+    from oreos.localization.localizer import LocalizerConfig
 
     rerank_n = spec.rerank or LocalizerConfig().rerank
     conds = get_conditions(conditions)

@@ -126,7 +126,7 @@ def ensure_world(spec: WorldSpec, root: Path, *, workers: int = 2,
     A world is reused only when its ``benchmark_world.json`` records the same
     spec and the same simulator digest; otherwise it is simulated again.
     """
-    from oreos.atomic import atomic_write_json
+    from oreos.storage.atomic import atomic_write_json
     from oreos.sim.sessions import simulate
 
     path = root / spec.name

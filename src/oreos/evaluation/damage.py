@@ -67,7 +67,7 @@ def remove_rings(points: np.ndarray, rng: np.random.Generator, beam_elevations_d
                  keep_every: int = 2) -> np.ndarray:
     """Keep only every ``keep_every``-th laser ring (by beam elevation; the offset is random)."""
     if beam_elevations_deg is None:
-        from oreos.sensors import get_sensor
+        from oreos.sensors.lookup import get_sensor
 
         beam_elevations_deg = get_sensor("hdl64").beam_elevations()
     if keep_every < 2:

@@ -36,9 +36,9 @@ from oreos.baselines.scancontext import ScanContextDescriptor, refine_shift, shi
 from oreos.errors import ConfigError
 from oreos.evaluation.metrics import PRCurve, precision_recall
 from oreos.models.base import DescriptorModel
-from oreos.projection import project
-from oreos.retrieval import can_rerank, rerank
-from oreos.sensors import get_sensor
+from oreos.sensors.projection import project
+from oreos.localization.retrieval import can_rerank, rerank
+from oreos.sensors.lookup import get_sensor
 
 PUBLISHED_F1_KITTI00: dict[str, float] = {"scancontext": 0.835, "overlapnet": 0.865, "overlaptransformer": 0.877}
 """F1 max on real KITTI 00 as published (the numbers the issue on realism quotes)."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from oreos.atomic import atomic_write_text
+from oreos.storage.atomic import atomic_write_text
 from oreos.errors import ConfigError
 
 

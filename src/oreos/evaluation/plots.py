@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from oreos.atomic import atomic_write_bytes  # noqa: E402
+from oreos.storage.atomic import atomic_write_bytes  # noqa: E402
 
 STYLE: dict[str, dict[str, str]] = {
     "oreos": {"color": "tab:green", "marker": "o"},

@@ -32,8 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from oreos.baselines.scancontext import ScanContextConfig, refine_shift, scan_context, shift_distances
-from oreos.projection import EMPTY, project
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors.projection import EMPTY, project
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.lookup import get_sensor
 
 RANGE_BINS_M = (0.0, 5.0, 10.0, 20.0, 40.0, 120.0)
 FIGURES: tuple[str, ...] = ("points", "empty", "sensor_height_m", "ground", "low_clutter", "pitch_deg", "roll_abs_deg",

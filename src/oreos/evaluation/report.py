@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from oreos.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
+from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.baselines.base import STAGES
 from oreos.evaluation import plots
 from oreos.evaluation.protocols import (

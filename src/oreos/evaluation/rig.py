@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from oreos.sensors import SensorPreset
+from oreos.sensors.presets import SensorPreset
 
 Rect = tuple[float, float, float, float]
 

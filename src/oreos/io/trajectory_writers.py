@@ -7,7 +7,7 @@
 
 Both start with ``#`` comment lines saying what a row is (evo, and oreos'
 own poses reader, skip them). Files are written atomically
-(:func:`oreos.atomic.atomic_write_text`): a kill leaves the old file or none.
+(:func:`oreos.storage.atomic.atomic_write_text`): a kill leaves the old file or none.
 :func:`check_trajectory_out` refuses an existing file unless ``force``, a
 folder, and any path that is or lies inside an input.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.atomic import atomic_write_text, is_within
+from oreos.storage.atomic import atomic_write_text, is_within
 from oreos.errors import ConfigError, OutputError
 
 POSE_FORMATS: tuple[str, ...] = ("kitti", "tum")

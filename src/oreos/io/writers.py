@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.atomic import atomic_write_bytes
+from oreos.storage.atomic import atomic_write_bytes
 
 
 def write_kitti_bin(path: str | Path, points: np.ndarray) -> None:

@@ -1,14 +1,14 @@
 """The interface every descriptor architecture implements.
 
 A model maps a batch of normalised range images ``(B, 1, rows, cols)`` (see
-:func:`oreos.projection.normalize_range`) to
+:func:`oreos.sensors.projection.normalize_range`) to
 
 * ``v``: a place descriptor ``(B, Dv)``, L2-normalised, compared by Euclidean
   distance (kNN in the map);
 * ``w``: an orientation descriptor, ``(B, Dw)`` or ``(B, C, cols')`` — any
   shape, as long as :meth:`estimate_yaw` and :meth:`yaw_loss` understand it.
 
-Yaw convention (:mod:`oreos.projection`): ``delta_deg`` is the yaw of the
+Yaw convention (:mod:`oreos.sensors.projection`): ``delta_deg`` is the yaw of the
 query's pose in the map scan's frame, ``p_map = Rz(delta) p_query``.
 """
 
@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from oreos.errors import ConfigError
-from oreos.validation import shown
+from oreos.storage.validation import shown
 
 
 @dataclass

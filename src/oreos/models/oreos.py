@@ -14,7 +14,7 @@ milliseconds on a laptop CPU. Convolutions pad the azimuth circularly (the
 range image wraps around) and the rows with zeros.
 
 Input: ``(B, 1, rows, cols)`` normalised range images from
-:func:`oreos.projection.normalize_range` (range / max range through the
+:func:`oreos.sensors.projection.normalize_range` (range / max range through the
 paper's 16-bit conversion, empty pixels 0).
 """
 

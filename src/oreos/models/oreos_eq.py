@@ -1,7 +1,7 @@
 """``oreos-eq``: a yaw-equivariant orientation descriptor and a yaw-invariant place descriptor.
 
 A yaw rotation of a scan is exactly a circular shift of its range image's
-columns (:mod:`oreos.projection`). This architecture is built so that the shift
+columns (:mod:`oreos.sensors.projection`). This architecture is built so that the shift
 passes through the network exactly:
 
 * **Trunk.** Convolutions that are circular along azimuth and zero-padded along

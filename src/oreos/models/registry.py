@@ -14,7 +14,7 @@ import torch
 
 from oreos.errors import ConfigError
 from oreos.models.base import DescriptorModel, ModelConfig
-from oreos.validation import shown
+from oreos.storage.validation import shown
 
 ARCHS: dict[str, str] = {
     "oreos": "oreos.models.oreos:OreosNet",

@@ -21,15 +21,15 @@ from typing import Any
 import torch
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json
+from oreos.storage.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json
 from oreos.errors import ConfigError, OreosError, WeightsError
 from oreos.models.base import DescriptorModel, ModelConfig
-from oreos.validation import is_sha256, parse_json, read_json, shown
+from oreos.storage.validation import is_sha256, parse_json, read_json, shown
 
 log = logging.getLogger(__name__)
 
 WEIGHTS_FORMAT = "oreos-weights"
-NORMALISATION = "range_m / max_range_m through uint16 (oreos.projection.normalize_range), empty pixels 0"
+NORMALISATION = "range_m / max_range_m through uint16 (oreos.sensors.projection.normalize_range), empty pixels 0"
 
 
 def weight_paths(path: str | Path) -> tuple[Path, Path]:
@@ -41,7 +41,7 @@ def weight_paths(path: str | Path) -> tuple[Path, Path]:
 
 
 def _sensor_info(name: str) -> dict[str, Any]:
-    from oreos.sensors import get_sensor
+    from oreos.sensors.lookup import get_sensor
 
     try:
         s = get_sensor(name)

@@ -2,7 +2,7 @@
 
 It regresses ``(y0, y1) ~ (cos delta, sin delta)`` of the yaw difference
 ``delta`` (the yaw of the query's pose in the map scan's frame, see
-:mod:`oreos.projection`); the angle is ``atan2(y1, y0)``. The orientation loss
+:mod:`oreos.sensors.projection`); the angle is ``atan2(y1, y0)``. The orientation loss
 is the paper's ``0.5 * ((y0 - cos delta)^2 + (y1 - sin delta)^2)``.
 """
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oreos.localization_result import LocalizationResult
+from oreos.localization.result import LocalizationResult
 
 MAX_DRAWN_POINTS = 60_000
 """A query is thinned to this many points for drawing (every n-th point)."""

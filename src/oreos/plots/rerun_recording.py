@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from oreos.errors import ConfigError
-from oreos.localization_result import LocalizationResult
+from oreos.localization.result import LocalizationResult
 
 log = logging.getLogger(__name__)
 

@@ -25,26 +25,12 @@ from typing import TYPE_CHECKING, Any
 
 from oreos.service.config import ServiceConfig
 from oreos.service.errors import ServiceError
+from oreos.service.extra import require_extra
 
 if TYPE_CHECKING:
     from oreos.service.client import OreosClient
 
 __all__ = ["OreosClient", "ServiceConfig", "ServiceError", "require_extra"]
-
-_EXTRA = {"fastapi": "fastapi", "uvicorn": "uvicorn", "multipart": "python-multipart", "httpx": "httpx"}
-
-
-def require_extra(*modules: str) -> None:
-    """:class:`~oreos.errors.ConfigError` naming the install command if a package of the ``service`` extra is
-    missing (default: all of them)."""
-    import importlib.util
-
-    from oreos.errors import ConfigError
-
-    missing = [_EXTRA[m] for m in (modules or tuple(_EXTRA)) if importlib.util.find_spec(m) is None]
-    if missing:
-        raise ConfigError(f"oreos serve needs {', '.join(missing)}: pip install 'oreos[service]'")
-
 
 def __getattr__(name: str) -> Any:
     if name == "OreosClient":  # httpx only when the client is used

@@ -13,7 +13,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from oreos.service import require_extra
+from oreos.service.extra import require_extra
 
 require_extra("httpx")
 import httpx  # noqa: E402

@@ -94,8 +94,8 @@ class ServiceConfig:
                               "service, so --token is required (or $OREOS_SERVE_TOKEN)")
 
     def localizer_config(self) -> Any:
-        """The :class:`~oreos.localize.LocalizerConfig` of every worker."""
-        from oreos.localize import LocalizerConfig
+        """The :class:`~oreos.localization.localizer.LocalizerConfig` of every worker."""
+        from oreos.localization.localizer import LocalizerConfig
 
         extra = {} if self.cache_mb is None else {"cache_mb": float(self.cache_mb)}
         return LocalizerConfig(k=self.k, index=self.index, preload=self.preload, **extra)

@@ -2,7 +2,7 @@
 
 :class:`LocalizationService` loads the model and the map once, in a thread
 of its own, so that ``GET /health`` answers (not ready) while it loads. Each
-worker thread gets its own view of the :class:`~oreos.localize.Localizer`
+worker thread gets its own view of the :class:`~oreos.localization.localizer.Localizer`
 (see :func:`worker_view`) and its own scratch folder for payloads; with
 ``processes`` each worker thread drives a child process instead
 (:mod:`oreos.service.procs`), because the localizer holds the GIL for much
@@ -35,13 +35,13 @@ STATES: tuple[str, ...] = ("loading", "ready", "failed", "stopping")
 
 
 class LocalizerLike(Protocol):
-    """What a worker needs of a localizer (a :class:`~oreos.localize.Localizer`, or a stand-in in tests)."""
+    """What a worker needs of a localizer (a :class:`~oreos.localization.localizer.Localizer`, or a stand-in in tests)."""
 
     def localize(self, points: np.ndarray, k: int | None = None) -> Any: ...
 
 
 def worker_view(loc: Any) -> Any:
-    """A per-thread view of a :class:`~oreos.localize.Localizer`: shares the map, the model, the index and the
+    """A per-thread view of a :class:`~oreos.localization.localizer.Localizer`: shares the map, the model, the index and the
     places prepared at load, but has its own cache of places prepared later.
 
     ``Localizer._target`` updates an ``OrderedDict`` (lookup, move to the end,
@@ -49,7 +49,7 @@ def worker_view(loc: Any) -> Any:
     threads touch the same one. The prepared places themselves are only read by
     registration. Anything that is not a ``Localizer`` is used as it is.
     """
-    from oreos.localize import Localizer
+    from oreos.localization.localizer import Localizer
 
     if not isinstance(loc, Localizer):
         return loc
@@ -125,7 +125,7 @@ class LocalizationService:
 
     # ---------------------------------------------------------------- loading
     def _load_map(self) -> Any:
-        from oreos.localize import Localizer
+        from oreos.localization.localizer import Localizer
 
         return Localizer.load(self.config.map_dir, config=self.config.localizer_config(), weights=self.config.weights)
 
@@ -177,7 +177,7 @@ class LocalizationService:
         """``--processes``: one child process a worker, all loading at once; the map's info read here."""
         from types import SimpleNamespace
 
-        from oreos.mapping import PlaceMap
+        from oreos.map.place_map import PlaceMap
         from oreos.service.procs import ChildLocalizer
 
         cfg = self.config

@@ -23,7 +23,7 @@ from oreos.errors import OreosError
 from oreos.service.errors import BadRequest, ServiceError, UnreadableScan
 
 if TYPE_CHECKING:
-    from oreos.localization_result import LocalizationResult
+    from oreos.localization.result import LocalizationResult
 
 EXTENSIONS: tuple[str, ...] = (".bin", ".pcd", ".ply", ".npy")
 NCLT_FOLDER = "velodyne_sync"
@@ -117,7 +117,7 @@ def read_written(path: Path, filename: str) -> np.ndarray:
 
 def json_line(result: LocalizationResult, scan: str) -> dict[str, Any]:
     """The JSON object of ``oreos localize --json`` for ``result`` (every stage in ``timings_ms``)."""
-    from oreos.localize import STAGES
+    from oreos.localization.localizer import STAGES
 
     line = result.to_json_dict(scan)
     line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in STAGES}

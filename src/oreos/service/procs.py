@@ -32,7 +32,7 @@ def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> 
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import torch
 
-    from oreos.localize import Localizer
+    from oreos.localization.localizer import Localizer
 
     torch.set_num_threads(1)
     try:
@@ -64,7 +64,7 @@ class ChildLocalizer:
     """One worker thread's child process; :meth:`run` sends it a payload and waits for the JSON line."""
 
     def __init__(self, map_dir: Path, weights: Path | None, config: Any, name: str) -> None:
-        """``config``: the child's :class:`~oreos.localize.LocalizerConfig`."""
+        """``config``: the child's :class:`~oreos.localization.localizer.LocalizerConfig`."""
         self._args = (str(map_dir), str(weights) if weights else None, config)
         self._name = name
         self._proc: Any = None

@@ -27,7 +27,8 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from oreos.errors import SensorError
-from oreos.sensors import SENSORS, SensorPreset, get_sensor
+from oreos.sensors.presets import SENSORS, SensorPreset
+from oreos.sensors.lookup import get_sensor
 from oreos.sim.world import LOSS, MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to_mesh
 
 log = logging.getLogger(__name__)

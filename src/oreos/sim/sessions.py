@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
+from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
-from oreos.outputs import check_output, output_dir
+from oreos.storage.outputs import check_output, output_dir
 from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
 from oreos.sim.realism import Realism
 from oreos.sim.trajectory import (
@@ -251,7 +251,7 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
 
     The root appears whole or not at all and replaces an earlier simulated
     root entirely; a root oreos did not make (a real dataset) is refused,
-    see :mod:`oreos.outputs` (``force``: replace another kind of oreos output).
+    see :mod:`oreos.storage.outputs` (``force``: replace another kind of oreos output).
     """
     if sessions < 1:
         raise ConfigError(f"--sessions must be >= 1, got {sessions}")

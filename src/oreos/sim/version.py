@@ -2,7 +2,7 @@
 
 A simulated world is made again, and a page names the simulator it was measured
 on, by this digest: the source of :mod:`oreos.sim` and the sensor presets it
-casts (:mod:`oreos.sensors`: beam pattern, mounting, what the rig blocks), so a
+casts (:mod:`oreos.sensors.presets`: beam pattern, mounting, what the rig blocks), so a
 change to either makes new worlds.
 """
 
@@ -12,7 +12,7 @@ import hashlib
 from pathlib import Path
 
 _SIM_DIR = Path(__file__).resolve().parent
-_SENSORS = _SIM_DIR.parent / "sensors.py"
+_SENSORS = _SIM_DIR.parent / "sensors" / "presets.py"
 
 
 def simulator_sources() -> list[Path]:

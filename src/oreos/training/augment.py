@@ -22,14 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from oreos.errors import ConfigError
-from oreos.sensors import SensorPreset
+from oreos.sensors.presets import SensorPreset
 
 KINDS: tuple[str, ...] = ("drop", "sector", "rings", "noise", "crop")
 
 
 def beam_rows(sensor: SensorPreset) -> np.ndarray:
     """Image row of each beam of ``sensor`` (top beam first), by the sensor's own projection."""
-    from oreos.projection import _pixel_coordinates
+    from oreos.sensors.projection import _pixel_coordinates
 
     elev = np.radians(sensor.beam_elevations().astype(np.float64))
     r = 10.0

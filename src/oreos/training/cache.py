@@ -1,7 +1,7 @@
 """A uint16 range-image cache of a dataset, so that epochs do not re-project scans.
 
 A cache file ``<name>-<key>.npy`` holds the ``(N, rows, cols)`` uint16 images
-(:func:`oreos.projection.to_uint16`, 0 = empty, 65535 = max range) of every
+(:func:`oreos.sensors.projection.to_uint16`, 0 = empty, 65535 = max range) of every
 scan; the ``.json`` beside it records the format version, the sensor, and the
 scans it was made from. The key hashes the scan paths, their sizes and
 modification times and the sensor preset: a changed dataset gets a new cache.
@@ -18,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.atomic import FORMAT_VERSION, atomic_save_npy, atomic_write_json
+from oreos.storage.atomic import FORMAT_VERSION, atomic_save_npy, atomic_write_json
 from oreos.datasets.base import ScanDataset
 from oreos.errors import DatasetError
-from oreos.projection import from_uint16, project, to_uint16
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors.projection import from_uint16, project, to_uint16
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +46,7 @@ class CachedSequence:
         return len(self.images_u16)
 
     def normalized(self, index: int | np.ndarray) -> np.ndarray:
-        """Network input of scan(s) ``index`` in [0, 1] (= :func:`oreos.projection.normalize_range`)."""
+        """Network input of scan(s) ``index`` in [0, 1] (= :func:`oreos.sensors.projection.normalize_range`)."""
         return from_uint16(np.asarray(self.images_u16[index]))
 
 

@@ -17,7 +17,7 @@ from typing import Any
 from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.datasets.factory import open_dataset
 from oreos.errors import DatasetError
-from oreos.sensors import get_sensor
+from oreos.sensors.lookup import get_sensor
 from oreos.training.cache import CachedSequence, cache_dataset
 
 ProgressFn = Callable[[str, int, int], None]

@@ -41,7 +41,7 @@ def aligned_triplet_loss(model: torch.nn.Module, w_anchor: torch.Tensor, w_posit
     """Mean of ``max(0, s_n - s_p + m)`` on the aligned similarity of equivariant orientation descriptors.
 
     ``s = max over shifts of model.correlation(w_anchor, w_other)``: the peak
-    circular correlation, in [-1, 1], by which :mod:`oreos.retrieval` re-ranks
+    circular correlation, in [-1, 1], by which :mod:`oreos.localization.retrieval` re-ranks
     candidates. The hinge asks the positive's peak to exceed the negative's by
     ``margin``.
     """

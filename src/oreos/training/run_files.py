@@ -15,7 +15,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
 from oreos.errors import ConfigError, WeightsError
-from oreos.validation import MAX_JSON_BYTES, FileName, Sha256, read_json, validate
+from oreos.storage.validation import MAX_JSON_BYTES, FileName, Sha256, read_json, validate
 
 CHECKPOINT_FORMAT = "oreos-checkpoint"
 Step = Annotated[int, Field(ge=0)]

@@ -11,7 +11,7 @@
 
 Every input is augmented by a random yaw: a circular roll of the range
 image's columns, exact thanks to the projection convention
-(:mod:`oreos.projection`). The yaw target of an (anchor = query, positive =
+(:mod:`oreos.sensors.projection`). The yaw target of an (anchor = query, positive =
 map) pair combines the poses' relative yaw and both rolls, see
 :func:`augmented_yaw_deg`.
 """
@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from oreos.errors import ConfigError
 from oreos.geometry import wrap_deg
-from oreos.projection import shift_to_yaw
+from oreos.sensors.projection import shift_to_yaw
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,7 @@ def relative_yaw_batch_deg(poses_map: np.ndarray, poses_query: np.ndarray) -> np
     """Yaw of each query pose in its map pose's frame, (B,) in [-180, 180).
 
     ``delta`` with ``p_map = Rz(delta) p_query`` (the pair convention of
-    :mod:`oreos.projection`), from the z-rotation parts of the poses.
+    :mod:`oreos.sensors.projection`), from the z-rotation parts of the poses.
     """
     r = np.einsum("bji,bjk->bik", poses_map[:, :3, :3], poses_query[:, :3, :3])  # R_m^T R_q
     return wrap_deg(np.degrees(np.arctan2(r[:, 1, 0], r[:, 0, 0])))

@@ -34,15 +34,15 @@ import torch
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from oreos.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json, atomic_write_text
+from oreos.storage.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json, atomic_write_text
 from oreos.datasets.sampling import nearest_within, sample_by_distance
 from oreos.errors import ConfigError, OreosError, WeightsError
 from oreos.geometry import wrap_deg
 from oreos.models.base import DescriptorModel, ModelConfig
 from oreos.models.registry import build_model, has_yaw
 from oreos.models.weights import load_state, load_weights, read_tensors, save_weights, state_tensors
-from oreos.projection import from_uint16, yaw_to_shift
-from oreos.sensors import get_sensor
+from oreos.sensors.projection import from_uint16, yaw_to_shift
+from oreos.sensors.lookup import get_sensor
 from oreos.training.cache import CachedSequence
 from oreos.training.run_files import CHECKPOINT_FORMAT, read_checkpoint_meta, read_yaml_config
 from oreos.training.augment import KINDS as DAMAGE_KINDS
@@ -99,7 +99,7 @@ class TrainConfig(BaseModel):
     damage_kinds: list[str] = Field(default_factory=lambda: list(DAMAGE_KINDS))
     aligned_weight: float = Field(0.0, ge=0)
     """Weight of the aligned place loss: a triplet hinge on the peak circular correlation of ``w``
-    (the similarity the re-ranking of :mod:`oreos.retrieval` uses); 0: off. Needs a model with ``correlation``."""
+    (the similarity the re-ranking of :mod:`oreos.localization.retrieval` uses); 0: off. Needs a model with ``correlation``."""
     aligned_margin: float = Field(0.1, gt=0)
     batch_size: int = Field(16, ge=1)
     lr: float = Field(0.001, gt=0)

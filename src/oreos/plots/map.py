@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.atomic import atomic_write_bytes
-from oreos.mapping import PlaceMap
+from oreos.storage.atomic import atomic_write_bytes
+from oreos.map.place_map import PlaceMap
 
 MAX_POINTS_DRAWN = 200_000
 """Larger maps are drawn from an even subsample of their places."""

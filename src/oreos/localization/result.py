@@ -60,7 +60,7 @@ class BestGuess:
 
 @dataclass
 class LocalizationResult:
-    """What :meth:`oreos.localize.Localizer.localize` found; see the module docstring.
+    """What :meth:`oreos.localization.localizer.Localizer.localize` found; see the module docstring.
 
     Angles in degrees, positions in metres, all in the map's world frame. The
     answer is ``x_m``, ``y_m``, ``yaw_deg``, ``T_world_scan``: set only when
@@ -98,7 +98,7 @@ class LocalizationResult:
     candidates: list[Candidate] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
-    """Wall time per stage (:data:`oreos.localize.STAGES`) in milliseconds."""
+    """Wall time per stage (:data:`oreos.localization.localizer.STAGES`) in milliseconds."""
     cpu_ms: dict[str, float] = field(default_factory=dict)
     """CPU time of the process per stage (all threads summed): with one thread, the wall time the
     stage would take on an otherwise idle core (the benchmarks report it on a shared machine)."""

@@ -6,7 +6,7 @@ compare it with the other alignments of the same query: one at a pose far from i
 well means the scan matches two places (a street of repeated houses, a scan that sees too little to tell
 them apart), and the localizer refuses rather than pick one.
 
-The thresholds come from the caller's config (:class:`oreos.localizer_config.LocalizerConfig`, which documents and
+The thresholds come from the caller's config (:class:`oreos.localization.config.LocalizerConfig`, which documents and
 measures them); this module imports nothing of the layers above it.
 """
 

@@ -23,10 +23,8 @@ another street reached a fitness of 0.85 in a synthetic test).
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,110 +32,11 @@ import small_gicp
 
 from oreos.errors import ConfigError
 from oreos.geometry import se2_to_matrix
+from oreos.registration.config import _SOLVER_NAME, RegistrationConfig
+from oreos.registration.memory import TARGET_BYTES_PER_POINT
+from oreos.registration.points import _finite_xyz, downsample, ground_mask
 
 log = logging.getLogger(__name__)
-
-METHODS: tuple[str, ...] = ("vgicp", "gicp", "plane_icp", "icp")
-"""Registration methods: voxelized GICP (default, fastest and widest basin
-measured here), GICP, point-to-plane ICP, point-to-point ICP."""
-
-_SOLVER_NAME = {"gicp": "GICP", "plane_icp": "PLANE_ICP", "icp": "ICP"}
-
-
-@dataclass(frozen=True)
-class RegistrationConfig:
-    """Parameters of the refinement; the defaults are tuned on KITTI HDL-64E scans.
-
-    On the KITTI 08 reverse loop (frames 720/1500) these defaults converge
-    from yaw guesses -140 .. -160 deg to within about 1 cm and 0.02 deg of
-    the fine GICP reference (a few cm, < 0.1 deg), in about 6 ms with the query preparation, 1 thread.
-    """
-
-    method: str = "vgicp"
-    map_voxel_m: float = 0.75
-    """Voxel size of a map place's cloud (applied by :func:`prepare_target` on raw points)."""
-    query_voxel_m: float = 1.0
-    """Voxel size of the query cloud."""
-    query_raw_points: int = 12_000
-    """The query is strided down to about this many raw points before the voxel grid."""
-    max_query_points: int = 1_500
-    """At most this many query points after the voxel grid (a seeded random subset)."""
-    vgicp_voxel_m: float = 1.0
-    """Voxel size of the Gaussian voxel map (VGICP only)."""
-    num_neighbors: int = 10
-    """Neighbours for covariance / normal estimation."""
-    max_correspondence_m: float = 2.0
-    max_iterations: int = 30
-    rotation_epsilon_rad: float = 0.1 * np.pi / 180.0
-    translation_epsilon_m: float = 5e-3
-    """5 mm: with 1 mm VGICP can oscillate between voxel boundaries and never report convergence."""
-    inlier_distance_m: float = 0.6
-    """A source point is an inlier if its nearest target point is closer than this."""
-    fitness_ignores_ground: bool = True
-    """Measure the fitness on non-ground query points only: the ground plane matches anywhere."""
-    ground_clearance_m: float = 0.3
-    """Points less than this above the estimated ground height count as ground."""
-    max_range_m: float = 80.0
-    """Points farther than this from the sensor are ignored (both sides)."""
-    num_threads: int = 1
-    """Threads of small_gicp. 1 by default: on this shared 2-core machine its OpenMP threads spin
-    against other processes (measured: VGICP median 424 ms with 2 threads vs 10 ms with 1 under
-    load 12; about 2.4 vs 3 ms idle)."""
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ConfigError(f"registration method {self.method!r} unknown; choose one of: {', '.join(METHODS)}")
-        for name in ("map_voxel_m", "query_voxel_m", "vgicp_voxel_m", "max_correspondence_m",
-                     "inlier_distance_m", "max_range_m"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"registration {name} must be > 0, got {getattr(self, name)}")
-        if self.max_iterations < 1 or self.num_threads < 1 or self.num_neighbors < 3:
-            raise ConfigError("registration max_iterations and num_threads must be >= 1, num_neighbors >= 3")
-
-
-TARGET_BYTES_PER_POINT = 300
-"""Memory of a prepared VGICP target per cloud point, measured: RSS growth while 1,000 places of a simulated
-HDL-64E map (5,900 points each) went through a cache of 120 (226 MB for 199 MB counted at 264 B a point,
-prepared inside :func:`long_lived_allocations`; without it RSS kept growing, to 389 MB)."""
-_LIBC: list[object] = []
-_M_MMAP_THRESHOLD = -3
-_SMALL_MMAP_BYTES = 128 * 1024
-_LARGE_MMAP_BYTES = 32 * 1024 * 1024  # glibc's own upper bound of its dynamic threshold (64-bit)
-
-
-def _libc() -> object | None:
-    if not _LIBC:
-        try:
-            import ctypes
-
-            lib = ctypes.CDLL("libc.so.6")
-            lib.mallopt  # noqa: B018 - glibc only
-            _LIBC.append(lib)
-        except (OSError, AttributeError):
-            _LIBC.append(None)
-    return _LIBC[0]
-
-
-@contextlib.contextmanager
-def long_lived_allocations() -> Iterator[None]:
-    """Allocations of 128 KiB and more inside are served by ``mmap`` (glibc ``M_MMAP_THRESHOLD``), so that
-    their memory goes back to the system when freed, whenever that is; outside, the threshold is 32 MiB.
-
-    For prepared targets, which live in a cache and die in any order: with glibc's dynamic threshold
-    their freed voxel maps fragmented the heap (a 200 MB cache grew RSS by 389 MB over 1,000 places; 226
-    MB with small-mmap allocations). Only around them: with the threshold low everywhere the network's
-    large, short-lived activations were mmapped too, and describing a scan slowed down (9-17 vs 19-22 ms,
-    loaded machine). No-op where glibc is absent."""
-    lib = _libc()
-    if lib is None:
-        yield
-        return
-    lib.mallopt(_M_MMAP_THRESHOLD, _SMALL_MMAP_BYTES)  # type: ignore[attr-defined]
-    try:
-        yield
-    finally:
-        lib.mallopt(_M_MMAP_THRESHOLD, _LARGE_MMAP_BYTES)  # type: ignore[attr-defined]
 
 
 @dataclass
@@ -198,30 +97,6 @@ def initial_guess(x_m: float = 0.0, y_m: float = 0.0, yaw_deg: float = 0.0) -> n
     return se2_to_matrix(x_m, y_m, yaw_deg)
 
 
-def _finite_xyz(points: np.ndarray, max_range_m: float) -> np.ndarray:
-    pts = np.asarray(points)
-    if pts.ndim != 2 or pts.shape[1] < 3:
-        raise ConfigError(f"points must be an (N, 3) or (N, 4) array, got shape {pts.shape}")
-    # one contiguous float64 copy first: arithmetic on a strided (N, 4) view is several times slower
-    xyz = np.ascontiguousarray(pts[:, :3], dtype=np.float64)
-    r2 = np.einsum("ij,ij->i", xyz, xyz)
-    ok = r2 < max_range_m * max_range_m  # False for NaN and inf as well
-    return xyz if ok.all() else xyz[ok]
-
-
-def downsample(points: np.ndarray, voxel_m: float, *, max_range_m: float = 80.0, num_threads: int = 1) -> np.ndarray:
-    """Voxel-grid downsampling (centroid per voxel) of a scan's xyz: (N, 3) float32.
-
-    Non-finite points and points beyond ``max_range_m`` are dropped first.
-    Single-threaded by default so that the result is deterministic.
-    """
-    xyz = _finite_xyz(points, max_range_m)
-    if len(xyz) == 0:
-        return np.zeros((0, 3), np.float32)
-    cloud = small_gicp.voxelgrid_sampling(xyz, voxel_m, num_threads=num_threads)
-    return np.ascontiguousarray(cloud.points()[:, :3], dtype=np.float32)
-
-
 def prepare_target(
     points: np.ndarray,
     config: RegistrationConfig | None = None,
@@ -258,25 +133,6 @@ def prepare_target(
         cloud=None if cfg.method == "vgicp" else cloud,
         voxelmap=voxelmap,
     )
-
-
-def ground_mask(points: np.ndarray, clearance_m: float = 0.3) -> np.ndarray:
-    """Boolean mask of ground points of a scan in its sensor frame (z up).
-
-    The ground height is the densest 0.1 m slice of z among points within
-    30 m horizontally and below the sensor; points less than ``clearance_m``
-    above it are ground. Returns all False when no slice stands out.
-    """
-    z = points[:, 2]
-    near = (np.einsum("ij,ij->i", points[:, :2], points[:, :2]) < 900.0) & (z < 0.0) & (z > -4.0)
-    if near.sum() < 20:
-        return np.zeros(len(points), bool)
-    hist, edges = np.histogram(z[near], bins=40, range=(-4.0, 0.0))
-    j = int(hist.argmax())
-    if hist[j] < 0.05 * near.sum():
-        return np.zeros(len(points), bool)
-    ground_z = 0.5 * (edges[j] + edges[j + 1])
-    return z < ground_z + 0.05 + clearance_m
 
 
 def prepare_source(points: np.ndarray, config: RegistrationConfig | None = None) -> PreparedSource:

@@ -1,10 +1,10 @@
-"""Named LiDAR sensor presets, and :func:`get_sensor` (a preset name or a YAML sensor file).
+"""Named LiDAR sensor presets (:data:`SENSORS`); :func:`oreos.sensors.lookup.get_sensor` resolves a name or a YAML file.
 
 A preset fixes the range image a scan is projected to (rows, columns, vertical
 field of view, maximum range) and, for the simulator, the real beam pattern of
 the sensor (beam elevations, azimuth samples per revolution, per-laser origin
 heights, mount height, range noise, the platform under it). A sensor of one's
-own is a YAML file, see :mod:`oreos.sensor_file`.
+own is a YAML file, see :mod:`oreos.sensors.file`.
 
 Sources of the numbers (datasheets and manuals, cited per preset below):
 Velodyne HDL-32E user manual (63-9113, vertical angle table), VLP-16 user
@@ -24,11 +24,9 @@ the road plane in the real KITTI frames.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from oreos.errors import SensorError
 
 PLATFORMS: tuple[str, ...] = ("car", "small", "none")
 """The ego vehicle the simulator puts under the sensor: a station wagon, a small robot, nothing."""
@@ -39,7 +37,7 @@ class SensorPreset:
     """A LiDAR and the range image it is projected to.
 
     Image rows are spread uniformly over ``[fov_down_deg, fov_up_deg]``; row 0
-    is the top (``fov_up_deg``). See :mod:`oreos.projection` for the column
+    is the top (``fov_up_deg``). See :mod:`oreos.sensors.projection` for the column
     convention.
     """
 
@@ -222,25 +220,3 @@ SENSORS: dict[str, SensorPreset] = {
         description="PRBonn/OverlapNet's range-image convention for KITTI HDL-64E",
     ),
 }
-
-
-def is_sensor_file(name: str) -> bool:
-    """Whether ``--sensor name`` means a YAML sensor file rather than a preset name."""
-    return name.lower().endswith((".yaml", ".yml")) or "/" in name or "\\" in name or Path(name).is_file()
-
-
-def get_sensor(name: str | Path | SensorPreset) -> SensorPreset:
-    """The preset called ``name``, or the sensor of the YAML file ``name`` (a preset passes through)."""
-    if isinstance(name, SensorPreset):
-        return name
-    key = str(name)
-    preset = SENSORS.get(key)
-    if preset is not None:
-        return preset
-    if isinstance(name, Path) or is_sensor_file(key):
-        from oreos.sensor_file import load_sensor_file
-
-        return load_sensor_file(key)
-    raise SensorError(
-        f"unknown sensor {key!r}; choose one of: {', '.join(SENSORS)}, or give a sensor .yaml file"
-    )

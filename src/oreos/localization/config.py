@@ -86,7 +86,7 @@ class LocalizerConfig:
     min_distinctness: float = 0.5
     """The ambiguity check (0: off): the accepted alignment must explain at least this share of the query's points
     that its strongest rival (the best other try whose pose lies more than ``rival_m`` away) leaves unexplained,
-    ``(f - f_rival) / (1 - f_rival)`` (:func:`oreos.verification.distinctness`); else ``not_verified``, no pose,
+    ``(f - f_rival) / (1 - f_rival)`` (:func:`oreos.localization.verification.distinctness`); else ``not_verified``, no pose,
     and a reason naming both places and fits. On the full benchmark's dense world (streets of repeated houses)
     4 of 100 queries cropped at 30 m were wrong successes without it: fits 0.58-0.62 on look-alike places 7-30 m
     from the truth (the true place not among the k candidates; from the truth it fits 0.94-0.96), rivals 0.40-0.52,

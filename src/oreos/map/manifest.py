@@ -23,9 +23,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION
+from oreos.storage.atomic import FORMAT_VERSION
 from oreos.errors import MapError
-from oreos.validation import FileName, Sha256, read_json, shown, validate
+from oreos.storage.validation import FileName, Sha256, read_json, shown, validate
 
 MAP_FORMAT = "oreos-place-map"
 MANIFEST = "manifest.json"

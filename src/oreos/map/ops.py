@@ -3,12 +3,12 @@
 None of these describes a scan again (but the new session's): the new map is
 composed from the places of existing maps, streamed from their files in
 chunks (memory bounded whatever the maps' sizes), written whole or not at all
-through :func:`oreos.outputs.output_dir` (the path may be the source map's own
+through :func:`oreos.storage.outputs.output_dir` (the path may be the source map's own
 folder: the new folder is built beside it and swapped in atomically), and
 every array hashed while it is written. The search index is updated, not
 retrained: new places are added to a trained IVF index
-(:meth:`~oreos.map_index.DescriptorIndex.extended`), a merged or thinned map
-re-fills the first map's trained index (:meth:`~oreos.map_index.DescriptorIndex.rebuilt`).
+(:meth:`~oreos.map.index.DescriptorIndex.extended`), a merged or thinned map
+re-fills the first map's trained index (:meth:`~oreos.map.index.DescriptorIndex.rebuilt`).
 """
 
 from __future__ import annotations
@@ -24,13 +24,13 @@ from typing import Any
 import numpy as np
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION
+from oreos.storage.atomic import FORMAT_VERSION
 from oreos.errors import MapError
-from oreos.manifest import MANIFEST, MAP_FORMAT, MAP_LAYOUT, with_digest
-from oreos.map_index import INDEX_FILE, DescriptorIndex
-from oreos.map_store import sha256_file, write_array
-from oreos.mapping import CLOUD_SCALE_M, PlaceMap, same_model
-from oreos.sensor_file import sensor_record
+from oreos.map.manifest import MANIFEST, MAP_FORMAT, MAP_LAYOUT, with_digest
+from oreos.map.index import INDEX_FILE, DescriptorIndex
+from oreos.map.store import sha256_file, write_array
+from oreos.map.place_map import CLOUD_SCALE_M, PlaceMap, same_model
+from oreos.sensors.file import sensor_record
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,7 @@ def _runs(scans: np.ndarray) -> list[tuple[int, int]]:
 def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, Any]], *,
             index: Callable[[np.ndarray], DescriptorIndex], info: dict[str, Any], force: bool = False) -> Path:
     """Write the map made of ``parts`` (in order) to ``path``; ``index(v)`` gives its search index."""
-    from oreos.outputs import output_dir
+    from oreos.storage.outputs import output_dir
 
     first = parts[0].source
     for p in parts[1:]:

@@ -1,7 +1,7 @@
 """What a map is made of: the model's identity, the scans' network inputs and descriptors, the frames chosen.
 
-Used by :meth:`oreos.mapping.PlaceMap.build` and the localizer (which
-describe scans the same way) and re-exported by :mod:`oreos.mapping`.
+Used by :meth:`oreos.map.place_map.PlaceMap.build` and the localizer (which
+describe scans the same way) and re-exported by :mod:`oreos.map.place_map`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import torch
 
 from oreos.errors import ConfigError, SensorError
 from oreos.models.base import DescriptorModel
-from oreos.projection import normalize_range, project
-from oreos.sensors import SensorPreset
+from oreos.sensors.projection import normalize_range, project
+from oreos.sensors.presets import SensorPreset
 
 
 # --------------------------------------------------------------------------- model identity
@@ -99,7 +99,7 @@ def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset, margin_deg: float =
 
 SCAN_FIT_KEYS: tuple[str, ...] = ("median_image_fill", "median_outside_fov", "median_row_share")
 """The map's build record of how its own scans fit its sensor (medians over the places), in the order of
-:func:`scan_fit`; the localizer's sensor checks compare a query with them (:mod:`oreos.scan_checks`)."""
+:func:`scan_fit`; the localizer's sensor checks compare a query with them (:mod:`oreos.localization.scan_checks`)."""
 
 
 def scan_fit(points: np.ndarray, image: np.ndarray, sensor: SensorPreset) -> tuple[float, float, float]:

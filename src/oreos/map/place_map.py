@@ -20,20 +20,20 @@ On disk a map is a folder::
     MAP/place_scan.npy    (N,) int64          optional: the scan of each place (absent: place i is scan i)
     MAP/index.faiss       the search index over v (IVF / HNSW maps; exact search needs none)
 
-written through :func:`oreos.outputs.output_dir` (a crash mid-write leaves
+written through :func:`oreos.storage.outputs.output_dir` (a crash mid-write leaves
 the old map or none), each array hashed while it is written.
 :meth:`PlaceMap.load` reads only the manifest and the arrays' headers (a
 cheap check: format, layout, the manifest's own checksum, shapes, dtypes and
-file sizes) and opens the arrays without reading them (:mod:`oreos.map_store`:
+file sizes) and opens the arrays without reading them (:mod:`oreos.map.store`:
 ``v`` and the per-place arrays memory-mapped, ``w`` and the clouds read a few
 rows at a time); ``verify=True`` (and
 ``oreos map verify``) also checks every file's SHA-256 and that poses and
 descriptors are finite. Anything wrong is a :class:`~oreos.errors.MapError`
 naming the file, at load or at the first use of a file changed since.
 
-Search over ``v``: :class:`~oreos.map_index.DescriptorIndex`, saved with the
+Search over ``v``: :class:`~oreos.map.index.DescriptorIndex`, saved with the
 map and loaded, not rebuilt. Sessions, adding, merging and removing them:
-:mod:`oreos.map_ops`.
+:mod:`oreos.map.ops`.
 """
 
 from __future__ import annotations
@@ -49,11 +49,11 @@ from typing import Any
 import numpy as np
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION
+from oreos.storage.atomic import FORMAT_VERSION
 from oreos.errors import ConfigError, MapError, OreosError
-from oreos.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, MAP_LAYOUT, check_arrays, with_digest
-from oreos.manifest import read_manifest as _read_manifest
-from oreos.map_describe import (  # noqa: F401 (re-exported: the names were first defined here)
+from oreos.map.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, MAP_LAYOUT, check_arrays, with_digest
+from oreos.map.manifest import read_manifest as _read_manifest
+from oreos.map.describe import (  # noqa: F401 (re-exported: the names were first defined here)
     check_model_sensor,
     describe_images,
     image_fill,
@@ -65,12 +65,13 @@ from oreos.map_describe import (  # noqa: F401 (re-exported: the names were firs
     scan_to_input,
     select_frames,
 )
-from oreos.map_index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
-from oreos.map_store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
+from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
+from oreos.map.store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
 from oreos.models.base import DescriptorModel
 from oreos.registration import downsample
-from oreos.sensor_file import sensor_from_record, sensor_record
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors.file import sensor_from_record, sensor_record
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +91,7 @@ class PlaceMap:
 
     The arrays are numpy arrays (a map built in memory) or, for a loaded map,
     read-only memory maps (``poses``, ``frame_ids``, ``v``, ``cloud_offsets``,
-    ``session``, ``place_scan``) and :class:`~oreos.map_store.Rows` read on
+    ``session``, ``place_scan``) and :class:`~oreos.map.store.Rows` read on
     demand (``w``, ``cloud_cm``; index them like arrays: ``pm.w[idx]``,
     ``np.asarray(pm.w)`` reads it all).
     """
@@ -163,7 +164,7 @@ class PlaceMap:
 
     @property
     def w_places(self) -> Any:
-        """``w`` indexable by place (what :func:`oreos.retrieval.rerank` takes as ``w_map``)."""
+        """``w`` indexable by place (what :func:`oreos.localization.retrieval.rerank` takes as ``w_map``)."""
         return self.w if self.place_scan is None else _ByPlace(self)
 
     def session_ids(self) -> np.ndarray:
@@ -301,12 +302,12 @@ class PlaceMap:
         is replaced (it may be this map's own folder: the new one is written beside it and swapped in).
 
         ``index``: ``auto`` keeps the index this map has (or exact below
-        :data:`~oreos.map_index.AUTO_APPROX_MIN_PLACES` places, else IVF
+        :data:`~oreos.map.index.AUTO_APPROX_MIN_PLACES` places, else IVF
         trained on the map's descriptors), or ``exact`` / ``ivf`` / ``hnsw``.
         A path holding anything oreos did not make is refused, see
-        :mod:`oreos.outputs` (``force``: replace another kind of oreos output).
+        :mod:`oreos.storage.outputs` (``force``: replace another kind of oreos output).
         """
-        from oreos.outputs import output_dir
+        from oreos.storage.outputs import output_dir
 
         path = Path(path)
         if path.exists() and not path.is_dir():
@@ -345,7 +346,7 @@ class PlaceMap:
 
     @classmethod
     def read_manifest(cls, path: str | Path) -> dict[str, Any]:
-        """The checked manifest of the map folder ``path`` (see :func:`oreos.manifest.read_manifest`)."""
+        """The checked manifest of the map folder ``path`` (see :func:`oreos.map.manifest.read_manifest`)."""
         return _read_manifest(path)
 
     @classmethod

@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from oreos.errors import LocalizationError
-from oreos.map_describe import image_fill, outside_fov_share, row_share
-from oreos.sensors import SensorPreset
+from oreos.map.describe import image_fill, outside_fov_share, row_share
+from oreos.sensors.presets import SensorPreset
 
 if TYPE_CHECKING:
-    from oreos.localize import LocalizerConfig
+    from oreos.localization.config import LocalizerConfig
 
 
 @dataclass
@@ -27,7 +27,7 @@ class CheckedScan:
 
     points: np.ndarray | None
     status: str = "ok"
-    """``ok``, ``bad_scan`` or ``other_sensor`` (see :mod:`oreos.localization_result`)."""
+    """``ok``, ``bad_scan`` or ``other_sensor`` (see :mod:`oreos.localization.result`)."""
     reason: str = ""
     notes: list[str] = field(default_factory=list)
 

@@ -30,7 +30,8 @@ import math
 import numpy as np
 
 from oreos.errors import SensorError
-from oreos.sensors import SensorPreset, get_sensor
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.lookup import get_sensor
 
 EMPTY: float = -1.0
 """Fill value of pixels no point fell into."""

@@ -2,7 +2,7 @@
 
 Stage ``descriptors -> map`` of the pipeline. The first stage ranks the map
 by the Euclidean distance of the place descriptors ``v`` (a kNN index, see
-:class:`oreos.mapping.DescriptorIndex`). A model with a yaw-equivariant
+:class:`oreos.map.place_map.DescriptorIndex`). A model with a yaw-equivariant
 orientation descriptor (``oreos-eq``: ``w`` is ``(C, cols)``, rolled by a
 yaw) can re-rank the first ``n`` candidates by their *aligned similarity*:
 the peak over every circular shift of the cross-correlation of ``w_query``

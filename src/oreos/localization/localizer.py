@@ -7,10 +7,10 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 2. ``describe``: the model's ``(v, w)`` of the scan.
 3. ``search``: the ``rerank`` nearest map places by ``v``; with a yaw-equivariant
    ``w`` (``oreos-eq``) they are re-ranked by the peak circular correlation of
-   ``w`` (:mod:`oreos.retrieval`) and the first ``k`` are kept, else the
+   ``w`` (:mod:`oreos.localization.retrieval`) and the first ``k`` are kept, else the
    ``k`` nearest by ``v``.
 4. ``yaw``: the model's yaw of the query in each candidate's frame
-   (``estimate_yaw``; convention of :mod:`oreos.projection`).
+   (``estimate_yaw``; convention of :mod:`oreos.sensors.projection`).
 5. ``icp``: the query is downsampled once; then for each yaw hypothesis
    (the estimate, then the estimate + each of ``yaw_offsets_deg``, default
    +180 deg, the typical failure of a yaw head, then -10 and +10 deg) and
@@ -31,12 +31,12 @@ The result is a success when the best fitness (share of query points within
 did not wander more than ``max_correction_m`` from the candidate, the pose
 is finite, does not slide (``max_slide_ratio``) and no alignment at a pose
 far from it fits nearly as well (``min_distinctness``, the ambiguity check
-of :mod:`oreos.verification`; after a sure fit, ``rival_tries`` more ICP
+of :mod:`oreos.localization.verification`; after a sure fit, ``rival_tries`` more ICP
 tries to find out); otherwise ``success=False`` with the reason, no pose,
 and ICP's best alignment only under ``best_guess``. Bad scans (empty, too few points,
 only NaN, another sensor than the map's) and unreadable files give
 ``success=False`` with a reason and never a pose (result types:
-:mod:`oreos.localization_result`).
+:mod:`oreos.localization.result`).
 """
 
 from __future__ import annotations
@@ -55,12 +55,12 @@ import torch
 
 from oreos.errors import MapError, OreosError
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
-from oreos.localization_result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
-from oreos.localizer_config import LocalizerConfig
-from oreos.mapping import PlaceMap, check_model_matches, describe_images, scan_to_input
+from oreos.localization.result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
+from oreos.localization.config import LocalizerConfig
+from oreos.map.place_map import PlaceMap, check_model_matches, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
-from oreos.retrieval import can_rerank, rerank
+from oreos.localization.retrieval import can_rerank, rerank
 from oreos.registration import (
     PreparedTarget,
     RegistrationConfig,
@@ -70,8 +70,8 @@ from oreos.registration import (
     register,
     slide_ratio,
 )
-from oreos.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
-from oreos.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
+from oreos.localization.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
+from oreos.localization.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
 
 log = logging.getLogger(__name__)
 
@@ -107,7 +107,7 @@ def _pose_fields(T_world: np.ndarray) -> dict[str, Any]:
 
 
 class Localizer:
-    """Localize scans in a :class:`~oreos.mapping.PlaceMap` with a model.
+    """Localize scans in a :class:`~oreos.map.place_map.PlaceMap` with a model.
 
     ``Localizer.load(map_dir)`` reads the map and the model it was built with
     (shipped weights, or the weights file the map names); pass ``model=`` to
@@ -115,7 +115,7 @@ class Localizer:
     """
 
     def __init__(self, place_map: PlaceMap, model: DescriptorModel, config: LocalizerConfig | None = None) -> None:
-        from oreos.mapping import check_model_sensor, model_identity, same_model
+        from oreos.map.place_map import check_model_sensor, model_identity, same_model
 
         self.map = place_map
         self.model = model.eval()

@@ -45,7 +45,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from oreos.errors import SensorError
-from oreos.sensors import PLATFORMS, SENSORS, SensorPreset, rows_centred_fov
+from oreos.sensors.presets import PLATFORMS, SENSORS, SensorPreset, rows_centred_fov
 
 log = logging.getLogger(__name__)
 
@@ -231,7 +231,7 @@ def sensor_to_yaml(sensor: SensorPreset) -> str:
 
 def write_sensor_file(sensor: SensorPreset, path: str | Path) -> Path:
     """Write ``sensor`` as a YAML sensor file, atomically."""
-    from oreos.atomic import atomic_write_text
+    from oreos.storage.atomic import atomic_write_text
 
     path = Path(path)
     atomic_write_text(path, sensor_to_yaml(sensor))

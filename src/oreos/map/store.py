@@ -1,6 +1,6 @@
 """The place map on disk: arrays opened without reading them, read a few rows at a time, checked cheaply.
 
-A map folder holds one ``.npy`` file an array (see :mod:`oreos.mapping`). At
+A map folder holds one ``.npy`` file an array (see :mod:`oreos.map.place_map`). At
 load nothing is read but the manifest and each file's ``.npy`` header: the
 header must declare the shape and dtype the manifest lists and the file must
 be exactly as long as that (a cheap check, microseconds, instead of hashing

@@ -7,7 +7,7 @@ holds the old folder until the instant it holds the new one, so a reader (or
 a kill at any moment) never finds it absent. Where the filesystem cannot
 exchange (not Linux, NFS, old kernels) two renames are used and a kill
 between them leaves the old folder in ``.NAME.oreos-old-PID-*``, which
-:func:`oreos.outputs.clean_stale` puts back on the next run.
+:func:`oreos.storage.outputs.clean_stale` puts back on the next run.
 
 Everything is created with the user's umask (mode 0666 / 0777 before the
 umask), not the 0600 / 0700 of :mod:`tempfile`.
@@ -168,7 +168,7 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     Yields the temp folder to write into. On success every file and folder is
     fsynced and an existing ``path`` is replaced in one atomic exchange; on
     an exception the temp folder is removed and ``path`` is left as it was.
-    Use :func:`oreos.outputs.output_dir` for a user's ``--out``: it also
+    Use :func:`oreos.storage.outputs.output_dir` for a user's ``--out``: it also
     refuses folders oreos did not make and locks out a second writer.
     """
     path = Path(path)

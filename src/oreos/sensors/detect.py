@@ -17,7 +17,7 @@ azimuth step is the most common gap between neighbouring azimuths of one ring
 :func:`rank_presets` scores every preset of :mod:`oreos.sensors` against the
 detection (ring count, then how far its beams lie from the detected ones) and
 :func:`detected_sensor` turns the detection into a sensor for a YAML file
-(:func:`oreos.sensor_file.write_sensor_file`).
+(:func:`oreos.sensors.file.write_sensor_file`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from oreos.errors import SensorError
-from oreos.sensors import SENSORS, SensorPreset
+from oreos.sensors.presets import SENSORS, SensorPreset
 
 log = logging.getLogger(__name__)
 
@@ -301,7 +301,7 @@ def detected_sensor(det: DetectedSensor, name: str, *, cols: int | None = None, 
     maximum range is the scan's farthest return rounded up to 10 m; a beams' origin off the scan frame's
     is kept as every beam's ``beam_z_offsets_m``.
     """
-    from oreos.sensors import rows_centred_fov
+    from oreos.sensors.presets import rows_centred_fov
 
     fit = best_preset(det)
     width = cols or (SENSORS[fit.name].cols if fit is not None else det.azimuth_samples)

@@ -14,7 +14,7 @@ Every command that writes a folder (``build-map``, ``simulate``, ``demo``,
   refuses a second concurrent writer, naming its PID.
 - Temp folders of dead runs (their PID is gone) are removed on the next run.
 - Folders appear whole or not at all (:func:`output_dir`, built on
-  :func:`oreos.atomic.atomic_directory`).
+  :func:`oreos.storage.atomic.atomic_directory`).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from oreos import __version__
-from oreos.atomic import FORMAT_VERSION, OLD_TAG, TEMP_TAG, atomic_directory, atomic_write_json, fsync_dir, is_within
+from oreos.storage.atomic import FORMAT_VERSION, OLD_TAG, TEMP_TAG, atomic_directory, atomic_write_json, fsync_dir, is_within
 from oreos.errors import OutputError
 
 log = logging.getLogger(__name__)
