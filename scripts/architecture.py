@@ -159,37 +159,38 @@ def stage_graph(edges: Iterable[Edge], stages: Sequence[Sequence[str]]) -> dict[
 
 
 def draw(edges: Sequence[Edge], stages: Sequence[Sequence[str]], path: Path) -> None:
-    """The stages bottom-up as boxes, one row a stage, and an arrow for each package-to-package import
-    (width by how many imports it stands for)."""
+    """The import matrix of the packages in stage order: row = importing package, column = imported one,
+    the number = how many import statements. Every number lies below the diagonal: imports go down only."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+    import numpy as np
 
-    pos: dict[str, tuple[float, float]] = {}
-    for i, stage in enumerate(stages):
-        n = len(stage)
-        for j, pkg in enumerate(stage):
-            pos[pkg] = ((j - (n - 1) / 2) * 2.4, float(i))
-    fig, ax = plt.subplots(figsize=(7.5, 0.55 * len(stages) + 1.0))
-    counts = stage_graph(edges, stages)
-    for (a, b), n in sorted(counts.items()):
-        if a not in pos or b not in pos:
-            continue
-        (xa, ya), (xb, yb) = pos[a], pos[b]
-        rad = 0.35 if abs(ya - yb) > 1 else 0.0
-        side = 1 if (hash(a + b) % 2) else -1
-        ax.add_patch(FancyArrowPatch((xa + 0.9, ya), (xb + 0.9, yb), connectionstyle=f"arc3,rad={side * rad}",
-                                     arrowstyle="-|>", mutation_scale=8, lw=0.4 + 0.25 * min(n, 12) ** 0.5,
-                                     color="#4a6fa5", alpha=0.45))
-    for pkg, (x, y) in pos.items():
-        ax.add_patch(FancyBboxPatch((x - 1.0, y - 0.3), 2.0, 0.6, boxstyle="round,pad=0.02", fc="#f3efe0", ec="#555"))
-        ax.text(x, y, pkg, ha="center", va="center", fontsize=9, family="monospace")
-    ax.set_xlim(-4.0, 4.0)
-    ax.set_ylim(-0.8, len(stages) - 0.2)
-    ax.axis("off")
-    ax.set_title("oreos: one package a stage, lowest first; arrows are imports (always downward)", fontsize=9)
+    names = [pkg for stage in stages for pkg in stage]
+    at = {n: i for i, n in enumerate(names)}
+    counts = np.zeros((len(names), len(names)), int)
+    for (a, b), n in stage_graph(edges, stages).items():
+        if a in at and b in at:
+            counts[at[a], at[b]] = n
+    fig, ax = plt.subplots(figsize=(8.2, 7.4))
+    shown = np.where(counts > 0, np.log1p(counts), np.nan)
+    ax.imshow(shown, cmap="Blues", vmin=0, vmax=np.log1p(counts.max()) * 1.15)
+    for i in range(len(names)):
+        for j in range(len(names)):
+            if counts[i, j]:
+                ax.text(j, i, str(counts[i, j]), ha="center", va="center", fontsize=7,
+                        color="white" if counts[i, j] > 30 else "#123")
+    bounds = np.cumsum([len(s) for s in stages])[:-1] - 0.5
+    for b in bounds:
+        ax.axhline(b, color="#ccc", lw=0.5)
+        ax.axvline(b, color="#ccc", lw=0.5)
+    ax.plot([-0.5, len(names) - 0.5], [-0.5, len(names) - 0.5], color="#c44", lw=0.8)
+    ax.set_xticks(range(len(names)), names, rotation=60, ha="right", family="monospace", fontsize=8)
+    ax.set_yticks(range(len(names)), names, family="monospace", fontsize=8)
+    ax.set_xlabel("imported package (stage order, lowest first)")
+    ax.set_ylabel("importing package")
+    ax.set_title("Imports between packages of src/oreos: all below the diagonal (downward only)", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

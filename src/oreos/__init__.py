@@ -94,22 +94,6 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'oreos' has no attribute {name!r}")
 
 
-class _MovedModule(types.ModuleType):
-    """An old module path: every attribute is read from (and written to) the module that holds it now."""
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(sys.modules[self.__dict__["_oreos_target"]], name)
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name.startswith("__") or name == "_oreos_target":
-            super().__setattr__(name, value)
-        else:
-            setattr(sys.modules[self.__dict__["_oreos_target"]], name, value)
-
-    def __dir__(self) -> list[str]:
-        return dir(sys.modules[self.__dict__["_oreos_target"]])
-
-
 class _MovedLoader(importlib.abc.Loader):
     def __init__(self, target: str) -> None:
         self.target = target
@@ -120,9 +104,9 @@ class _MovedLoader(importlib.abc.Loader):
             DeprecationWarning,
             stacklevel=2,
         )
-        importlib.import_module(self.target)
-        module = _MovedModule(spec.name)
-        module.__dict__["_oreos_target"] = self.target
+        new = importlib.import_module(self.target)
+        module = types.ModuleType(spec.name, new.__doc__)
+        module.__dict__.update({k: v for k, v in vars(new).items() if not k.startswith("__")})  # a thin re-export
         return module
 
     def exec_module(self, module: types.ModuleType) -> None:
