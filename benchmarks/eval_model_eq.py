@@ -32,7 +32,7 @@ from oreos.models.weights import load_default, load_weights
 from oreos.sensors.projection import normalize_range, project, yaw_to_shift
 from oreos.training.data import load_worlds
 from oreos.training.sampling import augmented_yaw_deg, relative_yaw_batch_deg, roll_images
-from oreos.training.trainer import describe
+from oreos.training.batches import describe
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 ROTATIONS_DEG = (0, 30, 60, 90, 120, 150, 180)

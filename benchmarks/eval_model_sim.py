@@ -1,6 +1,6 @@
 """Recall@1 and yaw error of a trained model on held-out simulated worlds, per query rotation.
 
-The protocol of ``oreos train``'s validation (:func:`oreos.training.trainer.validate`):
+The protocol of ``oreos train``'s validation (:func:`oreos.training.validation.validate`):
 per world, map = first session, queries = the other session's scans at least
 3 m apart with a map scan within 1.5 m; a query counts as recalled when its
 nearest map descriptor lies within 1.5 m; the yaw error is that of the yaw
@@ -19,8 +19,9 @@ from pathlib import Path
 import torch
 
 from oreos.models.weights import load_default, load_weights
+from oreos.training.config import make_config
 from oreos.training.data import load_worlds
-from oreos.training.trainer import make_config, validate
+from oreos.training.validation import validate
 
 
 def main() -> int:

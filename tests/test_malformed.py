@@ -23,7 +23,8 @@ from oreos.models.base import ModelConfig
 from oreos.models.oreos import OreosNet
 from oreos.models.registry import build_model
 from oreos.models.weights import load_weights, save_weights
-from oreos.training.trainer import load_checkpoint, load_config, save_checkpoint
+from oreos.training.checkpoint import load_checkpoint, save_checkpoint
+from oreos.training.config import load_config
 from oreos.storage.validation import is_sha256
 from oreos.io.writers import write_kitti_bin, write_pcd, write_ply
 

@@ -18,16 +18,10 @@ from oreos.geometry import se2_to_matrix
 from oreos.models.weights import load_weights
 from oreos.training.cache import CachedSequence
 from oreos.training.sampling import TripletSampler
-from oreos.training.trainer import (
-    Trainer,
-    TrainingInterrupted,
-    TrainingSet,
-    learning_rate,
-    load_config,
-    make_batch,
-    make_config,
-    validate,
-)
+from oreos.training.batches import TrainingSet, make_batch
+from oreos.training.config import load_config, make_config
+from oreos.training.trainer import Trainer, TrainingInterrupted, learning_rate
+from oreos.training.validation import validate
 
 TINY = {"channels": [2, 4, 4], "pools": [[1, 2], [2, 2], [2, 2]], "fc_hidden": 16, "yaw_hidden": 8}
 ROWS, COLS = 8, 32
@@ -287,7 +281,7 @@ def test_cli_train_end_to_end_and_resume(tmp_path):
 def test_kill_between_tensor_and_json_write_still_resumes(tmp_path, monkeypatch):
     """A crash after the new tensors are written but before the JSON leaves a consistent pair."""
     torch.set_num_threads(1)
-    import oreos.training.trainer as tr
+    import oreos.training.checkpoint as tr
 
     run_to_end(tmp_path / "k", stop=2)
     before = json.loads((tmp_path / "k" / "checkpoint.json").read_text())
@@ -309,7 +303,7 @@ def test_a_second_checkpoint_at_the_same_step_cut_before_its_json_still_resumes(
     """The end of an epoch checkpoints again at the step a step's checkpoint was just written at; with other tensors
     and a Ctrl-C before its JSON, the JSON's own tensors are still there and match."""
     torch.set_num_threads(1)
-    import oreos.training.trainer as tr
+    import oreos.training.checkpoint as tr
 
     run_to_end(tmp_path / "s", stop=2)
     t = Trainer(tiny_config(), tiny_set(), tmp_path / "s")
@@ -421,3 +415,17 @@ def test_cli_train_from_a_ros_bag_with_poses_from_a_topic(tmp_path):
     res = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "world"), "--topic", "/points",
                                    "--out", str(tmp_path / "r2"), "--config", str(cfg)])
     assert res.exit_code == 1 and "are for ROS bags" in res.output
+
+
+def test_names_moved_out_of_the_trainer_module_still_import_with_a_warning():
+    import oreos.training.config as config_module
+    import oreos.training.curves as curves_module
+
+    with pytest.warns(DeprecationWarning, match="make_config moved to oreos.training.config"):
+        from oreos.training.trainer import make_config as old
+    assert old is config_module.make_config
+    with pytest.warns(DeprecationWarning, match="curves_figure moved to oreos.training.curves"):
+        from oreos.training.trainer import curves_figure as old_figure
+    assert old_figure is curves_module.curves_figure
+    with pytest.raises(ImportError):
+        from oreos.training.trainer import no_such_name  # noqa: F401

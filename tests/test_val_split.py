@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from oreos.cli.main import app
 from oreos.geometry import se2_to_matrix
 from oreos.training.cache import CachedSequence
-from oreos.training.trainer import curves_figure
+from oreos.training.curves import curves_figure
 from oreos.training.val_split import SplitConfig, split_validation
 from test_training_trainer import write_kitti_world
 

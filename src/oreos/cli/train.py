@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
         import torch
 
         from oreos.storage.outputs import check_output, claim
-        from oreos.training.trainer import load_config
+        from oreos.training.config import load_config
 
         cfg = load_config(config, {"arch": arch, "device": device, "epochs": epochs, "threads": threads,
                                    "steps_per_epoch": steps_per_epoch})
@@ -71,7 +71,8 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
            source: dict[str, Any] | None = None) -> None:
     """Cache the worlds, then train (resuming a run in ``out``), with progress bars."""
     from oreos.training.data import load_worlds
-    from oreos.training.trainer import Trainer, TrainingSet
+    from oreos.training.batches import TrainingSet
+    from oreos.training.trainer import Trainer
 
     with progress() as bar:
         task = bar.add_task("caching range images", total=None, info="")

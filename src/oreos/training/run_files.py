@@ -22,7 +22,7 @@ Step = Annotated[int, Field(ge=0)]
 
 
 class CheckpointMeta(BaseModel):
-    """What :func:`oreos.training.trainer.load_checkpoint` and the resume need of ``checkpoint.json``."""
+    """What :func:`oreos.training.checkpoint.load_checkpoint` and the resume need of ``checkpoint.json``."""
 
     model_config = ConfigDict(strict=True, extra="allow")
     format: Literal["oreos-checkpoint"]
