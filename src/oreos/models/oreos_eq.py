@@ -36,6 +36,11 @@ passes through the network exactly:
 
 In eval mode the batch norms are folded into the convolutions on the fly, and
 the activations run in ``channels_last`` layout (measured faster here).
+
+This module holds the model (:class:`OreosEq`) and its options; its layers, their
+eval-mode fusion and the GeM pooling are in :mod:`oreos.models.eq_layers`, the
+circular maths (normalisation, correlation, peak, soft label) in
+:mod:`oreos.models.circular`.
 """
 
 from __future__ import annotations
@@ -51,6 +56,21 @@ from torch import nn
 
 from oreos.errors import ConfigError
 from oreos.models.base import DescriptorModel, ModelConfig
+from oreos.models.circular import (  # noqa: F401 (re-exported: the names were first defined here)
+    as_orientation_batch,
+    circular_correlation,
+    circular_soft_label,
+    normalize_orientation,
+    parabolic_peak,
+    wrap_deg_t,
+)
+from oreos.models.eq_layers import (
+    GEM_EPS,
+    CircularConvBN,
+    fused_heads,
+    gem_over_azimuth,
+    trunk_out_rows,
+)
 from oreos.models.gaps import fill_vertical_gaps
 
 log = logging.getLogger(__name__)
@@ -58,10 +78,6 @@ log = logging.getLogger(__name__)
 ARCH = "oreos-eq"
 CONFIDENCE_HALF_WIDTH_COLS: int = 2
 """Half width, in columns of ``w``, of the window around the peak whose softmax mass is the confidence."""
-
-GEM_P: int = 3
-"""GeM exponent (fixed: an integer power is ten times faster than a learned one here)."""
-GEM_EPS: float = 1e-6
 
 DEFAULT_EXTRA: dict[str, Any] = {
     # Output channels of the trunk's convolutions (each halves the rows).
@@ -82,87 +98,6 @@ DEFAULT_EXTRA: dict[str, Any] = {
     # takes a return from (0: none). 2 closes missing rings and dropped returns; older weights have 0.
     "fill_gaps": 0,
 }
-
-
-def wrap_deg_t(angle_deg: torch.Tensor) -> torch.Tensor:
-    """Wrap a tensor of angles into [-180, 180)."""
-    return torch.remainder(angle_deg + 180.0, 360.0) - 180.0
-
-
-def circular_correlation(w_query: torch.Tensor, w_map: torch.Tensor) -> torch.Tensor:
-    """Circular cross-correlation over the last axis, summed over channels.
-
-    ``corr[..., s] = sum_c sum_n w_map[..., c, n] * w_query[..., c, (n + s) % N]``,
-    so ``corr`` peaks at ``s = k`` when ``w_query == roll(w_map, k)``. Inputs
-    ``(B, C, N)`` (batch dims broadcast); output float32 ``(B, N)``.
-    """
-    if w_query.shape[-1] != w_map.shape[-1] or w_query.shape[-2] != w_map.shape[-2]:
-        raise ConfigError(
-            f"orientation descriptors do not match: query {tuple(w_query.shape)} vs map {tuple(w_map.shape)}"
-        )
-    n = w_query.shape[-1]
-    q = torch.fft.rfft(w_query.float(), dim=-1)
-    m = torch.fft.rfft(w_map.float(), dim=-1)
-    return torch.fft.irfft((q * m.conj()).sum(dim=-2), n=n, dim=-1)
-
-
-def parabolic_peak(corr: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Integer argmax of a circular curve ``(B, N)`` and its sub-sample offset in [-0.5, 0.5]."""
-    n = corr.shape[-1]
-    idx = corr.argmax(dim=-1)
-    y0 = corr.gather(-1, idx[:, None])[:, 0]
-    ym = corr.gather(-1, ((idx - 1) % n)[:, None])[:, 0]
-    yp = corr.gather(-1, ((idx + 1) % n)[:, None])[:, 0]
-    denom = ym - 2.0 * y0 + yp
-    safe = torch.where(denom < 0, denom, torch.full_like(denom, -1.0))
-    offset = torch.where(denom < 0, 0.5 * (ym - yp) / safe, torch.zeros_like(denom))
-    return idx, offset.clamp(-0.5, 0.5)
-
-
-def circular_soft_label(target_cols: torch.Tensor, n: int, sigma_cols: float) -> torch.Tensor:
-    """``(B, n)`` circular Gaussian distributions centred on fractional shifts ``target_cols (B,)``."""
-    s = torch.arange(n, dtype=torch.float32, device=target_cols.device)
-    d = torch.remainder(s[None, :] - target_cols[:, None] + n / 2.0, float(n)) - n / 2.0
-    label = torch.exp(-0.5 * (d / sigma_cols) ** 2)
-    return label / label.sum(dim=-1, keepdim=True)
-
-
-class _ConvBN(nn.Module):
-    """Conv (valid along columns, zero-padded rows) + BatchNorm + ReLU."""
-
-    def __init__(self, c_in: int, c_out: int, *, row_stride: int, col_dilation: int) -> None:
-        super().__init__()
-        self.conv = nn.Conv2d(c_in, c_out, (3, 3), stride=(row_stride, 1), padding=(1, 0),
-                              dilation=(1, col_dilation), bias=False)
-        self.bn = nn.BatchNorm2d(c_out)
-        self.col_halo = col_dilation  # kernel 3: one dilated tap each side
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Circular padding by this layer's own halo, so that batch statistics see each column once."""
-        h = self.col_halo
-        return F.relu(self.bn(self.conv(torch.cat([x[..., -h:], x, x[..., :h]], dim=-1))))
-
-    def fused(self) -> nn.Conv2d:
-        """A plain convolution equal to conv + eval-mode BN (channels_last weights)."""
-        conv = nn.Conv2d(self.conv.in_channels, self.conv.out_channels, self.conv.kernel_size,
-                         stride=self.conv.stride, padding=self.conv.padding, dilation=self.conv.dilation,
-                         bias=True)
-        scale, shift = _bn_affine(self.bn)
-        conv.weight.data.copy_(self.conv.weight * scale[:, None, None, None])
-        conv.bias.data.copy_(shift)
-        return conv.to(memory_format=torch.channels_last).requires_grad_(False)
-
-
-def _bn_affine(bn: nn.modules.batchnorm._BatchNorm) -> tuple[torch.Tensor, torch.Tensor]:
-    """Eval-mode batch norm as ``x * scale + shift``."""
-    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-    return scale, bn.bias - bn.running_mean * scale
-
-
-def _out_rows(rows: int, n_layers: int) -> int:
-    for _ in range(n_layers):
-        rows = (rows - 1) // 2 + 1  # kernel 3, padding 1, stride 2
-    return rows
 
 
 class OreosEq(DescriptorModel):
@@ -203,13 +138,13 @@ class OreosEq(DescriptorModel):
         layers = []
         c_in = 1
         for c_out, dil in zip(channels, dilations):
-            layers.append(_ConvBN(c_in, c_out, row_stride=2, col_dilation=dil))
+            layers.append(CircularConvBN(c_in, c_out, row_stride=2, col_dilation=dil))
             c_in = c_out
         self.trunk = nn.ModuleList(layers)
         self.col_halo = sum(layer.col_halo for layer in layers)
         if self.col_halo > config.cols:
             raise ConfigError(f"trunk column halo {self.col_halo} exceeds the image width {config.cols}")
-        self.trunk_rows = _out_rows(config.rows, len(layers))
+        self.trunk_rows = trunk_out_rows(config.rows, len(layers))
 
         hid = int(extra["orient_hidden"])
         k = int(extra["orient_kernel"])
@@ -266,18 +201,13 @@ class OreosEq(DescriptorModel):
                 return plan
         tensors = [*self.parameters(), *self.buffers()]
         with torch.inference_mode(False), torch.no_grad():
-            scale, shift = _bn_affine(self.place_bn)
-            hid, ph = self.orient_in.out_channels, self.place_expand.out_channels
-            heads = nn.Conv2d(self.orient_in.in_channels, hid + ph, self.orient_in.kernel_size)
-            heads.weight.data.copy_(torch.cat(
-                [self.orient_in.weight, self.place_expand.weight * scale[:, None, None, None]]))
-            heads.bias.data.copy_(torch.cat([self.orient_in.bias, shift]))
+            heads = fused_heads(self.orient_in, self.place_expand, self.place_bn)
             plan = {
                 "tensors": tensors,
                 "key": tuple((t.data_ptr(), t._version) for t in tensors),
                 "trunk": [layer.fused() for layer in self.trunk],
-                "heads": heads.to(memory_format=torch.channels_last).requires_grad_(False),
-                "hid": hid,
+                "heads": heads,
+                "hid": self.orient_in.out_channels,
             }
         object.__setattr__(self, "_plan", plan)  # not a submodule: never saved
         return plan
@@ -321,8 +251,7 @@ class OreosEq(DescriptorModel):
         return normalize_orientation(self.orient_out(h))
 
     def _place(self, x: torch.Tensor) -> torch.Tensor:
-        g = x.pow(GEM_P).mean(dim=-1).pow(1.0 / GEM_P)  # GeM over azimuth: invariant to column rolls
-        return F.normalize(self.place_fc(g), dim=-1)
+        return F.normalize(self.place_fc(gem_over_azimuth(x)), dim=-1)
 
     # ---------------------------------------------------------------- yaw
     def correlation(self, w_query: torch.Tensor, w_map: torch.Tensor, *, map_normalized: bool = False) -> torch.Tensor:
@@ -332,7 +261,7 @@ class OreosEq(DescriptorModel):
         normalised (:func:`normalize_orientation`; float16 storage leaves its norm within 1e-3 of 1), so
         it is not normalised again (1 of 2.3 ms when 50 places are re-ranked).
         """
-        wq, wm = _as_batch(w_query), _as_batch(w_map)
+        wq, wm = as_orientation_batch(w_query), as_orientation_batch(w_map)
         if wq.shape[-2:] != (self.config.orient_dim, self.w_cols):
             raise ConfigError(
                 f"orientation descriptor must be (B, {self.config.orient_dim}, {self.w_cols}), "
@@ -389,21 +318,3 @@ class OreosEq(DescriptorModel):
         """Bytes per place of ``v`` (float32) and of ``w`` (packed float16)."""
         return {"v": 4 * self.config.place_dim, "w": 2 * self.config.orient_dim * self.w_cols}
 
-
-def normalize_orientation(w: torch.Tensor) -> torch.Tensor:
-    """Zero-mean over azimuth per channel, then unit L2 norm over (channels, columns).
-
-    Both steps commute with a roll of the columns. Idempotent.
-    """
-    w = w - w.mean(dim=-1, keepdim=True)
-    norm = w.flatten(-2).norm(dim=-1).clamp_min(1e-12)
-    return w / norm[..., None, None]
-
-
-def _as_batch(w: torch.Tensor) -> torch.Tensor:
-    w = torch.as_tensor(w)
-    if w.ndim == 2:
-        return w[None]
-    if w.ndim != 3:
-        raise ConfigError(f"orientation descriptor must be (B, C, cols) or (C, cols), got {tuple(w.shape)}")
-    return w
