@@ -16,7 +16,9 @@ pytest.importorskip("rosbags", reason="the ros extra (rosbags) is not installed:
 
 from oreos.cli.main import app  # noqa: E402
 from oreos.datasets.factory import open_dataset  # noqa: E402
-from oreos.datasets.rosbag import PoseTrack, RosbagDataset, header_stamp_ns, interpolate_poses, is_bag  # noqa: E402
+from oreos.datasets.bag_reader import header_stamp_ns, is_bag  # noqa: E402
+from oreos.datasets.pose_tracks import PoseTrack, interpolate_poses  # noqa: E402
+from oreos.datasets.rosbag import RosbagDataset  # noqa: E402
 from oreos.errors import DatasetError, ScanReadError  # noqa: E402
 from oreos.geometry import rotate_points_yaw, se2_to_matrix, wrap_deg, yaw_deg_of  # noqa: E402
 from oreos.io import pointcloud2 as pc2  # noqa: E402

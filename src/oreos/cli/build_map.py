@@ -101,7 +101,7 @@ def _data_or_cloud(data: Path | None, from_cloud: Path | None, poses: Path | Non
 def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses: Path | None) -> dict[str, Any]:
     """The keyword arguments of ``open_dataset`` for the bag / poses options; refuses those that do not apply."""
     from oreos.datasets.factory import guess_dataset_format
-    from oreos.datasets.rosbag import is_bag
+    from oreos.datasets.bag_reader import is_bag
     from oreos.errors import ConfigError
 
     bag = is_bag(data)

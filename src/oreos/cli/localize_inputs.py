@@ -78,7 +78,8 @@ def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
     """Every bag among ``paths`` opened on its PointCloud2 topic, and every Velodyne pcap (before any scan is
     localized): each message or turn is a scan."""
     from oreos.datasets.pcap import VelodynePcapDataset, is_pcap
-    from oreos.datasets.rosbag import RosbagDataset, is_bag
+    from oreos.datasets.bag_reader import is_bag
+    from oreos.datasets.rosbag import RosbagDataset
     from oreos.errors import ConfigError
 
     bags: dict[Path, Any] = {}
@@ -121,7 +122,7 @@ def expand_folders(paths: list[Path]) -> list[Path]:
     without scans, stay."""
     from oreos.datasets.base import visible
     from oreos.datasets.folder import SCAN_EXTENSIONS
-    from oreos.datasets.rosbag import is_bag
+    from oreos.datasets.bag_reader import is_bag
 
     out: list[Path] = []
     for p in paths:

@@ -21,7 +21,7 @@ sensor_app = typer.Typer(name="sensor", help="Sensors: guess one from a scan (de
 def first_scan(path: Path) -> np.ndarray:
     """The points of a scan file, or of the first scan of a Velodyne pcap or a ROS bag."""
     from oreos.datasets.pcap import is_pcap
-    from oreos.datasets.rosbag import is_bag
+    from oreos.datasets.bag_reader import is_bag
     from oreos.io.readers import read_scan
 
     if not (is_pcap(path) or is_bag(path)):

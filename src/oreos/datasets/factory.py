@@ -34,7 +34,7 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
     ``.bin``) with a ``poses_file`` is a prebuilt map: each pose's scan is rendered from it, see
     :mod:`oreos.datasets.cloud_map`.
     """
-    from oreos.datasets.rosbag import is_bag
+    from oreos.datasets.bag_reader import is_bag
 
     path = Path(path)
     if not path.exists():

@@ -121,7 +121,7 @@ class VelodynePcapDataset(ScanDataset):
         return iter(_decoder().read_pcap(str(self.root), self._config()))
 
     def _poses_from_file(self, pf: Path, max_dt_s: float) -> None:
-        from oreos.datasets.rosbag import interpolate_poses, pose_track_from_file
+        from oreos.datasets.pose_tracks import interpolate_poses, pose_track_from_file
 
         track, poses = pose_track_from_file(pf)
         if track is None:
