@@ -32,7 +32,7 @@ def model():
 def test_load_reads_no_array(tmp_path, monkeypatch):
     out = tiny_map(6).save(tmp_path / "map")
     import oreos.map.store as store
-    import oreos.map.place_map as mapping
+    import oreos.map.folder as mapping
 
     def no_reading(*args, **kwargs):
         raise AssertionError("an array was read or hashed at load")

@@ -132,6 +132,34 @@ def test_build_frames_selecting_nothing_is_an_error(street):
         PlaceMap.build(ds, ProfileModel(), frames="500-600")
 
 
+def test_build_record_hand_computed_and_the_local_builds_own(street):
+    """The one build record (oreos.map.build.build_record) of the local and the Ray build."""
+    from oreos.map.build import build_record
+
+    class Seq:
+        root = Path("/data/seq07")
+        name = "seq07"
+
+    fits = [(0.50, 0.00, 0.90), (0.70, 0.10, 0.80), (0.60, 0.20, 1.00)]
+    rec = build_record(Seq(), frames=np.array([3, 5]), every_m=2.0, cloud_max_range_m=60.0, fits=fits, places=3,
+                       elapsed_s=1.5)
+    assert rec["dataset"] == "/data/seq07" and rec["dataset_name"] == "seq07"
+    assert rec["frames"] == [3, 5] and all(type(f) is int for f in rec["frames"])  # JSON-able, not numpy ints
+    assert rec["every_m"] == 2.0 and rec["cloud_max_range_m"] == 60.0
+    assert (rec["median_image_fill"], rec["median_outside_fov"], rec["median_row_share"]) == (0.6, 0.1, 0.9)
+    assert rec["build_s"] == 1.5 and rec["scans_per_s"] == 2.0
+    assert build_record(Seq(), frames="0-9", every_m=None, cloud_max_range_m=60.0, fits=fits, places=3,
+                        elapsed_s=0.0)["scans_per_s"] is None
+    assert build_record(Seq(), frames="0-9", every_m=None, cloud_max_range_m=60.0, fits=fits, places=3,
+                        elapsed_s=0.0)["frames"] == "0-9"
+    _, ds = street
+    pm = PlaceMap.build(ds, ProfileModel(), every_m=None, frames="1,3")
+    assert sorted(pm.info) == sorted(rec) == sorted([
+        "dataset", "dataset_name", "frames", "every_m", "cloud_max_range_m", "median_image_fill",
+        "median_outside_fov", "median_row_share", "build_s", "scans_per_s", "oreos_version", "created_utc"])
+    assert pm.info["frames"] == "1,3" and pm.sessions[0]["added_utc"] == pm.info["created_utc"]
+
+
 # ------------------------------------------------------------------ save / load
 def test_round_trip_keeps_everything(tmp_path):
     pm = tiny_map()

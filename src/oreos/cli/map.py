@@ -95,7 +95,8 @@ def add_cmd(
     from oreos.datasets.factory import open_dataset
     from oreos.localization.localizer import load_map_model
     from oreos.map.ops import add_session
-    from oreos.map.place_map import PlaceMap, check_model_matches
+    from oreos.map.folder import check_model_matches
+    from oreos.map.place_map import PlaceMap
     from oreos.storage.outputs import check_output, locked
 
     manifest = PlaceMap.read_manifest(map_dir)

@@ -57,7 +57,8 @@ from oreos.errors import MapError, OreosError
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
 from oreos.localization.result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
 from oreos.localization.config import LocalizerConfig
-from oreos.map.place_map import PlaceMap, check_model_matches, describe_images, scan_to_input
+from oreos.map.folder import check_model_matches
+from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
 from oreos.localization.retrieval import can_rerank, rerank

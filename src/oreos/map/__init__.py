@@ -6,6 +6,8 @@ Modules, from the file format up:
 - :mod:`~oreos.map.store`: arrays opened without reading them, folder verification;
 - :mod:`~oreos.map.index`: the kNN search over ``v`` (faiss, exact or IVF);
 - :mod:`~oreos.map.describe`: scans -> range images -> descriptors, as a map and a query both do;
+- :mod:`~oreos.map.build`: a dataset described into a map's arrays, and the build record (local and Ray builds);
+- :mod:`~oreos.map.folder`: a map's folder written whole, and opened without reading its arrays;
 - :mod:`~oreos.map.place_map`: :class:`~oreos.map.place_map.PlaceMap` (build, save, load);
 - :mod:`~oreos.map.ops`: ``oreos map merge | add | remove | index``.
 

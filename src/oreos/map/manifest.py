@@ -1,4 +1,4 @@
-"""The place map's ``manifest.json``: its schema, its own checksum, and the checks of its arrays.
+"""The place map's ``manifest.json``: its schema, its own checksum, writing it, and the checks of its arrays.
 
 :func:`read_manifest` checks, in this order: the folder and the file, the
 JSON itself, ``format`` and ``format_version`` (an int, not a bool), the
@@ -40,6 +40,9 @@ MAP_LAYOUT = 2
 """Layout 1: the six arrays, the index rebuilt at load. Layout 2: sessions, an optional place -> scan table
 and a persistent search index (``index.faiss``); layout-1 maps still load (one session, an index in memory)."""
 INDEX_KINDS = ("exact", "ivf", "hnsw")
+CLOUD_SCALE_M = 0.01
+"""Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
+WORLD_FRAME = "poses are T_world_sensor of the dataset's LiDAR frame, z up"
 
 Count = Annotated[int, Field(ge=0, le=1 << 40)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -152,9 +155,33 @@ def manifest_digest(manifest: dict[str, Any]) -> str:
 
 def with_digest(manifest: dict[str, Any]) -> dict[str, Any]:
     """``manifest`` as JSON gives it back (str keys, lists), with its :data:`DIGEST_FIELD` set
-    (what :meth:`PlaceMap.save` writes)."""
+    (what :func:`write_manifest` writes)."""
     manifest = json.loads(json.dumps(manifest))
     return {**manifest, DIGEST_FIELD: manifest_digest(manifest)}
+
+
+def write_manifest(folder: Path, *, num_places: int, sensor: dict[str, Any], model: dict[str, Any],
+                   cloud_voxel_m: float, arrays: dict[str, Any], sessions: list[dict[str, Any]],
+                   index: dict[str, Any], build: dict[str, Any]) -> dict[str, Any]:
+    """Write ``folder/manifest.json`` of a map folder being written (a saved map or a composed one), with its
+    digest; ``sensor`` is the sensor's record, ``arrays`` and ``index`` the written files' entries. Returns it."""
+    manifest = with_digest({
+        "format": MAP_FORMAT,
+        "format_version": FORMAT_VERSION,
+        "layout": MAP_LAYOUT,
+        "oreos_version": __version__,
+        "num_places": num_places,
+        "sensor": sensor,
+        "model": model,
+        "cloud": {"voxel_m": cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
+        "world_frame": WORLD_FRAME,
+        "arrays": arrays,
+        "sessions": sessions,
+        "index": index,
+        "build": build,
+    })
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return manifest
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:

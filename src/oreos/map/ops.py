@@ -13,7 +13,6 @@ re-fills the first map's trained index (:meth:`~oreos.map.index.DescriptorIndex.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -23,13 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from oreos import __version__
-from oreos.storage.atomic import FORMAT_VERSION
 from oreos.errors import MapError
-from oreos.map.manifest import MANIFEST, MAP_FORMAT, MAP_LAYOUT, with_digest
-from oreos.map.index import INDEX_FILE, DescriptorIndex
-from oreos.map.store import sha256_file, write_array
-from oreos.map.place_map import CLOUD_SCALE_M, PlaceMap, same_model
+from oreos.map.describe import same_model
+from oreos.map.folder import save_index
+from oreos.map.index import DescriptorIndex
+from oreos.map.manifest import write_manifest
+from oreos.map.place_map import PlaceMap
+from oreos.map.store import write_array
 from oreos.sensors.file import sensor_record
 
 log = logging.getLogger(__name__)
@@ -115,21 +114,11 @@ def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, An
         }
         if not identity:
             arrays["place_scan"] = write_array(tmp / "place_scan.npy", [all_place_scan], np.int64, (n,))
-        search = index(np.load(tmp / "v.npy", mmap_mode="r"))
-        entry = search.save(tmp / INDEX_FILE)
-        if entry.get("file"):
-            entry["sha256"] = sha256_file(tmp / INDEX_FILE)
+        entry = save_index(index(np.load(tmp / "v.npy", mmap_mode="r")), tmp)
         counts = np.bincount(np.concatenate(session_parts), minlength=max(s["id"] for s in sessions) + 1)
         sessions = [{**s, "num_places": int(counts[s["id"]])} for s in sessions if counts[s["id"]] > 0]
-        manifest = {
-            "format": MAP_FORMAT, "format_version": FORMAT_VERSION, "layout": MAP_LAYOUT,
-            "oreos_version": __version__, "num_places": n, "sensor": sensor_record(first.sensor),
-            "model": first.model,
-            "cloud": {"voxel_m": first.cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
-            "world_frame": "poses are T_world_sensor of the dataset's LiDAR frame, z up",
-            "arrays": arrays, "sessions": sessions, "index": entry, "build": info,
-        }
-        (tmp / MANIFEST).write_text(json.dumps(with_digest(manifest), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        write_manifest(tmp, num_places=n, sensor=sensor_record(first.sensor), model=first.model,
+                       cloud_voxel_m=first.cloud_voxel_m, arrays=arrays, sessions=sessions, index=entry, build=info)
     return Path(path)
 
 

@@ -34,11 +34,14 @@ naming the file, at load or at the first use of a file changed since.
 Search over ``v``: :class:`~oreos.map.index.DescriptorIndex`, saved with the
 map and loaded, not rebuilt. Sessions, adding, merging and removing them:
 :mod:`oreos.map.ops`.
+
+This module holds the class, :class:`PlaceMap`; describing a dataset into a
+map's arrays and the build record are :mod:`oreos.map.build`, writing and
+opening the folder :mod:`oreos.map.folder`.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -48,11 +51,8 @@ from typing import Any
 
 import numpy as np
 
-from oreos import __version__
-from oreos.storage.atomic import FORMAT_VERSION
-from oreos.errors import ConfigError, MapError, OreosError
-from oreos.map.manifest import ARRAY_DTYPES, MANIFEST, MAP_FORMAT, MAP_LAYOUT, check_arrays, with_digest
-from oreos.map.manifest import read_manifest as _read_manifest
+from oreos.errors import MapError
+from oreos.map.build import build_record, describe_dataset, place_map_fields, plan_build
 from oreos.map.describe import (  # noqa: F401 (re-exported: the names were first defined here)
     check_model_sensor,
     describe_images,
@@ -65,26 +65,20 @@ from oreos.map.describe import (  # noqa: F401 (re-exported: the names were firs
     scan_to_input,
     select_frames,
 )
+from oreos.map.folder import check_model_matches, open_map_folder, write_map_folder  # noqa: F401 (re-exported)
 from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
-from oreos.map.store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
+from oreos.map.manifest import ARRAY_DTYPES, CLOUD_SCALE_M, check_arrays  # noqa: F401 (CLOUD_SCALE_M re-exported)
+from oreos.map.manifest import read_manifest as _read_manifest
+from oreos.map.store import FileGuard
 from oreos.models.base import DescriptorModel
-from oreos.registration import downsample
-from oreos.sensors.file import sensor_from_record, sensor_record
 from oreos.sensors.presets import SensorPreset
-from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
-CLOUD_SCALE_M = 0.01
-"""Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
 ARRAYS: tuple[str, ...] = tuple(ARRAY_DTYPES)
 
 
 # --------------------------------------------------------------------------- the map
-def _sensor_dict(sensor: SensorPreset) -> dict[str, Any]:
-    return sensor_record(sensor)  # the whole definition: a map of a sensor file needs no file to load
-
-
 @dataclass
 class PlaceMap:
     """Places with poses, descriptors and clouds; see the module docstring.
@@ -219,7 +213,7 @@ class PlaceMap:
         batch_size: int = 16,
         on_progress: Callable[[int, int], None] | None = None,
     ) -> PlaceMap:
-        """Describe the chosen frames of a dataset with poses.
+        """Describe the chosen frames of a dataset with poses (see :mod:`oreos.map.build`).
 
         ``frames``: frame numbers (a spec string, see :func:`parse_frames`, or
         a list); ``every_m``: keep a frame only if it is at least this far from
@@ -227,74 +221,19 @@ class PlaceMap:
         to the dataset's, then the model's. ``on_progress(done, total)`` is
         called after each batch.
         """
-        if getattr(dataset, "poses", None) is None:
-            raise MapError(f"dataset {getattr(dataset, 'name', dataset)!r} has no poses; a map needs the pose of every place")
-        if cloud_voxel_m <= 0:
-            raise ConfigError(f"cloud_voxel_m must be > 0, got {cloud_voxel_m}")
-        preset = get_sensor(sensor or getattr(dataset, "sensor", None) or model.config.sensor)
-        check_model_sensor(model, preset)
-        positions = select_frames(dataset, frames, every_m)
-        if len(positions) == 0:
-            raise MapError(f"dataset {dataset.name!r} yields no places")
+        preset, positions = plan_build(dataset, model, sensor=sensor, frames=frames, every_m=every_m,
+                                       cloud_voxel_m=cloud_voxel_m)
         model.eval()
-        max_range = float(model.config.max_range_m)
         t0 = time.perf_counter()
-        vs: list[np.ndarray] = []
-        ws: list[np.ndarray] = []
-        clouds: list[np.ndarray] = []
-        batch: list[np.ndarray] = []
-        fits: list[tuple[float, float, float]] = []
-
-        def flush() -> None:
-            if batch:
-                v, w = describe_images(model, np.stack(batch))
-                vs.append(v)
-                ws.append(w.astype(np.float16))
-                batch.clear()
-
-        for done, pos in enumerate(positions, 1):
-            points = dataset.read_points(int(pos))
-            batch.append(scan_to_input(points, preset, max_range))
-            fits.append(scan_fit(points, batch[-1], preset))
-            cloud = downsample(points, cloud_voxel_m, max_range_m=cloud_max_range_m)
-            clouds.append(np.round(cloud / CLOUD_SCALE_M).astype(np.int16))
-            if len(batch) >= batch_size:
-                flush()
-                if on_progress:
-                    on_progress(done, len(positions))
-        flush()
-        if on_progress:
-            on_progress(len(positions), len(positions))
+        described = describe_dataset(dataset, model, preset, positions, cloud_voxel_m=cloud_voxel_m,
+                                     cloud_max_range_m=cloud_max_range_m, batch_size=batch_size,
+                                     on_progress=on_progress)
         elapsed = time.perf_counter() - t0
-        offsets = np.zeros(len(clouds) + 1, np.int64)
-        offsets[1:] = np.cumsum([len(c) for c in clouds])
-        info = {
-            "dataset": str(getattr(dataset, "root", getattr(dataset, "name", ""))),
-            "dataset_name": getattr(dataset, "name", ""),
-            "frames": frames if isinstance(frames, str) or frames is None else [int(f) for f in frames],
-            "every_m": every_m,
-            "cloud_max_range_m": cloud_max_range_m,
-            **median_fit(fits),  # how the scans fit the sensor: the reference of the localizer's sensor checks
-            "build_s": round(elapsed, 3),
-            "scans_per_s": round(len(positions) / elapsed, 2) if elapsed > 0 else None,
-            "oreos_version": __version__,
-            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        }
+        info = build_record(dataset, frames=frames, every_m=every_m, cloud_max_range_m=cloud_max_range_m,
+                            fits=described.fits, places=len(positions), elapsed_s=elapsed)
         log.info("described %d places in %.1f s (%.1f scans/s)", len(positions), elapsed, len(positions) / max(elapsed, 1e-9))
-        return cls(
-            sensor=preset,
-            model=model_identity(model),
-            poses=np.asarray(dataset.poses)[positions].astype(np.float64),
-            frame_ids=np.asarray(dataset.frame_ids, dtype=np.int64)[positions],
-            v=np.concatenate(vs).astype(np.float32),
-            w=np.concatenate(ws),
-            cloud_offsets=offsets,
-            cloud_cm=np.concatenate(clouds) if clouds else np.zeros((0, 3), np.int16),
-            cloud_voxel_m=float(cloud_voxel_m),
-            info=info,
-            sessions=[{"id": 0, "name": str(getattr(dataset, "name", "") or "session 0"), "num_places": len(positions),
-                       "dataset": info["dataset"], "added_utc": info["created_utc"]}],
-        )
+        return cls(**place_map_fields(dataset, model, preset, positions, v=described.v, w=described.w,
+                                      clouds=described.clouds, cloud_voxel_m=cloud_voxel_m, info=info))
 
     # ---------------------------------------------------------------- save / load
     def save(self, path: str | Path, *, force: bool = False, index: str = "auto") -> Path:
@@ -307,8 +246,6 @@ class PlaceMap:
         A path holding anything oreos did not make is refused, see
         :mod:`oreos.storage.outputs` (``force``: replace another kind of oreos output).
         """
-        from oreos.storage.outputs import output_dir
-
         path = Path(path)
         if path.exists() and not path.is_dir():
             raise MapError(f"{path}: exists and is not a folder; choose another --out")
@@ -319,30 +256,9 @@ class PlaceMap:
                                    search.kind == "exact" and len(self) >= AUTO_APPROX_MIN_PLACES):
             search = None  # another kind asked for, or an exact index in memory where auto wants IVF
         search = search or DescriptorIndex(self.v, index)
-        with output_dir(path, "map", force=force) as tmp:
-            arrays = {name: write_array(tmp / f"{name}.npy", [arr], arr.dtype, tuple(arr.shape))
-                      for name, arr in self._arrays().items()}
-            entry = search.save(tmp / INDEX_FILE)
-            if entry.get("file"):
-                entry["sha256"] = sha256_file(tmp / INDEX_FILE)
-            manifest = {
-                "format": MAP_FORMAT,
-                "format_version": FORMAT_VERSION,
-                "layout": MAP_LAYOUT,
-                "oreos_version": __version__,
-                "num_places": len(self),
-                "sensor": _sensor_dict(self.sensor),
-                "model": self.model,
-                "cloud": {"voxel_m": self.cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
-                "world_frame": "poses are T_world_sensor of the dataset's LiDAR frame, z up",
-                "arrays": arrays,
-                "sessions": self.sessions,
-                "index": entry,
-                "build": {k: v for k, v in self.info.items() if k != "path"},
-            }
-            (tmp / MANIFEST).write_text(json.dumps(with_digest(manifest), indent=2, sort_keys=True) + "\n",
-                                        encoding="utf-8")
-        return path
+        return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model=self.model,
+                                cloud_voxel_m=self.cloud_voxel_m, sessions=self.sessions,
+                                build={k: v for k, v in self.info.items() if k != "path"}, force=force)
 
     @classmethod
     def read_manifest(cls, path: str | Path) -> dict[str, Any]:
@@ -354,42 +270,9 @@ class PlaceMap:
         """Open a map folder without reading its arrays: the manifest is checked (version, its own
         checksum, schema), every array's header against it and its file size (the cheap check), and,
         if given, the model. ``verify``: also the SHA-256 of every file and finite poses and
-        descriptors (reads everything; ``oreos map verify``)."""
+        descriptors (reads everything; ``oreos map verify``). See :func:`oreos.map.folder.open_map_folder`."""
         path = Path(path)
-        manifest = cls.read_manifest(path)
-        if model is not None:
-            check_model_matches(manifest, model, path)
-        rows = {name: open_entry(path, entry) for name, entry in manifest["arrays"].items()
-                if name in ARRAY_DTYPES or name in ("session", "place_scan")}
-        guards: list[FileGuard] = list(rows.values())
-        index_entry = manifest.get("index")
-        if index_entry and index_entry.get("file"):
-            ipath = path / index_entry["file"]
-            if not ipath.is_file():
-                raise MapError(f"{ipath}: missing from the map folder {path}; rebuild it with `oreos map index {path}`")
-            guards.append(FileGuard(ipath))
-        if verify:
-            problems = verify_folder(path, manifest)
-            if problems:
-                raise MapError(problems[0] + "; rebuild the map")
-            check_arrays(rows, str(path))
-        sensor_info = manifest["sensor"]
-        try:
-            sensor = sensor_from_record(sensor_info, path / MANIFEST)
-        except OreosError:
-            raise MapError(f"{path / MANIFEST}: unknown sensor {sensor_info['name']!r}") from None
-        if (sensor.rows, sensor.cols) != (sensor_info["rows"], sensor_info["cols"]):
-            raise MapError(f"{path / MANIFEST}: sensor {sensor.name!r} is now {sensor.rows}x{sensor.cols}, "
-                           f"the map was built for {sensor_info['rows']}x{sensor_info['cols']}")
-        # the bulk, w and the clouds, is read a few rows at a time; the per-place arrays (136 bytes a place)
-        # and v are memory-mapped: numpy arrays, their pages read when touched
-        arrays: dict[str, Any] = {name: rows[name] if name in ("w", "cloud_cm") else mapped(rows[name])
-                                  for name in ARRAY_DTYPES}
-        extra = {name: mapped(rows[name]) for name in ("session", "place_scan") if name in rows}
-        return cls(sensor=sensor, model=manifest["model"], cloud_voxel_m=float(manifest["cloud"]["voxel_m"]),
-                   info=dict(manifest.get("build", {}), path=str(path)), session=extra.get("session"),
-                   sessions=list(manifest.get("sessions") or []), place_scan=extra.get("place_scan"),
-                   index_entry=index_entry, path=path, _guards=guards, **arrays)
+        return cls(**open_map_folder(path, cls.read_manifest(path), model, verify=verify))
 
 
 class _ByPlace:
@@ -404,16 +287,3 @@ class _ByPlace:
     def __getitem__(self, places: Any) -> np.ndarray:
         return self.pm.w_of(np.asarray(places, dtype=np.int64))
 
-
-def check_model_matches(manifest: dict[str, Any], model: DescriptorModel, path: Path | str) -> None:
-    """MapError unless ``model`` is the model the map was built with."""
-    want = manifest["model"]
-    have = model_identity(model)
-    if want.get("arch") != have["arch"]:
-        raise MapError(f"{path}: the map was built with a {want.get('arch')!r} model, the given model is {have['arch']!r}")
-    if want.get("weights_sha256") != have["weights_sha256"]:
-        raise MapError(
-            f"{path}: the map was built with other weights of {have['arch']!r} "
-            f"(map {str(want.get('weights_sha256'))[:18]}..., given {have['weights_sha256'][:18]}...; "
-            f"map weights source: {want.get('weights_source')}); rebuild the map or pass the same weights"
-        )
