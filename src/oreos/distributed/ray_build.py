@@ -1,16 +1,17 @@
 """``oreos build-map --engine ray``: scan reading, projection and description as a Ray Data pipeline.
 
 The driver (this process) opens the dataset, chooses the places exactly as
-the local build does (:func:`oreos.map.place_map.select_frames`) and hands their
+the local build does (:func:`oreos.map.build.plan_build`) and hands their
 positions to Ray Data in blocks. :class:`ScanDescriber`, a callable class run
 by ``map_batches`` on an actor pool (one copy of the model a worker, torch at
 one thread, one GPU a worker where the cluster has GPUs), reads each scan,
-projects it (:func:`oreos.map.place_map.scan_to_input`), describes the batch
-(:func:`oreos.map.place_map.describe_images`) and downsamples its cloud for ICP
-(:func:`oreos.registration.downsample`, 1 cm ``int16`` as the map stores it).
+projects it (:func:`oreos.map.describe.scan_to_input`), describes the batch
+(:func:`oreos.map.describe.describe_images`) and downsamples its cloud for ICP
+(:func:`oreos.map.build.place_cloud_cm`, 1 cm ``int16`` as the map stores it).
 The driver gathers the rows back in place order into a
-:class:`~oreos.map.place_map.PlaceMap`, which the caller writes with
-:meth:`PlaceMap.save` like any map: the same folder, whole or not at all.
+:class:`~oreos.map.place_map.PlaceMap` with the local build's record
+(:func:`oreos.map.build.build_record`, plus the ``engine``), which the caller
+writes with :meth:`PlaceMap.save` like any map: the same folder, whole or not at all.
 
 Where Ray runs: no address starts a local Ray on this machine with
 ``num_cpus`` CPUs (shut down afterwards); ``address`` joins a running cluster
@@ -39,22 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from oreos import __version__
-from oreos.errors import ConfigError, MapError, OreosError
-from oreos.map.place_map import (
-    CLOUD_SCALE_M,
-    PlaceMap,
-    check_model_sensor,
-    describe_images,
-    median_fit,
-    model_identity,
-    scan_fit,
-    scan_to_input,
-    select_frames,
-)
+from oreos.errors import ConfigError, OreosError
+from oreos.map.build import build_record, place_cloud_cm, place_map_fields, plan_build
+from oreos.map.describe import describe_images, scan_fit, scan_to_input
+from oreos.map.place_map import PlaceMap
 from oreos.models.base import DescriptorModel
 from oreos.sensors.presets import SensorPreset
-from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
@@ -138,16 +129,13 @@ class ScanDescriber:
             raise _carried(exc) from None
 
     def _describe_batch(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        from oreos.registration import downsample
-
         rows = np.asarray(batch["data"], dtype=np.int64)
         images, clouds, fits = [], [], []
         for row in rows:
             points = self.dataset.read_points(int(self.positions[row]))
             images.append(scan_to_input(points, self.preset, self.max_range_m))
             fits.append(scan_fit(points, images[-1], self.preset))
-            cloud = downsample(points, self.cloud_voxel_m, max_range_m=self.cloud_max_range_m)
-            clouds.append(np.round(cloud / CLOUD_SCALE_M).astype(np.int16).tobytes())
+            clouds.append(place_cloud_cm(points, self.cloud_voxel_m, self.cloud_max_range_m).tobytes())
         v, w = self._describe(np.stack(images))
         cloud_col = np.empty(len(clouds), dtype=object)
         cloud_col[:] = clouds
@@ -281,16 +269,8 @@ def build_map_ray(dataset: Any, source: DatasetSource, model: DescriptorModel, o
     from oreos.distributed import require_ray
 
     require_ray()
-    if getattr(dataset, "poses", None) is None:
-        raise MapError(f"dataset {getattr(dataset, 'name', source.path)!r} has no poses; a map needs the pose of "
-                       "every place")
-    if cloud_voxel_m <= 0:
-        raise ConfigError(f"cloud_voxel_m must be > 0, got {cloud_voxel_m}")
-    preset = get_sensor(source.sensor or getattr(dataset, "sensor", None) or model.config.sensor)
-    check_model_sensor(model, preset)
-    positions = select_frames(dataset, frames, every_m)
-    if len(positions) == 0:
-        raise MapError(f"dataset {dataset.name!r} yields no places")
+    preset, positions = plan_build(dataset, model, sensor=source.sensor, frames=frames, every_m=every_m,
+                                   cloud_voxel_m=cloud_voxel_m, name=source.path)
     model.eval()
     started = start_ray(options)
     try:
@@ -304,24 +284,15 @@ def build_map_ray(dataset: Any, source: DatasetSource, model: DescriptorModel, o
             import ray
 
             ray.shutdown()
-    info = _build_info(dataset, frames, every_m, cloud_max_range_m, rows["fit"], len(positions), elapsed)
+    info = build_record(dataset, frames=frames, every_m=every_m, cloud_max_range_m=cloud_max_range_m,
+                        fits=rows["fit"], places=len(positions), elapsed_s=elapsed)
     info["engine"] = {"name": "ray", "address": options.address or "local", "workers": workers,
                       "gpu": use_gpu, "ray_version": _ray_version()}
     log.info("described %d places on Ray (%d workers) in %.1f s (%.1f scans/s)", len(positions), workers,
              elapsed, len(positions) / max(elapsed, 1e-9))
     clouds = [np.frombuffer(c, dtype=np.int16).reshape(-1, 3) for c in rows["cloud"]]
-    offsets = np.zeros(len(clouds) + 1, np.int64)
-    offsets[1:] = np.cumsum([len(c) for c in clouds])
-    pm = PlaceMap(sensor=preset, model=model_identity(model),
-                  poses=np.asarray(dataset.poses)[positions].astype(np.float64),
-                  frame_ids=np.asarray(dataset.frame_ids, dtype=np.int64)[positions],
-                  v=rows["v"].astype(np.float32), w=rows["w"], cloud_offsets=offsets,
-                  cloud_cm=np.concatenate(clouds) if clouds else np.zeros((0, 3), np.int16),
-                  cloud_voxel_m=float(cloud_voxel_m), info=info,
-                  sessions=[{"id": 0, "name": str(getattr(dataset, "name", "") or "session 0"),
-                             "num_places": len(positions), "dataset": info["dataset"],
-                             "added_utc": info["created_utc"]}])
-    return pm
+    return PlaceMap(**place_map_fields(dataset, model, preset, positions, v=rows["v"], w=rows["w"], clouds=clouds,
+                                       cloud_voxel_m=cloud_voxel_m, info=info))
 
 
 def _describe_on_ray(source: DatasetSource, model: DescriptorModel, preset: SensorPreset, positions: np.ndarray,
@@ -375,23 +346,6 @@ def _map_batches(ds: Any, source: DatasetSource, model: DescriptorModel, preset:
                                "cloud_voxel_m": cloud_voxel_m, "cloud_max_range_m": cloud_max_range_m,
                                "use_gpu": use_gpu},
         num_cpus=1, num_gpus=1 if use_gpu else 0, max_restarts=0)
-
-
-def _build_info(dataset: Any, frames: str | None, every_m: float | None, cloud_max_range_m: float,
-                fits: np.ndarray, places: int, elapsed: float) -> dict[str, Any]:
-    """The manifest's build record, with the keys of the local build's."""
-    return {
-        "dataset": str(getattr(dataset, "root", getattr(dataset, "name", ""))),
-        "dataset_name": getattr(dataset, "name", ""),
-        "frames": frames,
-        "every_m": every_m,
-        "cloud_max_range_m": cloud_max_range_m,
-        **median_fit(fits),
-        "build_s": round(elapsed, 3),
-        "scans_per_s": round(places / elapsed, 2) if elapsed > 0 else None,
-        "oreos_version": __version__,
-        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
 
 
 def _ray_version() -> str:
