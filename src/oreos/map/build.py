@@ -20,7 +20,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,10 +36,12 @@ from oreos.map.describe import (
     select_frames,
 )
 from oreos.map.manifest import CLOUD_SCALE_M
-from oreos.models.base import DescriptorModel
 from oreos.registration import downsample
 from oreos.sensors.lookup import get_sensor
 from oreos.sensors.presets import SensorPreset
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 log = logging.getLogger(__name__)
 

@@ -22,7 +22,7 @@ verified in :mod:`oreos.map.store`. Here:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,9 +31,11 @@ from oreos.map.describe import model_identity
 from oreos.map.index import INDEX_FILE, DescriptorIndex
 from oreos.map.manifest import ARRAY_DTYPES, MANIFEST, check_arrays, write_manifest
 from oreos.map.store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
-from oreos.models.base import DescriptorModel
 from oreos.sensors.file import sensor_from_record, sensor_record
 from oreos.sensors.presets import SensorPreset
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 OPTIONAL_ARRAYS = ("session", "place_scan")
 """Arrays a map folder may hold besides :data:`~oreos.map.manifest.ARRAY_DTYPES`'s."""

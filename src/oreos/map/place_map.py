@@ -47,7 +47,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -70,8 +70,10 @@ from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex 
 from oreos.map.manifest import ARRAY_DTYPES, CLOUD_SCALE_M, check_arrays  # noqa: F401 (CLOUD_SCALE_M re-exported)
 from oreos.map.manifest import read_manifest as _read_manifest
 from oreos.map.store import FileGuard
-from oreos.models.base import DescriptorModel
 from oreos.sensors.presets import SensorPreset
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 log = logging.getLogger(__name__)
 

@@ -16,15 +16,18 @@ import logging
 import struct
 from importlib import resources
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from oreos import __version__
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json
 from oreos.errors import ConfigError, OreosError, WeightsError
-from oreos.models.base import DescriptorModel, ModelConfig
+from oreos.models.config import ModelConfig
 from oreos.storage.validation import is_sha256, parse_json, read_json, shown
+
+if TYPE_CHECKING:
+    import torch
+
+    from oreos.models.base import DescriptorModel
 
 log = logging.getLogger(__name__)
 
