@@ -72,12 +72,11 @@ from oreos.models.eq_layers import (
     trunk_out_rows,
 )
 from oreos.models.gaps import fill_vertical_gaps
+from oreos.models.numpy_ops import CONFIDENCE_HALF_WIDTH_COLS
 
 log = logging.getLogger(__name__)
 
 ARCH = "oreos-eq"
-CONFIDENCE_HALF_WIDTH_COLS: int = 2
-"""Half width, in columns of ``w``, of the window around the peak whose softmax mass is the confidence."""
 
 DEFAULT_EXTRA: dict[str, Any] = {
     # Output channels of the trunk's convolutions (each halves the rows).
