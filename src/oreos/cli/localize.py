@@ -174,13 +174,12 @@ def register(app: typer.Typer) -> None:
         """
         from rich.table import Table
 
-        import torch
-
         from oreos.errors import ConfigError
         from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
         from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
+        from oreos.models.onnx_runtime import set_inference_threads
 
-        torch.set_num_threads(threads)
+        set_inference_threads(threads)  # torch is imported only for a model the ONNX runtime cannot run
         if poses_format is not None and poses_out is None:
             raise ConfigError("--poses-format says the format of --poses-out; give --poses-out FILE")
         fmt = (poses_format or PosesFormat.tum).value

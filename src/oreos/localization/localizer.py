@@ -48,10 +48,9 @@ import time
 from collections import OrderedDict
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from oreos.errors import MapError, OreosError
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
@@ -59,7 +58,7 @@ from oreos.localization.result import STATUSES, BestGuess, Candidate, Localizati
 from oreos.localization.config import LocalizerConfig
 from oreos.map.folder import check_model_matches
 from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
-from oreos.models.base import DescriptorModel
+from oreos.models import inference
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
 from oreos.localization.retrieval import can_rerank, rerank
 from oreos.registration import (
@@ -73,6 +72,9 @@ from oreos.registration import (
 )
 from oreos.localization.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
 from oreos.localization.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 log = logging.getLogger(__name__)
 
@@ -146,11 +148,14 @@ class Localizer:
     # ---------------------------------------------------------------- construction
     @classmethod
     def load(cls, map_dir: str | Path, model: DescriptorModel | None = None, config: LocalizerConfig | None = None,
-             *, weights: str | Path | None = None) -> Localizer:
-        """Read ``map_dir`` and its model; ``weights`` overrides where the model comes from."""
+             *, weights: str | Path | None = None, runtime: str | None = None) -> Localizer:
+        """Read ``map_dir`` and its model; ``weights`` overrides where the model comes from. The model runs in
+        the torch-free ONNX runtime where its weights have a checked export (the shipped models), else in
+        torch; ``runtime`` (default ``$OREOS_RUNTIME``, else ``auto``) forces ``onnx`` or ``torch``
+        (:func:`oreos.models.loading.load_inference_model`)."""
         manifest = PlaceMap.read_manifest(map_dir)
         if model is None:
-            model = load_map_model(manifest, map_dir, weights)
+            model = load_map_model(manifest, map_dir, weights, runtime)
         check_model_matches(manifest, model, map_dir)
         return cls(PlaceMap.load(map_dir), model, config)
 
@@ -219,15 +224,10 @@ class Localizer:
         first = int(idx[0])  # the likeliest candidate: prepared in a helper thread during the next two stages
         pending = {} if first in self._targets or not cfg.prefetch else {first: self._start_preparing(first)}
 
-        with torch.inference_mode():
-            if ranked is not None:  # the re-ranking's correlation curves already hold the yaw
-                delta_t, conf_t = self.model.yaw_from_correlation(ranked.correlation[:k][torch.from_numpy(keep)])
-            else:
-                w_q = torch.from_numpy(w).expand(len(idx), *w.shape[1:])
-                w_m = torch.from_numpy(self.map.w_of(idx).astype(np.float32))  # float16 in the map
-                delta_t, conf_t = self.model.estimate_yaw(w_q, w_m)
-        deltas = delta_t.float().numpy().astype(np.float64)
-        confs = conf_t.float().numpy().astype(np.float64)
+        if ranked is not None:  # the re-ranking's correlation curves already hold the yaw
+            deltas, confs = inference.yaw_from_correlation(self.model, ranked.correlation[:k][keep])
+        else:  # the map's w is float16
+            deltas, confs = inference.estimate_yaw(self.model, w[0], self.map.w_of(idx).astype(np.float32))
         fids = np.asarray(self.map.frame_ids[np.asarray(idx, dtype=np.int64)])
         cands = [Candidate(int(i), int(f), float(d), float(wrap_deg(float(dl))), float(c))
                  for i, f, d, dl, c in zip(idx, fids, dist, deltas, confs)]

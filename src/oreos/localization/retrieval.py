@@ -10,16 +10,22 @@ and ``w_map`` (both zero-mean and unit-norm, so the peak lies in [-1, 1]).
 It is Scan Context's idea — compare two scans at their best relative yaw —
 on learned features instead of max heights, and the shift at the peak is the
 yaw estimate of that candidate for free.
+
+Torch-free: the correlations are numpy FFTs for the ONNX runtime, the torch model's own for a torch
+model (:mod:`oreos.models.inference`); either way numpy arrays come back.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
-from oreos.models.base import DescriptorModel
+from oreos.models import inference
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 
 def can_rerank(model: DescriptorModel) -> bool:
@@ -38,8 +44,8 @@ class Reranked:
     """(n,) float64 aligned similarity (peak correlation) in [-1, 1]."""
     delta_deg: np.ndarray
     """(n,) float64 yaw of the query in each place's frame at the peak (whole columns)."""
-    correlation: torch.Tensor | None = None
-    """(n, cols') the correlation curves, in the same order (for the model's sub-column yaw and confidence)."""
+    correlation: np.ndarray | None = None
+    """(n, cols') float32 the correlation curves, in the same order (for the model's sub-column yaw and confidence)."""
 
     @property
     def distances(self) -> np.ndarray:
@@ -47,38 +53,36 @@ class Reranked:
         return 1.0 - self.similarity
 
 
-@torch.inference_mode()
-def correlations(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
-                 w_places: np.ndarray | torch.Tensor, *, places_normalized: bool = False) -> torch.Tensor:
+def correlations(model: DescriptorModel, w_query: Any, w_places: Any, *, places_normalized: bool = False) -> np.ndarray:
     """Correlation curves ``(n, cols')`` of one query's ``w (C, cols)`` against ``(n, C, cols)`` places.
 
     ``places_normalized``: the places' ``w`` are the model's own (normalised) output, as a map stores them.
     """
-    wq = torch.as_tensor(w_query).float()
-    wm = torch.as_tensor(w_places).float()
+    wq = np.asarray(w_query, dtype=np.float32)
+    wm = np.asarray(w_places, dtype=np.float32)
     if wm.shape[0] == 0:
-        return torch.zeros(0, wq.shape[-1])
-    if places_normalized:
-        return model.correlation(wq[None], wm, map_normalized=True)
-    return model.correlation(wq[None], wm)  # the query broadcasts: its FFT is taken once, not once a place
+        return np.zeros((0, wq.shape[-1]), np.float32)
+    # the query broadcasts: its FFT is taken once, not once a place
+    return inference.correlation(model, wq[None], wm, map_normalized=places_normalized)
 
 
-def _peaks(model: DescriptorModel, corr: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+def _peaks(model: DescriptorModel, corr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if corr.shape[0] == 0:
         return np.zeros(0), np.zeros(0)
-    peak, shift = corr.max(dim=-1)
-    delta = torch.remainder(shift.float() * model.deg_per_w_col + 180.0, 360.0) - 180.0
-    return peak.double().numpy(), delta.double().numpy()
+    shift = corr.argmax(axis=-1)
+    peak = np.take_along_axis(corr, shift[:, None], -1)[:, 0]
+    delta = np.remainder(shift.astype(np.float32) * np.float32(model.deg_per_w_col) + np.float32(180.0),
+                         np.float32(360.0)) - np.float32(180.0)
+    return peak.astype(np.float64), delta.astype(np.float64)
 
 
-def aligned_similarity(model: DescriptorModel, w_query: np.ndarray | torch.Tensor,
-                       w_places: np.ndarray | torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+def aligned_similarity(model: DescriptorModel, w_query: Any, w_places: Any) -> tuple[np.ndarray, np.ndarray]:
     """Peak correlation ``(n,)`` and the yaw at the peak ``(n,)`` of one query's ``w (C, cols)`` against ``(n, C, cols)``."""
     return _peaks(model, correlations(model, w_query, w_places))
 
 
-def rerank(model: DescriptorModel, w_query: np.ndarray | torch.Tensor, candidates: np.ndarray,
-           w_map: np.ndarray, *, places_normalized: bool = True) -> Reranked:
+def rerank(model: DescriptorModel, w_query: Any, candidates: np.ndarray, w_map: Any, *,
+           places_normalized: bool = True) -> Reranked:
     """Order ``candidates`` (map indices from the ``v`` search) by aligned similarity, best first.
 
     Ties keep the order of the ``v`` search (a stable sort). ``w_map`` holds the model's own output
@@ -90,4 +94,4 @@ def rerank(model: DescriptorModel, w_query: np.ndarray | torch.Tensor, candidate
     sim, delta = _peaks(model, corr)
     order = np.argsort(-sim, kind="stable")
     return Reranked(indices=candidates[order], similarity=sim[order], delta_deg=delta[order],
-                    correlation=corr[torch.from_numpy(order)])
+                    correlation=corr[order])

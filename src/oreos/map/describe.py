@@ -10,15 +10,17 @@ import hashlib
 import math
 import re
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from oreos.errors import ConfigError, SensorError
-from oreos.models.base import DescriptorModel
+from oreos.models.inference import describe
 from oreos.sensors.projection import normalize_range, project
 from oreos.sensors.presets import SensorPreset
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 
 # --------------------------------------------------------------------------- model identity
@@ -114,12 +116,10 @@ def median_fit(fits: Sequence[Sequence[float]]) -> dict[str, float]:
     return {key: round(float(m), 4) for key, m in zip(SCAN_FIT_KEYS, med)}
 
 
-@torch.inference_mode()
 def describe_images(model: DescriptorModel, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(v, w)`` as float32 numpy arrays for a ``(B, rows, cols)`` batch of inputs."""
-    x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32))[:, None]
-    v, w = model(x)
-    return v.float().numpy(), w.float().numpy()
+    """``(v, w)`` as float32 numpy arrays for a ``(B, rows, cols)`` batch of inputs (a torch model or the
+    ONNX runtime: :func:`oreos.models.inference.describe`)."""
+    return describe(model, images)
 
 
 # --------------------------------------------------------------------------- frame selection

@@ -136,12 +136,12 @@ class LocalizationService:
 
     def load_now(self) -> None:
         """Load the localizer and start the workers here; on failure the state is ``failed`` with the message."""
-        import torch
+        from oreos.models.onnx_runtime import set_inference_threads
 
         self.load_started = True
         t0 = time.perf_counter()
         try:
-            torch.set_num_threads(1)  # one core a worker: measured fastest on a shared machine
+            set_inference_threads(1)  # one core a worker: measured fastest on a shared machine
             if self.config.processes:
                 contexts, info = self._start_children()
             else:

@@ -30,11 +30,10 @@ _CTX = mp.get_context("spawn")  # never fork a process with threads, torch and a
 def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the children
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    import torch
-
     from oreos.localization.localizer import Localizer
+    from oreos.models.onnx_runtime import set_inference_threads
 
-    torch.set_num_threads(1)
+    set_inference_threads(1)  # torch's too, if the map's model needs torch
     try:
         loc = Localizer.load(map_dir, config=config, weights=weights)
     except Exception as exc:  # noqa: BLE001 - told to the parent, which refuses to start
