@@ -16,7 +16,7 @@ before it, which ``tests/test_architecture.py`` checks on every import.
 from __future__ import annotations
 
 import importlib
-import importlib.abc
+import importlib.machinery
 import importlib.util
 import sys
 import types
@@ -94,7 +94,10 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'oreos' has no attribute {name!r}")
 
 
-class _MovedLoader(importlib.abc.Loader):
+class _MovedLoader:
+    """The loader of an old module path (the import protocol's two methods; not an ``importlib.abc.Loader``
+    subclass, whose import costs start-up time)."""
+
     def __init__(self, target: str) -> None:
         self.target = target
 
@@ -113,7 +116,7 @@ class _MovedLoader(importlib.abc.Loader):
         return None
 
 
-class _MovedFinder(importlib.abc.MetaPathFinder):
+class _MovedFinder:
     def find_spec(self, fullname: str, path: Any, target: Any = None) -> importlib.machinery.ModuleSpec | None:
         new = MOVED.get(fullname)
         return None if new is None else importlib.util.spec_from_loader(fullname, _MovedLoader(new))

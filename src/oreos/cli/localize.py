@@ -61,12 +61,12 @@ class RunSummary:
 
 def summarize(results: list[LocalizationResult]) -> RunSummary:
     """The summary of a run from its results, in any order."""
-    import numpy as np
+    import statistics  # not numpy's median: it imports numpy.ma (tens of ms at the end of every run)
 
     status = Counter(r.status for r in results)
-    read = [r.timings_ms.get("total", 0.0) for r in results if r.status != "unreadable"]
+    read = [float(r.timings_ms.get("total", 0.0)) for r in results if r.status != "unreadable"]
     return RunSummary(len(results), status["ok"], status["unreadable"],
-                      float(np.median(read)) if read else float("nan"))
+                      float(statistics.median(read)) if read else float("nan"))
 
 
 def _cell(x: float, nd: int = 2) -> str:
@@ -172,10 +172,7 @@ def register(app: typer.Typer) -> None:
         localized; 1 some file could not be read (or the map or an option is
         bad: one 'error:' line); 2 a usage error of the command line.
         """
-        from rich.table import Table
-
         from oreos.errors import ConfigError
-        from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
         from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
         from oreos.models.onnx_runtime import set_inference_threads
 
@@ -184,6 +181,8 @@ def register(app: typer.Typer) -> None:
             raise ConfigError("--poses-format says the format of --poses-out; give --poses-out FILE")
         fmt = (poses_format or PosesFormat.tum).value
         if poses_out is not None:
+            from oreos.io.trajectory_writers import check_trajectory_out
+
             check_trajectory_out(poses_out, force=force, inputs=[map_dir, *scans])
             on_interrupt(f"--poses-out {poses_out} was not written (nothing half-written is kept)")
 
@@ -194,6 +193,8 @@ def register(app: typer.Typer) -> None:
             check_output(plot, "plots", inputs=[map_dir, *scans], option="--plot")
         if rerun is not None:
             from oreos.plots.rerun_recording import require_rerun
+
+            from oreos.io.trajectory_writers import check_trajectory_out
 
             require_rerun()
             check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")
@@ -222,6 +223,8 @@ def register(app: typer.Typer) -> None:
             for bag in bags.values():
                 bag.close()
         if not as_json:
+            from rich.table import Table
+
             table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
             table.add_column(TABLE_COLUMNS[0], overflow="ellipsis", max_width=24)  # numbers are never cut, the name is
             for col in TABLE_COLUMNS[1:]:
@@ -240,6 +243,8 @@ def register(app: typer.Typer) -> None:
             if hint:
                 err_console.print(f"[yellow]hint:[/] {hint}", highlight=False, soft_wrap=True)
         if poses_out is not None:
+            from oreos.io.trajectory_writers import StampedPose, write_trajectory
+
             timed = all(q.time_s is not None for q in runs)
             rows = [StampedPose(q.time_s if timed else float(i), res.T_world_scan)
                     for i, (q, res) in enumerate(zip(runs, results)) if res.success and res.T_world_scan is not None]

@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import struct
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -219,8 +218,11 @@ def load_state(model: torch.nn.Module, tensors: dict[str, torch.Tensor], source:
 
 
 def default_weights_path(arch: str = "oreos") -> Path:
-    """Where the shipped weights of ``arch`` live inside the package."""
-    return Path(str(resources.files("oreos.weights") / f"{arch}.safetensors"))
+    """Where the shipped weights of ``arch`` live inside the package (a folder of files, as safetensors and
+    ONNX Runtime read them; not ``importlib.resources``, whose import costs start-up time)."""
+    import oreos.weights
+
+    return Path(oreos.weights.__file__).parent / f"{arch}.safetensors"
 
 
 def load_default(arch: str = "oreos", *, device: str | torch.device = "cpu", for_inference: bool = True) -> DescriptorModel:

@@ -41,7 +41,6 @@ import os
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from oreos.errors import SensorError
@@ -226,6 +225,8 @@ def sensor_from_record(record: dict[str, Any], where: str | Path) -> SensorPrese
 
 def sensor_to_yaml(sensor: SensorPreset) -> str:
     """A sensor file's text for ``sensor`` (loads back to an equal sensor, preset names aside)."""
+    import yaml
+
     return yaml.safe_dump(sensor_record(sensor), sort_keys=False, default_flow_style=None, width=100)
 
 
@@ -260,6 +261,8 @@ def _load_cached(resolved: str, shown: str, _mtime_ns: int, _size: int) -> Senso
         text = Path(resolved).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SensorError(f"{shown}: cannot read the sensor file ({exc})") from None
+    import yaml  # here, not at the top: a map's sensor is read from its manifest, not from YAML
+
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
