@@ -171,7 +171,7 @@ def test_export_is_deterministic_and_refused_when_its_digests_do_not_match(tmp_p
         with pytest.raises(OnnxUnavailable, match=match):
             load_onnx(st)
         caplog.clear()
-        with caplog.at_level(logging.INFO, logger="oreos"):
+        with caplog.at_level(logging.WARNING, logger="oreos"):
             fallback = load_inference_model(st)
         assert not is_onnx(fallback) and isinstance(fallback, torch.nn.Module)  # torch, with a log line saying why
         assert "using torch" in caplog.text and any(r.levelno == logging.WARNING for r in caplog.records)

@@ -4,9 +4,10 @@ which runtime.
 :func:`load_model` gives a torch model (to build maps, train, evaluate). :func:`load_inference_model` and
 :func:`load_map_model` (what :meth:`oreos.localization.localizer.Localizer.load` uses) give the torch-free
 ONNX runtime (:mod:`oreos.models.onnx_runtime`) where the weights have a checked ONNX export (the shipped
-``oreos-eq`` and ``oreos``), else the torch model, with a log line saying why; torch is imported only
-then. ``runtime`` (or the environment variable ``OREOS_RUNTIME``): ``auto`` (that choice), ``onnx``
-(the ONNX runtime or a :class:`~oreos.errors.WeightsError`), ``torch`` (torch always).
+``oreos-eq`` and ``oreos``), else the torch model (a debug log line says why; a warning where an export
+exists but is refused); torch is imported only then. ``runtime`` (or the environment variable
+``OREOS_RUNTIME``): ``auto`` (that choice), ``onnx`` (the ONNX runtime or a
+:class:`~oreos.errors.WeightsError`), ``torch`` (torch always).
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def load_inference_model(weights: str | Path | None = None, arch: str | None = N
             if runtime == "onnx":
                 raise WeightsError(f"no ONNX runtime for this model: {exc}") from None
             if isinstance(exc, OnnxUnavailable):  # a user's own weights have no export; a refused one is a warning
-                (log.info if isinstance(exc, NoOnnxExport) else log.warning)("using torch: %s", exc)
+                (log.debug if isinstance(exc, NoOnnxExport) else log.warning)("using torch: %s", exc)
         else:
             if arch is not None and model.config.arch != arch:
                 raise WeightsError(f"weights file {path} holds a {model.config.arch!r} model, not {arch!r}")

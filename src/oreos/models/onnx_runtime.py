@@ -155,7 +155,7 @@ def load_onnx(weights: str | Path, info: dict[str, Any] | None = None) -> OnnxMo
         meta.update(got)
     cls = OnnxOreosEq if config.arch == "oreos-eq" else OnnxOreos
     model = cls(config, dict(info), sessions, meta)
-    log.info("%s: ONNX runtime (%s, %d thread%s)", st_path.name, ", ".join(sorted(sessions)), inference_threads(),
+    log.debug("%s: ONNX runtime (%s, %d thread%s)", st_path.name, ", ".join(sorted(sessions)), inference_threads(),
              "s" if inference_threads() > 1 else "")
     return model
 
