@@ -5,7 +5,8 @@
 
 Writes ``src/oreos/weights/NAME.safetensors`` + ``.json`` (NAME: the architecture, or the method's name): the same tensors, the run's ``training_data``
 (worlds, config, steps, and ``init_weights``: the chain of weights it was fine-tuned from), and a ``shipped``
-entry with the source file's SHA-256 and the note.
+entry with the source file's SHA-256 and the note; then, for oreos-eq and oreos, their ONNX export beside them
+(``scripts/export_onnx.py``: the localizer runs it without torch).
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import argparse
 import hashlib
 from pathlib import Path
 
+from oreos.models.onnx_export import export_onnx
+from oreos.models.onnx_runtime import ONNX_ARCHS
 from oreos.models.weights import load_weights, read_sidecar, save_weights
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,6 +37,9 @@ def main() -> None:
                                        "shipped": {"source": str(args.weights), "source_sha256": source_sha,
                                                    "note": args.note}})
     print(f"wrote {st} and {js}")
+    if args.arch in ONNX_ARCHS:  # the ONNX export the localizer runs without torch (scripts/export_onnx.py)
+        entry = export_onnx(st)
+        print(f"wrote {', '.join(g['file'] for g in entry['graphs'].values())} (exported from {st.name})")
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ class ServiceConfig:
     port: int = DEFAULT_PORT
     """0: any free port (the URL printed at start names it)."""
     workers: int = 2
-    """Threads running the localizer (each with torch at one thread)."""
+    """Threads running the localizer (the network at one thread each: ONNX Runtime, or torch for a model it cannot run)."""
     queue: int = 8
     """Requests admitted beyond the running ones; more than ``workers + queue`` at once get 503."""
     timeout_s: float = 10.0
