@@ -219,6 +219,23 @@ def test_runtime_choice(tmp_path, monkeypatch):
         load_inference_model(st, runtime="onnx")
 
 
+def test_sessions_run_on_the_threads_asked_for(monkeypatch):
+    from oreos.models import onnx_runtime
+
+    monkeypatch.setattr(onnx_runtime, "_THREADS", [None])
+    torch_threads = torch.get_num_threads()  # set_inference_threads sets torch's too (it is loaded here)
+    opts = load_onnx(default_weights_path("oreos-eq")).sessions["describe"].get_session_options()
+    assert (opts.intra_op_num_threads, opts.inter_op_num_threads) == (1, 1)  # the default: one of each
+    onnx_runtime.set_inference_threads(2)
+    opts = load_onnx(default_weights_path("oreos-eq")).sessions["describe"].get_session_options()
+    assert (opts.intra_op_num_threads, opts.inter_op_num_threads) == (2, 1)
+    with pytest.raises(ConfigError):
+        onnx_runtime.set_inference_threads(0)
+    monkeypatch.setattr(onnx_runtime, "_THREADS", [None])
+    assert torch.get_num_threads() == 2
+    torch.set_num_threads(torch_threads)
+
+
 # --------------------------------------------------------------------------- maps: same retrieval, no torch
 @pytest.fixture(scope="module")
 def maps(tmp_path_factory) -> dict[str, Path]:

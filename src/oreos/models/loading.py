@@ -69,7 +69,7 @@ def load_inference_model(weights: str | Path | None = None, arch: str | None = N
     """A model to localize with: the ONNX runtime of ``weights`` (or of the shipped ``arch``; default
     ``oreos-eq``, else ``oreos``) where its checked export exists, else the torch :func:`load_model`."""
     from oreos.errors import WeightsError
-    from oreos.models.onnx_runtime import NoOnnxExport, OnnxUnavailable, inference_threads, load_onnx
+    from oreos.models.onnx_runtime import NoOnnxExport, OnnxUnavailable, inference_threads, load_onnx, threads_were_set
 
     runtime = resolve_runtime(runtime)
     if runtime != "torch":
@@ -93,9 +93,10 @@ def load_inference_model(weights: str | Path | None = None, arch: str | None = N
             model.weights_info["_source"] = str(path) if weights is not None else f"packaged:{model.config.arch}"
             return model
     model = load_model(weights, arch)
-    import torch
+    if threads_were_set():  # the CLI's --threads, the service's one a worker
+        import torch
 
-    torch.set_num_threads(inference_threads())
+        torch.set_num_threads(inference_threads())
     return model
 
 

@@ -41,7 +41,7 @@ ONNX_ARCHS: tuple[str, ...] = ("oreos-eq", "oreos")
 GRAPHS: dict[str, tuple[str, ...]] = {"oreos-eq": ("describe",), "oreos": ("describe", "yaw")}
 """The ONNX graphs of each architecture: ``describe`` (images -> v, w) and ``yaw`` (w_query, w_map -> (cos, sin))."""
 
-_THREADS = [1]
+_THREADS: list[int | None] = [None]
 
 
 class OnnxUnavailable(WeightsError):
@@ -54,7 +54,8 @@ class NoOnnxExport(OnnxUnavailable):
 
 def set_inference_threads(n: int) -> None:
     """CPU threads of the networks: intra-op threads of the ONNX sessions made from now on, and torch's
-    (now, if torch is loaded, else when a torch model is loaded by :func:`oreos.models.loading.load_inference_model`)."""
+    (now, if torch is loaded, else when a torch model is loaded by :func:`oreos.models.loading.load_inference_model`;
+    never set, torch keeps its own default)."""
     if int(n) < 1:
         raise ConfigError(f"threads must be >= 1, got {n}")
     _THREADS[0] = int(n)
@@ -63,8 +64,13 @@ def set_inference_threads(n: int) -> None:
 
 
 def inference_threads() -> int:
-    """The thread count of :func:`set_inference_threads` (1 by default)."""
-    return _THREADS[0]
+    """The thread count of :func:`set_inference_threads` (1 where it was never called)."""
+    return _THREADS[0] or 1
+
+
+def threads_were_set() -> bool:
+    """Whether :func:`set_inference_threads` was called (the CLI and the service do)."""
+    return _THREADS[0] is not None
 
 
 def onnx_paths(weights: str | Path, arch: str) -> dict[str, Path]:
