@@ -77,20 +77,17 @@ def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
 def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
     """Every bag among ``paths`` opened on its PointCloud2 topic, and every Velodyne pcap (before any scan is
     localized): each message or turn is a scan."""
-    from oreos.datasets.pcap import is_pcap
+    from oreos.datasets.pcap import VelodynePcapDataset, is_pcap
     from oreos.datasets.bag_reader import is_bag
+    from oreos.datasets.rosbag import RosbagDataset
     from oreos.errors import ConfigError
 
     bags: dict[Path, Any] = {}
     try:
         for p in paths:
             if is_bag(p) and p not in bags:
-                from oreos.datasets.rosbag import RosbagDataset  # here: a run of scan files needs no bag reader
-
                 bags[p] = RosbagDataset(p, topic=topic, min_points=1)
             elif is_pcap(p) and p not in bags:
-                from oreos.datasets.pcap import VelodynePcapDataset
-
                 bags[p] = VelodynePcapDataset(p, min_points=1)
     except BaseException:
         for b in bags.values():
