@@ -21,7 +21,7 @@ made per tile by :meth:`World.ground_tile`.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -751,7 +751,6 @@ class World:
         if not 0.0 <= change <= 1.0:
             raise ConfigError(f"change must be in [0, 1], got {change}")
         b = PartsBuilder()
-        base_rng = np.random.default_rng([self.seed, 201])
         ses_rng = np.random.default_rng([self.seed, 202, session])
         # parked cars
         for k, (x, y, yaw, occ) in enumerate(self.parking):
