@@ -8,8 +8,9 @@ import pytest
 from oreos.errors import SensorError
 from oreos.sensors import get_sensor
 from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.parts import Parts
 from oreos.sim.trajectory import LoopSpec, loop
-from oreos.sim.world import Parts, World, WorldConfig
+from oreos.sim.world import World, WorldConfig
 
 AZ = 400  # fewer azimuth samples keep the tests fast
 

@@ -7,7 +7,9 @@ import pytest
 
 from oreos.errors import ConfigError
 from oreos.sim.trajectory import MOUNT_HEIGHT_M, LoopSpec, loop
-from oreos.sim.world import MAT, World, WorldConfig, parts_to_mesh
+from oreos.sim.materials import MAT
+from oreos.sim.parts import parts_to_mesh
+from oreos.sim.world import World, WorldConfig
 
 
 @pytest.fixture(scope="module")

@@ -29,7 +29,9 @@ from embreex.mesh_construction import TriangleMesh
 from oreos.errors import SensorError
 from oreos.sensors.presets import SENSORS, SensorPreset
 from oreos.sensors.lookup import get_sensor
-from oreos.sim.world import LOSS, MAT, PASS_THROUGH, MeshChunk, Parts, World, parts_to_mesh
+from oreos.sim.materials import LOSS, MAT, PASS_THROUGH
+from oreos.sim.parts import MeshChunk, Parts, parts_to_mesh
+from oreos.sim.world import World
 
 log = logging.getLogger(__name__)
 
@@ -465,7 +467,7 @@ def _ego_hits(o_s: np.ndarray, d_s: np.ndarray, params: LidarParams, t: np.ndarr
 
 
 def _ego_chunk(params: LidarParams, T_world_sensor: np.ndarray) -> MeshChunk:
-    from oreos.sim.world import TEMPLATES
+    from oreos.sim.parts import TEMPLATES
 
     v0, f0 = TEMPLATES["box"]
     chunks = []

@@ -38,7 +38,9 @@ from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write
 from oreos.errors import ConfigError
 from oreos.storage.outputs import check_output, output_dir
 from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.parts import Parts, PartsBuilder
 from oreos.sim.realism import Realism
+from oreos.sim.session_changes import add_car
 from oreos.sim.trajectory import (
     MOUNT_HEIGHT_M,
     TRAJECTORIES,
@@ -50,7 +52,7 @@ from oreos.sim.trajectory import (
     road_attitude,
     route_of,
 )
-from oreos.sim.world import Parts, PartsBuilder, World, WorldConfig
+from oreos.sim.world import World, WorldConfig
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +118,7 @@ def agents_near(world: World, T: np.ndarray, rng: np.random.Generator, n_cars: i
                 u = rng.uniform(size=4)
                 if np.hypot(*(c - T[:2, 3])) < 6.5:
                     continue
-                world._car(b, c, yaw, u)
+                add_car(b, world.ground, c, yaw, u)
             else:
                 if sw < 1.0:
                     continue
