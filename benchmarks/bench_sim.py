@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from oreos.sim import lidar as L
 from oreos.sim.realism import Realism
+from oreos.sim.scenes import first_hits
 from oreos.sim.sessions import SessionRenderer, build_world, make_trajectory, session_specs
 from oreos.sim.trajectory import LoopSpec, route_of
 
@@ -65,7 +65,7 @@ def main() -> None:
     casts = []
     for _ in range(a.repeats):
         c0 = time.perf_counter()
-        L._cast(scene, o, d)
+        first_hits(scene, o, d)
         casts.append(time.perf_counter() - c0)
     # the same rays through trimesh's Embree wrapper (what the issue suggests), for the choice
     tm = []

@@ -68,7 +68,7 @@ def test_the_hdl64_preset_carries_what_the_real_kitti_frames_show(shared_data):
 
 
 def test_the_simulated_hdl64_returns_nothing_where_kitti_is_blocked():
-    from oreos.sim.lidar import LidarParams, blocked_rays
+    from oreos.sim.beams import LidarParams, blocked_rays
 
     p = LidarParams.from_sensor("hdl64", 900)
     assert p.blocked_fov_deg == get_sensor("hdl64").blocked_fov_deg

@@ -17,7 +17,9 @@ from oreos.io.readers import read_scan
 from oreos.sensors.projection import EMPTY, project
 from oreos.sensors.file import load_sensor_file, sensor_record, sensor_to_yaml, write_sensor_file
 from oreos.sensors import SENSORS, SensorPreset, get_sensor, rows_centred_fov
-from oreos.sim.lidar import SIM_SENSORS, LidarParams, SceneCache, _ego_mask, cast_scan
+from oreos.sim.beams import SIM_SENSORS, LidarParams, ego_mask
+from oreos.sim.lidar import cast_scan
+from oreos.sim.scenes import SceneCache
 from oreos.sim.trajectory import LoopSpec, loop
 from oreos.sim.world import World, WorldConfig
 
@@ -335,7 +337,7 @@ def test_simulated_scan_lies_on_the_sensors_beams(town, tmp_path, name):
         hit |= set(beam.tolist())
     # every beam that looks down reaches the road, unless the ego vehicle blocks it all round
     # (the OS0-64's steepest beams end on the car's roof)
-    blocked = _ego_mask(p).reshape(p.n_beams, AZ).all(axis=1)
+    blocked = ego_mask(p).reshape(p.n_beams, AZ).all(axis=1)
     down = np.flatnonzero((np.asarray(p.elevations_deg) < -3.0) & ~blocked)
     assert len(down) >= 0.25 * p.n_beams and set(down.tolist()) <= hit
 

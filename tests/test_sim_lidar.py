@@ -7,8 +7,10 @@ import pytest
 
 from oreos.errors import SensorError
 from oreos.sensors import get_sensor
-from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.beams import LidarParams
+from oreos.sim.lidar import cast_scan
 from oreos.sim.parts import Parts
+from oreos.sim.scenes import SceneCache
 from oreos.sim.trajectory import LoopSpec, loop
 from oreos.sim.world import World, WorldConfig
 

@@ -120,7 +120,7 @@ def test_rig_blocks_the_presets_field_and_nothing_else(small_route):
     assert ahead.mean() > 0.1 and low_front.sum() > 100
     assert not ((az_a > -32) & (az_a < 37)).any() and not ((el_a < -9.5) & (np.abs(az_a) < 85)).any()
     # the rest of the scan is the same scan: the rig removes returns, it draws nothing
-    from oreos.sim.lidar import blocked_rays
+    from oreos.sim.beams import blocked_rays
 
     d = b[:, :3] / np.linalg.norm(b[:, :3], axis=1, keepdims=True)
     kept = b[~blocked_rays(d, on.params.blocked_fov_deg)]

@@ -37,9 +37,11 @@ from oreos import __version__
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
 from oreos.storage.outputs import check_output, output_dir
-from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.beams import LidarParams
+from oreos.sim.lidar import cast_scan
 from oreos.sim.parts import Parts, PartsBuilder
 from oreos.sim.realism import Realism
+from oreos.sim.scenes import SceneCache
 from oreos.sim.session_changes import add_car
 from oreos.sim.trajectory import (
     MOUNT_HEIGHT_M,
