@@ -23,7 +23,7 @@ import logging
 import os
 import secrets
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,8 @@ OLD_TAG = "oreos-old"
 
 _DEFERRED: set[str] = set()
 """Temp folders being built: files in them are fsynced once, by :func:`fsync_tree` before the swap."""
+_RECORDERS: dict[str, Callable[[Path], None]] = {}
+"""Folders whose atomic writes are reported before they happen (:func:`recording`), by resolved path."""
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
 _NO_EXCHANGE = {errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV}
@@ -77,9 +79,33 @@ def _deferred(path: Path) -> bool:
     return any(text.startswith(root + os.sep) for root in _DEFERRED)
 
 
+@contextlib.contextmanager
+def recording(root: str | Path, record: Callable[[Path], None]) -> Iterator[None]:
+    """Call ``record(path)`` (resolved) before each atomic write of a file under ``root`` starts.
+
+    An output written in place (a training run) lists what it writes this
+    way, the list first: a kill at any moment never leaves a file it does not name.
+    """
+    key = os.path.realpath(root)
+    _RECORDERS[key] = record
+    try:
+        yield
+    finally:
+        _RECORDERS.pop(key, None)
+
+
+def _record(path: Path) -> None:
+    full = os.path.realpath(path)
+    for root, record in list(_RECORDERS.items()):
+        if full.startswith(root + os.sep):
+            record(Path(full))
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename."""
     path = Path(path)
+    if _RECORDERS:
+        _record(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     sync = not _deferred(path)
@@ -134,19 +160,22 @@ def exchange(a: str | Path, b: str | Path) -> bool:
     raise OSError(err, os.strerror(err), str(a), None, str(b))
 
 
-def swap_in(tmp: Path, path: Path) -> None:
-    """Put the finished folder ``tmp`` at ``path``; an old folder there is removed after the swap."""
+def _remove_tree(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def swap_in(tmp: Path, path: Path) -> Path | None:
+    """Put the finished folder ``tmp`` at ``path``; returns where the old folder there now is (None: none was)."""
     if not os.path.lexists(path):
         os.rename(tmp, path)
-    elif exchange(tmp, path):
-        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old folder
-    else:
-        log.warning("%s: this filesystem cannot swap folders atomically; replacing with two renames", path)
-        old = sibling_name(path, OLD_TAG)
-        os.rename(path, old)
-        os.rename(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
-    fsync_dir(path.parent)
+        return None
+    if exchange(tmp, path):
+        return tmp  # tmp now holds the old folder
+    log.warning("%s: this filesystem cannot swap folders atomically; replacing with two renames", path)
+    old = sibling_name(path, OLD_TAG)
+    os.rename(path, old)
+    os.rename(tmp, path)
+    return old
 
 
 def make_temp_dir(path: Path) -> Path:
@@ -162,14 +191,16 @@ def make_temp_dir(path: Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_directory(path: str | Path) -> Iterator[Path]:
+def atomic_directory(path: str | Path, discard: Callable[[Path], None] | None = None) -> Iterator[Path]:
     """Build a folder in a temp sibling and swap it into place at the end.
 
     Yields the temp folder to write into. On success every file and folder is
-    fsynced and an existing ``path`` is replaced in one atomic exchange; on
+    fsynced and an existing ``path`` is replaced in one atomic exchange, then
+    ``discard(old)`` disposes of the old folder (default: removed whole); on
     an exception the temp folder is removed and ``path`` is left as it was.
     Use :func:`oreos.storage.outputs.output_dir` for a user's ``--out``: it also
-    refuses folders oreos did not make and locks out a second writer.
+    refuses folders oreos did not make, locks out a second writer, and removes
+    of the old folder only the files oreos wrote.
     """
     path = Path(path)
     tmp = make_temp_dir(path)
@@ -177,12 +208,15 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp
         fsync_tree(tmp)
-        swap_in(tmp, path)
+        old = swap_in(tmp, path)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)  # before the swap: tmp is the new folder
         raise
     finally:
         _DEFERRED.discard(str(tmp))
+    fsync_dir(path.parent)
+    if old is not None:
+        (discard or _remove_tree)(old)
 
 
 def is_within(child: Path, parent: Path) -> bool:

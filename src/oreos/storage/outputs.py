@@ -1,18 +1,24 @@
 """Output folders that never lose a user's data.
 
-Every command that writes a folder (``build-map``, ``simulate``, ``demo``,
-``train``, ``evaluate``) goes through this module:
+Every command that writes a folder (``build-map``, ``map add|remove|merge|index``,
+``simulate``, ``demo``, ``train``, ``evaluate``, ``benchmark``, ``localize --plot``)
+goes through this module:
 
 - oreos recognises its own outputs by a marker file, :data:`MARKER`, holding
-  the kind, versions and command (outputs of an older oreos, without the
-  marker, by their signature file). A path that holds anything else, a file
-  oreos did not make, is refused; ``force`` only lets one kind of oreos
-  output replace another kind, never a user's files.
+  the kind, versions, command and the exact relative path of every file it
+  wrote there (outputs of an older oreos, without the list or the marker, by
+  the known layout of their kind, named exactly: :mod:`oreos.storage.layouts`).
+  A path that holds anything else, a file or folder oreos did not write, is
+  refused, naming it, with or without ``force``: ``force`` only lets one kind of
+  oreos output replace another kind, never a user's files.
+- Replacing an output removes exactly the paths oreos wrote (checked again
+  just before the swap); anything else is never removed.
 - The output is never the working directory or a folder above it, and never
   holds an input (``--out`` equal to the dataset, or above it, is refused).
 - A lock file beside the output (``.NAME.oreos-lock``, ``fcntl.flock``)
   refuses a second concurrent writer, naming its PID.
-- Temp folders of dead runs (their PID is gone) are removed on the next run.
+- Temp folders of dead runs (their PID is gone), recognised by oreos' exact
+  temp names, are removed on the next run.
 - Folders appear whole or not at all (:func:`output_dir`, built on
   :func:`oreos.storage.atomic.atomic_directory`).
 """
@@ -21,64 +27,47 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import fnmatch
-import json
 import logging
 import os
-import re
-import shutil
+import secrets
 import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from oreos import __version__
-from oreos.storage.atomic import FORMAT_VERSION, OLD_TAG, TEMP_TAG, atomic_directory, atomic_write_json, fsync_dir, is_within
 from oreos.errors import OutputError
+from oreos.storage.atomic import FORMAT_VERSION, atomic_directory, atomic_write_json, is_within, recording
+from oreos.storage.cleanup import clean_stale, remove_dead_leftovers, remove_owned  # clean_stale: part of this API
+from oreos.storage.layouts import MARKER, Owned, known_layout, listed, listing, read_json, walk
 
 log = logging.getLogger(__name__)
 
-MARKER = ".oreos-output.json"
-"""The file in every output folder oreos writes: kind, format and oreos version, command."""
 LOCK_TAG = "oreos-lock"
-
-_ANY = (MARKER, "*.tmp")  # the marker and atomic-write leftovers, in any folder of any kind
-_MAP = ("manifest.json", "*.npy", "index.faiss")
-_SIM = ("simulation.json", "poses/*.txt", "sequences/*/velodyne/*.bin", "sequences/*/calib.txt",
-        "sequences/*/times.txt", "sequences/*/simulation.json")
+KEPT_TAG = "oreos-kept"
+"""A replaced folder that still held something oreos did not write is kept as ``NAME.oreos-kept-TOKEN``."""
 
 
 @dataclass(frozen=True)
 class OutputKind:
-    """One kind of output folder: the files oreos writes into it and how older outputs are recognised."""
+    """One kind of output folder and how an output of an oreos without markers is recognised."""
 
     name: str
     what: str
-    files: tuple[str, ...]
-    """Glob patterns (relative, ``/``-separated) of every file oreos writes there."""
     signature: str
-    """A file that, with every file matching ``files``, marks an output of an oreos without markers."""
-    signature_key: tuple[str, str] | None = None
+    """A file that marks an output of an oreos without markers."""
+    signature_key: tuple[str, object] | None = None
     """(key, value) the signature JSON must hold, if it is JSON."""
 
 
-def _under(prefix: str, patterns: Iterable[str]) -> tuple[str, ...]:
-    return tuple(f"{prefix}/{p}" for p in patterns)
-
-
 KINDS: dict[str, OutputKind] = {k.name: k for k in (
-    OutputKind("map", "place map", _MAP, "manifest.json", ("format", "oreos-place-map")),
-    OutputKind("sim", "simulated root", _SIM, "simulation.json", ("kind", "oreos-sim")),
-    OutputKind("demo", "demo output", ("demo_results.json", "*.png", *_under("sim", _SIM + _ANY),
-                                       *_under("map", _MAP + _ANY)), "demo_results.json"),
-    OutputKind("train", "training run", ("config.yaml", "checkpoint.json", "checkpoint*.safetensors", "*.safetensors",
-                                         "model.json", "best.json", "log.csv", "curves.png", "validation_split.json",
-                                         "cache/*.npy", "cache/*.json"), "checkpoint.json", ("format", "oreos-checkpoint")),
-    OutputKind("evaluate", "evaluation output", ("results.md", "results.json", "*.png"), "results.json",
-               ("format_version", FORMAT_VERSION)),
-    OutputKind("benchmark", "benchmark output", ("results.md", "results.json", "*.png"), "results.json",
-               ("kind", "oreos-benchmark")),
-    OutputKind("plots", "folder of localization pictures", ("*.png",), MARKER, ("kind", "plots")),
+    OutputKind("map", "place map", "manifest.json", ("format", "oreos-place-map")),
+    OutputKind("sim", "simulated root", "simulation.json", ("kind", "oreos-sim")),
+    OutputKind("demo", "demo output", "demo_results.json"),
+    OutputKind("train", "training run", "checkpoint.json", ("format", "oreos-checkpoint")),
+    OutputKind("evaluate", "evaluation output", "results.json", ("format_version", FORMAT_VERSION)),
+    OutputKind("benchmark", "benchmark output", "results.json", ("kind", "oreos-benchmark")),
+    OutputKind("plots", "folder of localization pictures", MARKER, ("kind", "plots")),
 )}
 
 
@@ -90,55 +79,53 @@ class OutputState:
     kind: str | None
     """The kind of oreos output found there (None: none, or empty)."""
     foreign: str | None
-    """The first file (relative path) that oreos did not make, if any."""
-
-
-def _made_by(kind: OutputKind, rel: str) -> bool:
-    return any(fnmatch.fnmatchcase(rel, p) for p in kind.files + _ANY)
-
-
-def _first_foreign(path: Path, kind: OutputKind | None) -> str | None:
-    for folder, dirs, files in os.walk(path):
-        dirs.sort()
-        for name in sorted(files) + [d for d in dirs if os.path.islink(os.path.join(folder, d))]:
-            rel = os.path.relpath(os.path.join(folder, name), path).replace(os.sep, "/")
-            if kind is None or not _made_by(kind, rel):
-                return rel
-    return None
-
-
-def _read_json(path: Path) -> object:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
-        return None
+    """The first file or folder (relative path) that oreos did not write, if any."""
 
 
 def _kind_of(path: Path) -> OutputKind | None:
-    marker = _read_json(path / MARKER)
-    if isinstance(marker, dict) and marker.get("kind") in KINDS:
-        return KINDS[str(marker["kind"])]
+    mark = read_json(path / MARKER)
+    if isinstance(mark, dict) and mark.get("kind") in KINDS:
+        return KINDS[str(mark["kind"])]
     for kind in KINDS.values():
         sig = path / kind.signature
         if not sig.is_file():
             continue
         if kind.signature_key is not None:
-            data = _read_json(sig)
+            data = read_json(sig)
             if not isinstance(data, dict) or data.get(kind.signature_key[0]) != kind.signature_key[1]:
                 continue
         return kind
     return None
 
 
-def inspect(path: str | Path) -> OutputState:
-    """Whether ``path`` exists, which kind of oreos output it is, and a file in it oreos did not make."""
-    path = Path(path)
+def owned(path: Path, kind: str) -> Owned:
+    """What oreos wrote in the output of ``kind`` at ``path``: its marker's list, else the kind's known layout."""
+    mark = read_json(path / MARKER)
+    if isinstance(mark, dict) and mark.get("kind") == kind and isinstance(mark.get("files"), list):
+        return listed(mark["files"])
+    return known_layout(kind, path)
+
+
+def _first_foreign(path: Path, own: Owned | None) -> str | None:
+    for rel, is_dir in walk(path):
+        if own is None or not (own.owns_dir(rel) if is_dir else own.owns(rel)):
+            return rel
+    return None
+
+
+def _state(path: Path) -> tuple[OutputState, Owned]:
     if not path.is_dir():
-        return OutputState(os.path.lexists(path), None, None)
+        return OutputState(os.path.lexists(path), None, None), Owned()
     if not any(path.iterdir()):
-        return OutputState(True, None, None)
+        return OutputState(True, None, None), Owned()
     kind = _kind_of(path)
-    return OutputState(True, kind.name if kind else None, _first_foreign(path, kind))
+    own = owned(path, kind.name) if kind else None
+    return OutputState(True, kind.name if kind else None, _first_foreign(path, own)), own or Owned()
+
+
+def inspect(path: str | Path) -> OutputState:
+    """Whether ``path`` exists, which kind of oreos output it is, and a path in it oreos did not write."""
+    return _state(Path(path))[0]
 
 
 def check_output(path: str | Path, kind: str, *, force: bool = False, inputs: Iterable[str | Path | None] = (),
@@ -147,8 +134,13 @@ def check_output(path: str | Path, kind: str, *, force: bool = False, inputs: It
 
     A missing path, an empty folder or an output of the same ``kind`` is fine
     (it is replaced, or for ``train`` resumed); an oreos output of another
-    kind only with ``force``; anything holding a file oreos did not make never.
+    kind only with ``force``; anything holding a path oreos did not write never.
     """
+    return _check(path, kind, force=force, inputs=inputs, option=option)[0]
+
+
+def _check(path: str | Path, kind: str, *, force: bool, inputs: Iterable[str | Path | None],
+           option: str) -> tuple[Path, OutputState, Owned]:
     want = KINDS[kind]
     path = Path(path)
     where = f"{option} {path}"
@@ -167,20 +159,38 @@ def check_output(path: str | Path, kind: str, *, force: bool = False, inputs: It
         if is_within(src, target):
             same = "is" if src == target else "holds"
             raise OutputError(f"{where}: {same} the input {inp}; write the output to a folder outside the input")
-    state = inspect(target)
+    state, own = _state(target)
     if state.kind is None and state.foreign is not None:
         raise OutputError(f"{where}: holds files oreos did not make (e.g. {state.foreign}); choose a new or empty "
                           "folder (--force replaces only outputs oreos made)")
     if state.kind is None:
-        return target
+        return target, state, own
     found = KINDS[state.kind].what
     if state.foreign is not None:
         raise OutputError(f"{where}: the {found} there also holds {state.foreign}, which oreos did not make; "
-                          "move it away or choose another folder")
+                          "move it away or choose another folder (no option replaces it)")
     if state.kind != kind and not force:
         raise OutputError(f"{where}: holds an oreos {found}, not a {want.what}; pass --force to replace it "
                           "or choose another folder")
-    return target
+    return target, state, own
+
+
+def _discard(old: Path, target: Path, own: Owned) -> None:
+    """The old output, swapped out: its oreos files removed; anything else kept in a visible ``NAME.oreos-kept-*``."""
+    try:
+        left = remove_owned(old, own)
+    except OSError as exc:
+        left = [f"a file that could not be removed ({exc})"]
+    if not os.path.lexists(old):
+        return
+    kept = target.with_name(f"{target.name}.{KEPT_TAG}-{secrets.token_hex(4)}")
+    try:
+        os.rename(old, kept)  # never left under a temp name: the next run would remove it
+    except OSError as exc:
+        kept = old
+        log.warning("%s: could not rename %s (%s)", target, old, exc)
+    log.warning("%s: %s appeared there while oreos wrote it; it was not removed: it is in %s", target,
+                left[0] if left else "a file", kept)
 
 
 # --------------------------------------------------------------------------- lock
@@ -233,63 +243,14 @@ def locked(path: str | Path, option: str = "--out") -> Iterator[None]:
         os.close(fd)
 
 
-# --------------------------------------------------------------------------- stale temp folders
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def clean_stale(path: str | Path) -> list[Path]:
-    """Remove the temp folders that dead runs left beside ``path``; call it holding the lock.
-
-    An old folder stranded by a two-rename replacement (or by an oreos
-    without markers, ``.NAME.old-PID``) is put back when ``path`` is absent. Returns the
-    folders removed or restored.
-    """
-    target = Path(path).resolve()
-    if not target.parent.is_dir():
-        return []
-    name = re.escape(target.name)
-    ours = re.compile(rf"\.{name}\.({TEMP_TAG}|{OLD_TAG})-(\d+)-[0-9a-f]+")
-    legacy_old = re.compile(rf"\.{name}\.old-(\d+)")
-    legacy_tmp = re.compile(rf"\.{name}\.[a-z0-9_]{{8}}\.tmp")  # tempfile.mkdtemp of an oreos without markers
-    done = []
-    for entry in sorted(target.parent.iterdir()):
-        if not entry.is_dir() or entry.is_symlink():
-            continue
-        m, old = ours.fullmatch(entry.name), legacy_old.fullmatch(entry.name)
-        if m is not None:
-            is_old, pid = m.group(1) == OLD_TAG, int(m.group(2))
-        elif old is not None:
-            is_old, pid = True, int(old.group(1))
-        elif legacy_tmp.fullmatch(entry.name):
-            is_old, pid = False, -1
-        else:
-            continue
-        if pid > 0 and _pid_alive(pid):
-            continue
-        if is_old and not os.path.lexists(target):
-            os.rename(entry, target)
-            fsync_dir(target.parent)
-            log.warning("%s: put back the folder a killed run left in %s", target, entry.name)
-        else:
-            shutil.rmtree(entry, ignore_errors=True)
-            log.info("removed %s, left by a run that was stopped", entry)
-        done.append(entry)
-    return done
-
-
 # --------------------------------------------------------------------------- writing
-def marker(kind: str, command: str | None = None) -> dict[str, object]:
-    return {"kind": kind, "format_version": FORMAT_VERSION, "oreos_version": __version__,
-            "command": command if command is not None else _command_line()}
+def marker(kind: str, command: str | None = None, files: Iterable[str] | None = None) -> dict[str, object]:
+    """The marker of an output: kind, versions, command and (``files``) every relative path oreos wrote there."""
+    out: dict[str, object] = {"kind": kind, "format_version": FORMAT_VERSION, "oreos_version": __version__,
+                              "command": command if command is not None else _command_line()}
+    if files is not None:
+        out["files"] = sorted(files)
+    return out
 
 
 def _command_line() -> str:
@@ -302,30 +263,70 @@ def output_dir(path: str | Path, kind: str, *, force: bool = False, inputs: Iter
                option: str = "--out") -> Iterator[Path]:
     """Check, lock, clean, then build the output in a temp folder swapped in whole at the end.
 
-    Yields the temp folder (its marker already written). On an exception, a
-    Ctrl-C included, the temp folder is removed and ``path`` keeps what it had.
+    Yields the temp folder (its marker already written). At the end the
+    marker lists every path written there, ``path`` is checked again, the new
+    folder swapped in and of the old one exactly what oreos wrote removed. On
+    an exception, a Ctrl-C included, the temp folder is removed and ``path``
+    keeps what it had.
     """
     target = check_output(path, kind, force=force, inputs=inputs, option=option)
     with locked(target, option):
         clean_stale(target)
         check_output(target, kind, force=force, inputs=inputs, option=option)  # it may have changed before the lock
-        with atomic_directory(target) as tmp:
-            atomic_write_json(tmp / MARKER, marker(kind))
+        old: list[Owned] = []
+        with atomic_directory(target, discard=lambda folder: _discard(folder, target, old[0])) as tmp:
+            command = _command_line()
+            atomic_write_json(tmp / MARKER, marker(kind, command))
             yield tmp
+            atomic_write_json(tmp / MARKER, marker(kind, command, listing(tmp)))
+            old.append(_check(target, kind, force=force, inputs=inputs, option=option)[2])  # what it holds now
+
+
+class _Listing:
+    """The marker of an output written in place, listing each file before it is written."""
+
+    def __init__(self, root: Path, kind: str) -> None:
+        self.root, self.kind, self.command = root, kind, _command_line()
+        self.files = set(listing(root))
+
+    def save(self) -> None:
+        atomic_write_json(self.root / MARKER, marker(self.kind, self.command, self.files))
+
+    def add(self, path: Path) -> None:
+        rel = os.path.relpath(path, os.path.realpath(self.root)).replace(os.sep, "/")
+        if rel != MARKER and rel not in self.files:
+            self.files.add(rel)
+            self.save()
+
+    def prune(self) -> None:
+        """Forget the files removed since (the old checkpoints)."""
+        present = set(listing(self.root))
+        if self.files - present:
+            self.files &= present
+            self.save()
 
 
 @contextlib.contextmanager
 def claim(path: str | Path, kind: str, *, inputs: Iterable[str | Path | None] = (), option: str = "--out",
           force: bool = False) -> Iterator[Path]:
-    """An output written in place (a training run, resumed): checked, locked and marked, not swapped."""
+    """An output written in place (a training run, resumed): checked, locked and marked, not swapped.
+
+    Its marker lists what is there and, while the block runs, every file an
+    atomic write puts under it, before the write (:func:`oreos.storage.atomic.recording`).
+    """
     target = check_output(path, kind, force=force, inputs=inputs, option=option)
     with locked(target, option):
         clean_stale(target)
-        state = inspect(target)
+        _target, state, own = _check(target, kind, force=force, inputs=inputs, option=option)
         if state.kind is not None and state.kind != kind:  # force: another kind of oreos output is replaced
-            with atomic_directory(target):
+            with atomic_directory(target, discard=lambda folder: _discard(folder, target, own)):
                 pass
         target.mkdir(parents=True, exist_ok=True)
-        if not (target / MARKER).is_file():
-            atomic_write_json(target / MARKER, marker(kind))
-        yield target
+        remove_dead_leftovers(target)
+        files = _Listing(target, kind)
+        files.save()
+        try:
+            with recording(target, files.add):
+                yield target
+        finally:
+            files.prune()
