@@ -39,11 +39,13 @@ def register(app: typer.Typer) -> None:
 
         from oreos.evaluation.benchmark_report import check_docs_page, targets, write_report
         from oreos.evaluation.benchmark_run import git_commit, run_benchmark
+        from oreos.evaluation.benchmark_worlds import check_world_folders
         from oreos.localization.localizer import load_model
         from oreos.storage.outputs import check_output, output_dir
 
         torch.set_num_threads(1)
         check_output(out, "benchmark", force=force, inputs=[data])
+        check_world_folders(mode, data)
         if docs is not None:
             check_docs_page(docs)
         if weights:

@@ -124,10 +124,12 @@ def ensure_world(spec: WorldSpec, root: Path, *, workers: int = 2,
     """The folder of ``spec``'s world under ``root``, simulated unless an identical one is there.
 
     A world is reused only when its ``benchmark_world.json`` records the same
-    spec and the same simulator digest; otherwise it is simulated again.
+    spec and the same simulator digest; otherwise it is simulated again, the
+    record written into the new root with it. A world folder holding anything
+    oreos did not write there is refused before anything is touched.
     """
-    from oreos.storage.atomic import atomic_write_json
     from oreos.sim.sessions import simulate
+    from oreos.storage.outputs import check_output
 
     path = root / spec.name
     record = _world_record(spec)
@@ -140,11 +142,20 @@ def ensure_world(spec: WorldSpec, root: Path, *, workers: int = 2,
         if have == record:
             log.info("world %s: reusing %s", spec.name, path)
             return path, _read_sim_info(path, record)
+    check_output(path, "sim", option="--data")
     log.info("world %s: simulating into %s (seed %d)", spec.name, path, spec.seed)
-    rec_path.unlink(missing_ok=True)  # our own record of another simulator: the root is then a plain simulated one
-    simulate(path, workers=workers, progress=progress, **spec.simulate_kwargs())
-    atomic_write_json(rec_path, record)
+    simulate(path, workers=workers, progress=progress, records={rec_path.name: record}, **spec.simulate_kwargs())
     return path, _read_sim_info(path, record)
+
+
+def check_world_folders(mode: str, root: Path) -> None:
+    """OutputError unless every world folder of ``mode`` under ``root`` is new, empty or a simulated root
+    (before any work: a folder holding a user's files is refused, never emptied)."""
+    from oreos.storage.outputs import check_output
+
+    spec = MODES.get(mode)
+    for w in spec.worlds if spec is not None else ():
+        check_output(Path(root) / w.name, "sim", option="--data")
 
 
 def _read_sim_info(path: Path, record: dict[str, Any]) -> dict[str, Any]:

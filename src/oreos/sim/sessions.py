@@ -238,7 +238,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
              progress: Progress | None = None, *, route_seed: int | None = None,
              loop_spec: LoopSpec | None = None, poses_path: str | Path | None = None,
              max_frames: int | None = None, azimuth_samples: int | None = None,
-             density: float | None = None, force: bool = False, realism: Realism | None = None) -> list[Path]:
+             density: float | None = None, force: bool = False, realism: Realism | None = None,
+             records: dict[str, Any] | None = None) -> list[Path]:
     """Simulate ``sessions`` drives through the world of ``seed``; returns the sequence folders.
 
     ``trajectory`` is ``"kitti00"`` (the real KITTI 00 poses, from
@@ -248,6 +249,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
     each session short (tests). ``progress(done, total)`` is called as scans
     are written. ``azimuth_samples`` overrides the sensor's (tests: fewer rays).
     ``realism``: the realism effects (:class:`oreos.sim.realism.Realism`, default all).
+    ``records``: JSON files (plain name: content) written into the root with it,
+    so they are the root's own (the benchmark's ``benchmark_world.json``).
 
     The root appears whole or not at all and replaces an earlier simulated
     root entirely; a root oreos did not make (a real dataset) is refused,
@@ -300,6 +303,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
                 "sensor": sensor, "every": every, "change": change, "world": world.summary(),
                 "sequences": names, "frames": [len(s.poses) for s in specs], "realism": realism.as_dict(),
             })
+            for name, record in (records or {}).items():
+                atomic_write_json(root / Path(name).name, record)
     finally:
         _RENDERER = None
     return [out_dir / "sequences" / n for n in names]
