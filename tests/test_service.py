@@ -8,12 +8,15 @@ workers that are provably busy it uses a gated stand-in localizer, so that no as
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections import Counter
@@ -38,7 +41,7 @@ from oreos.service.client import OreosClient
 from oreos.service.config import ServiceConfig, is_loopback
 from oreos.service.engine import LocalizationService
 from oreos.service.errors import Busy, BadRequest, ServiceError, UnreadableScan
-from oreos.service.payload import ScanPayload, ScratchDir, safe_name
+from oreos.service.payload import SCRATCH_PREFIX, ScanPayload, ScratchDir, safe_name, scratch_root
 from oreos.service.pool import WorkerPool
 from oreos.service.server import BackgroundServer
 
@@ -214,6 +217,55 @@ def test_bad_payloads_get_4xx(server, name, data, status, words):
     assert words in resp.json()["error"] and "\n" not in resp.json()["error"]
 
 
+def _npy_header(shape: str) -> bytes:
+    """An .npy file whose header claims ``shape`` (float32), followed by 64 bytes of data."""
+    head = ("{'descr': '<f4', 'fortran_order': False, 'shape': %s, }" % shape).ljust(117) + "\n"
+    return b"\x93NUMPY\x01\x00" + len(head).to_bytes(2, "little") + head.encode() + b"\x00" * 64
+
+
+_PCD_HEAD = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA {d}\n"
+_PLY_HEAD = "ply\nformat {f} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+
+
+@pytest.mark.parametrize("name,data", [
+    ("shape.npy", _npy_header("(-2, -2)")),
+    ("huge.npy", _npy_header("(0, %d)" % 10**26)),
+    ("many.npy", _npy_header("(%d, 4)" % 10**15)),
+    ("huge.pcd", _PCD_HEAD.format(n=10**20, d="ascii").encode() + b"1 2 3\n"),
+    ("huge_bin.pcd", _PCD_HEAD.format(n=10**20, d="binary").encode() + b"\x00" * 64),
+    ("huge.ply", _PLY_HEAD.format(f="ascii", n=10**20).encode() + b"1 2 3\n"),
+    ("huge_bin.ply", _PLY_HEAD.format(f="binary_little_endian", n=10**20).encode() + b"\x00" * 64),
+])
+def test_a_malformed_scan_header_is_a_400_with_one_line(server, name, data):
+    """Headers claiming impossible or huge shapes: whatever the reader raises on the client's bytes (an
+    OreosError, or numpy's ValueError, an OverflowError), the answer is a 400 naming the client's file."""
+    resp = _post(server.url, data, name)
+    assert resp.status_code == 400, resp.text
+    body = resp.json()
+    assert body["status"] == "unreadable" and body["error"].startswith(name + ": ")
+    assert "\n" not in body["error"] and "Traceback" not in body["error"] and "oreos-serve-" not in body["error"]
+    assert _post(server.url, SMALL, "after.bin").status_code == 200  # the worker goes on
+
+
+def test_an_unexpected_exception_is_a_500_with_one_line_and_no_traceback(street):
+    srv, gate = _gated(street, workers=1, queue=0)
+    gate.release.set()
+
+    def broken() -> dict[str, Any]:
+        raise KeyError("a bug\nover two lines")
+
+    try:
+        srv.service.map_info = broken  # type: ignore[method-assign]
+        resp = httpx.get(srv.url + "/map", timeout=60)
+        assert resp.status_code == 500 and resp.headers["content-type"] == "application/json"
+        body = resp.json()
+        assert body["status"] == "internal_error" and "KeyError" in body["error"]
+        assert "\n" not in body["error"] and "Traceback" not in resp.text and "File " not in resp.text
+        assert httpx.get(srv.url + "/health", timeout=60).status_code == 200  # the service goes on
+    finally:
+        srv.stop()
+
+
 def test_bad_k_and_too_large_and_paths_in_names(street):
     with BackgroundServer(LocalizationService(_config(street, max_mb=0.5))) as srv:
         q = street["files"]["bin"].read_bytes()
@@ -312,6 +364,32 @@ def test_a_bug_in_the_localizer_is_a_500_and_the_workers_go_on(street):
         srv.stop()
 
 
+def test_the_k_of_a_request_is_the_number_of_candidates_tried(street):
+    """``?k=`` reaches :meth:`Localizer.localize` and sets how many candidate places it verifies (the real
+    localizer of the street map, watched for the candidates of each result)."""
+    from oreos.localization.localizer import Localizer
+
+    class Watched:
+        def __init__(self, loc: Localizer) -> None:
+            self.loc, self.candidates = loc, []
+
+        def localize(self, points: np.ndarray, k: int | None = None) -> LocalizationResult:
+            res = self.loc.localize(points, k)
+            self.candidates.append([c.index for c in res.candidates])
+            return res
+
+    cfg = _config(street, k=4, workers=1)
+    watched = Watched(Localizer.load(street["map"], config=cfg.localizer_config()))
+    q = street["files"]["bin"].read_bytes()
+    with BackgroundServer(LocalizationService(cfg, load=lambda: watched)) as srv:
+        for query, want in (("?k=1", 1), ("?k=3", 3), ("", 4), ("?k=50", 6)):  # none: --k; more than the map: all
+            resp = httpx.post(srv.url + "/localize" + query, content=q, headers={"X-Filename": "q.bin"}, timeout=60)
+            assert resp.status_code == 200 and _close_to(resp.json(), street["truth"]), resp.text
+            assert len(watched.candidates[-1]) == len(set(watched.candidates[-1])) == want, (query, watched.candidates)
+        assert OreosClient(srv.url).localize(q, filename="q.bin", k=2)["success"] is True
+        assert len(watched.candidates[-1]) == 2
+
+
 def test_worker_pool_alone():
     seen: list[int] = []
     pool: WorkerPool[int] = WorkerPool(2, 1, lambda i: 10 + i)
@@ -407,6 +485,26 @@ def test_the_token(street, server):
     assert not is_loopback("0.0.0.0") and not is_loopback("10.1.2.3")
 
 
+def test_the_api_pages_need_the_token_and_map_shows_no_path(street, server):
+    for page in ("/docs", "/redoc"):  # a browser cannot send the token: off when there is one
+        assert httpx.get(server.url + page).status_code == 404
+    schema = httpx.get(server.url + "/openapi.json")
+    assert schema.status_code == 401 and schema.json()["status"] == "unauthorized"
+    assert httpx.get(server.url + "/openapi.json", headers={"Authorization": "Bearer " + "x" * 26}).status_code == 401
+    ok = httpx.get(server.url + "/openapi.json", headers={"Authorization": f"Bearer {TOKEN}"})
+    assert ok.status_code == 200 and "/localize" in ok.json()["paths"] and "/openapi.json" not in ok.json()["paths"]
+    resp = httpx.get(server.url + "/map", headers={"Authorization": f"Bearer {TOKEN}"})
+    info = resp.json()
+    assert info["map"] == "map" and info["places"] == 6 and info["dataset"] == "street"
+    assert info["map_sha256"] == json.loads((street["map"] / "manifest.json").read_text())["manifest_sha256"]
+    assert info["model"]["weights_source"] == "packaged:oreos-eq"
+    strings = re.findall(r'"([^"]*)"', resp.text)  # every key and value of the answer
+    assert str(street["root"]) not in resp.text and not [v for v in strings if "/" in v and not v.startswith("packaged:")]
+    with BackgroundServer(LocalizationService(_config(street))) as open_srv:  # no token (loopback): all open
+        assert httpx.get(open_srv.url + "/docs").status_code == 200
+        assert httpx.get(open_srv.url + "/openapi.json").status_code == 200
+
+
 def test_the_client(street, server):
     with OreosClient(server.url, token=TOKEN) as client:
         assert client.health()["ready"] is True
@@ -449,6 +547,11 @@ def test_cli_serve_refuses_bad_options_with_one_line(street, tmp_path):
         assert r.exit_code == 1 and "cannot listen on 127.0.0.1" in r.output
 
 
+def _scratch_of(pid: int) -> list[Path]:
+    """The scratch folders of the server process ``pid`` (``/dev/shm/oreos-serve-PID-*``)."""
+    return sorted(Path(scratch_root() or tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}{pid}-*"))
+
+
 def test_cli_serve_runs_worker_processes_by_default(street):
     proc = subprocess.Popen([sys.executable, "-c", "from oreos.cli.main import app; app()", "serve", str(street["map"]),
                              "--port", "0", "--workers", "2"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
@@ -457,9 +560,166 @@ def test_cli_serve_runs_worker_processes_by_default(street):
         assert proc.stderr is not None
         first = proc.stderr.readline()
         assert "2 worker processes" in first, first
+        _wait_for(lambda: len(_scratch_of(proc.pid)) == 2, "a scratch folder a worker")  # the children load now
     finally:
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(60) == 0
+    assert _scratch_of(proc.pid) == []  # SIGTERM while loading: removed (they were left, empty)
+
+
+def test_every_scratch_folder_is_removed_on_stop(street):
+    with BackgroundServer(LocalizationService(_config(street))) as srv:
+        folders = [w.scratch.path for w in srv.service.contexts]
+        assert len(folders) == 2 and all(f.is_dir() and f.name.startswith(f"{SCRATCH_PREFIX}{os.getpid()}-")
+                                         for f in folders)
+        assert _post(srv.url, street["files"]["bin"].read_bytes(), "q.bin", token=None).status_code == 200
+    assert not any(f.exists() for f in folders)
+    loaded = threading.Event()  # stopped while loading: the folders it made are removed, the load stops quietly
+    made: list[Path] = []
+
+    def slow_load() -> Any:
+        made.append(svc.new_scratch().path)
+        assert loaded.wait(60)
+        return Gate()
+
+    svc = LocalizationService(_config(street), load=slow_load)
+    svc.start()
+    _wait_for(lambda: bool(made), "the load started")
+    svc.close(0.0)
+    assert not made[0].exists()
+    loaded.set()
+    assert not svc.wait_ready(60) and svc.state == "stopping" and svc.contexts == []
+    with pytest.raises(ServiceError, match="stopping"):
+        svc.new_scratch()
+
+
+# ---------------------------------------------------------------------------- connections: timeouts, cap, disconnects
+class _Records(logging.Handler):
+    """The log records of some loggers (uvicorn's own do not reach the root logger)."""
+
+    def __init__(self, *names: str) -> None:
+        super().__init__(logging.DEBUG)
+        self.records: list[logging.LogRecord] = []
+        self.loggers = [logging.getLogger(n) for n in names]
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+    def __enter__(self) -> _Records:
+        self.levels = [lg.level for lg in self.loggers]
+        for lg in self.loggers:
+            lg.addHandler(self)
+            lg.setLevel(logging.DEBUG)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for lg, level in zip(self.loggers, self.levels):
+            lg.removeHandler(self)
+            lg.setLevel(level)
+
+
+def _raw(srv: BackgroundServer) -> socket.socket:
+    return socket.create_connection(srv.sock.getsockname()[:2], timeout=30)  # 30 s: a hang guard only
+
+
+def _closed_by_server(sock: socket.socket, chunks: int = 200) -> bool:
+    """Whether the server closes ``sock`` (reads until EOF; False if it answers more than ``chunks`` reads)."""
+    for _ in range(chunks):
+        try:
+            if not sock.recv(65536):
+                return True
+        except ConnectionResetError:
+            return True
+    return False
+
+
+def _head(name: str, length: int) -> bytes:
+    return (f"POST /localize HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Filename: {name}\r\n"
+            f"Content-Length: {length}\r\n\r\n").encode()
+
+
+def test_a_client_gone_mid_body_is_one_line_of_the_log(street):
+    srv, gate = _gated(street, workers=1, queue=0)
+    gate.release.set()
+    try:
+        with _Records("uvicorn.error", "uvicorn", "oreos") as log:
+            s = _raw(srv)
+            s.sendall(_head("gone.bin", 100_000) + SMALL[:1000])  # 1,000 of 100,000 bytes, then gone
+            s.close()
+            _wait_for(lambda: any("disconnected" in r.getMessage() for r in log.records), "the disconnect logged")
+            assert _post(srv.url, SMALL, "after.bin", token=None).status_code == 200
+        gone = [r for r in log.records if "disconnected" in r.getMessage()]
+        assert len(gone) == 1 and "\n" not in gone[0].getMessage() and gone[0].exc_info is None
+        assert "POST /localize" in gone[0].getMessage()
+        assert not [r for r in log.records if r.exc_info or r.levelno >= logging.ERROR], \
+            [r.getMessage() for r in log.records]
+        assert srv.service.stats().admitted == 0  # nothing was queued for it
+    finally:
+        srv.stop()
+
+
+def test_slow_and_idle_connections_are_closed_and_a_slow_body_gets_408(street):
+    srv, gate = _gated(street, workers=1, queue=1, header_timeout_s=0.3, body_timeout_s=0.3, keep_alive_s=0.3)
+    gate.release.set()
+    try:
+        idle = [_raw(srv) for _ in range(5)]  # connected, never a byte
+        assert all(_closed_by_server(s) for s in idle)
+        slow = _raw(srv)  # headers a byte at a time: each byte would reset uvicorn's keep-alive timer
+        slow.sendall(b"GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        with pytest.raises(OSError):
+            for _ in range(300):  # 300 x 50 ms = 15 s, 50 times the header deadline: a hang guard
+                slow.sendall(b"X")
+                time.sleep(0.05)
+        body = _raw(srv)  # headers whole, then 1,000 of its 100,000 bytes
+        body.sendall(_head("slow.bin", 100_000) + SMALL[:1000])
+        answer = b""
+        while chunk := body.recv(65536):
+            answer += chunk
+        head, _, text = answer.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 408 ") and b"connection: close" in head.lower()
+        err = json.loads(text)
+        assert err["status"] == "request_timeout" and "within 0.3 s (1000 bytes came)" in err["error"]
+        kept = _raw(srv)  # an answered keep-alive connection is closed once idle
+        kept.sendall(b"GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        assert kept.recv(65536).startswith(b"HTTP/1.1 200 ") and _closed_by_server(kept)
+        assert _post(srv.url, SMALL, "ok.bin", token=None).status_code == 200  # nothing stuck
+        assert srv.service.stats().admitted == 0 and gate.calls == 1
+    finally:
+        srv.stop()
+
+
+def test_connections_beyond_the_cap_are_closed_and_a_full_server_answers_503(street):
+    srv, gate = _gated(street, workers=1, queue=0, max_connections=4, header_timeout_s=60.0)
+    gate.release.set()
+    try:
+        held = [_raw(srv) for _ in range(3)]
+        at_cap = _raw(srv)  # the 4th: open, but a request on it finds the server full
+        at_cap.sendall(b"GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        assert at_cap.recv(65536).startswith(b"HTTP/1.1 503 ")
+        _wait_for(lambda: _closed_by_server(at_cap), "the full server closed it")
+        _wait_for(lambda: len(srv._server.server_state.connections) == 3, "the 503 connection gone")
+        filler = _raw(srv)  # 4 open again
+        _wait_for(lambda: len(srv._server.server_state.connections) == 4, "4 open")
+        beyond = [_raw(srv) for _ in range(3)]  # 5th to 7th: closed at once, without an answer
+        assert all(_closed_by_server(s) for s in beyond)
+        for s in held:  # the held ones are still open (the header deadline is 60 s)
+            s.setblocking(False)
+            with pytest.raises(BlockingIOError):
+                s.recv(1)
+        for s in [*held, filler]:
+            s.close()
+        _wait_for(lambda: httpx.get(srv.url + "/health", timeout=30).status_code == 200, "served again")
+    finally:
+        srv.stop()
+
+
+def test_the_connection_options_are_checked(street):
+    for bad in ({"header_timeout_s": 0}, {"body_timeout_s": -1.0}, {"keep_alive_s": float("nan")},
+                {"max_connections": 0}, {"max_header_kb": 0}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            _config(street, **bad)
+    cfg = _config(street)
+    assert (cfg.header_timeout_s, cfg.body_timeout_s, cfg.keep_alive_s, cfg.max_connections) == (10.0, 60.0, 5.0, 256)
 
 
 # ---------------------------------------------------------------------------- the load test
@@ -630,6 +890,7 @@ def test_load_against_an_oreos_serve_process(street):
         assert not during.problems, during.problems[:5]
         assert any("stopped (SIGTERM)" in line for line in lines), "".join(lines)
         assert not any("Traceback" in line for line in lines), "".join(lines)
+        assert _scratch_of(proc.pid) == []
     finally:
         if proc.poll() is None:
             proc.kill()

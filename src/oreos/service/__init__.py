@@ -11,8 +11,9 @@ Modules, one concept each: :mod:`~oreos.service.config` (options),
 :mod:`~oreos.service.payload` (request bytes -> points, the JSON answer),
 :mod:`~oreos.service.pool` (bounded worker pool),
 :mod:`~oreos.service.engine` (the loaded localizer and its state),
-:mod:`~oreos.service.app` (the HTTP routes), :mod:`~oreos.service.server`
-(uvicorn, signals) and :mod:`~oreos.service.client` (:class:`OreosClient`).
+:mod:`~oreos.service.app` (the HTTP routes), :mod:`~oreos.service.connections`
+(header deadline, connection cap), :mod:`~oreos.service.server` (uvicorn,
+signals) and :mod:`~oreos.service.client` (:class:`OreosClient`).
 
 This package needs the optional extra ``service`` (``pip install 'oreos[service]'``);
 only :mod:`~oreos.service.config`, :mod:`~oreos.service.errors`,

@@ -45,7 +45,8 @@ class ServiceConfig:
     timeout_s: float = 10.0
     """Deadline of one request from its admission (queue wait included): 504 after it."""
     token: str | None = None
-    """Required as ``Authorization: Bearer TOKEN`` on /localize and /map; mandatory off loopback."""
+    """Required as ``Authorization: Bearer TOKEN`` on /localize, /map and /openapi.json (then /docs and /redoc are
+    off); mandatory off loopback."""
     k: int = 5
     """Candidate places verified by ICP (a request may ask for another with ``?k=``)."""
     max_mb: float = 64.0
@@ -63,6 +64,19 @@ class ServiceConfig:
     of a simulated HDL-64E map, once a worker."""
     preload: int = 0
     """Map places prepared at start (within ``cache_mb``)."""
+    header_timeout_s: float = 10.0
+    """A connection must send a request's headers whole within this of its opening (or of its previous
+    answer): else it is closed (slow or idle clients hold no connection for long)."""
+    body_timeout_s: float = 60.0
+    """A request's body must arrive whole within this of its headers: else 408 and the connection is closed
+    (a 64 MiB scan at 1.1 MB/s, a 2 MB one at 35 kB/s)."""
+    keep_alive_s: float = 5.0
+    """An idle keep-alive connection is closed this long after its last answer (uvicorn's ``timeout_keep_alive``)."""
+    max_connections: int = 256
+    """Open connections at most: one more is closed at once, and while this many are open a request gets 503
+    (uvicorn's ``limit_concurrency``). Admission (``workers + queue``) bounds the work; this bounds the sockets."""
+    max_header_kb: int = 16
+    """Largest request line and headers, in KiB (h11's ``max_incomplete_event_size``): more is a 400."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -83,6 +97,14 @@ class ServiceConfig:
             raise ConfigError(f"--cache-mb must be a number >= 0, got {self.cache_mb}")
         if self.preload < 0:
             raise ConfigError(f"--preload must be >= 0, got {self.preload}")
+        for name in ("header_timeout_s", "body_timeout_s", "keep_alive_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be a positive number of seconds, got {value}")
+        if self.max_connections < 1:
+            raise ConfigError(f"max_connections must be >= 1, got {self.max_connections}")
+        if self.max_header_kb < 1:
+            raise ConfigError(f"max_header_kb must be >= 1, got {self.max_header_kb}")
         if self.token is not None:
             if not self.token or any(c.isspace() or not c.isprintable() for c in self.token):
                 raise ConfigError("--token must be a non-empty string without spaces or control characters")

@@ -18,6 +18,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -72,18 +73,33 @@ class _Worker:
         self.scratch.close()
 
 
+def map_name(config: ServiceConfig) -> str:
+    """The map's folder name: what a client is told of the map (never the server's path to it)."""
+    path = Path(config.map_dir)
+    return path.name or path.resolve().name or "map"
+
+
 def map_info(loc: Any, config: ServiceConfig) -> dict[str, Any]:
-    """``GET /map``: what the service localizes in."""
+    """``GET /map``: what the service localizes in, by name and checksum, never by a path of the server's."""
+    from oreos.map.manifest import DIGEST_FIELD
+    from oreos.map.place_map import PlaceMap
+
     pm = loc.map
     model = dict(pm.model)
     build = pm.info if isinstance(pm.info, dict) else {}
+    source = str(model.get("weights_source") or "")
+    try:
+        digest = PlaceMap.read_manifest(config.map_dir).get(DIGEST_FIELD)
+    except OreosError:  # rewritten since the load: the map answers without its checksum
+        digest = None
     return {
-        "map": str(config.map_dir),
+        "map": map_name(config),
+        "map_sha256": digest,
         "places": len(pm),
         "sensor": {"name": pm.sensor.name, "rows": int(pm.sensor.rows), "cols": int(pm.sensor.cols)},
-        "model": {"arch": model.get("arch"), "weights_sha256": model.get("weights_sha256"),
-                  "weights_source": model.get("weights_source")},
-        "dataset": build.get("dataset"),
+        "model": {"arch": model.get("arch"), "weights_sha256": model.get("weights_sha256"),  # a file: its name
+                  "weights_source": source if source.startswith("packaged:") or not source else Path(source).name},
+        "dataset": build.get("dataset_name") or None,  # "dataset" is the build's path to it
         "index": getattr(getattr(loc, "_index", None), "kind", None),
         "k": config.k,
         "extent_m": _extent(pm.poses),
@@ -122,6 +138,8 @@ class LocalizationService:
         """Whether :meth:`start` or :meth:`load_now` was called."""
         self.contexts: list[Any] = []
         """The workers' contexts (localizer views, or child processes with ``processes``)."""
+        self._scratch: list[ScratchDir] = []
+        self._scratch_closed = False
 
     # ---------------------------------------------------------------- loading
     def _load_map(self) -> Any:
@@ -146,12 +164,19 @@ class LocalizationService:
                 contexts, info = self._start_children()
             else:
                 loc = self._load()
-                info = map_info(loc, self.config) if hasattr(loc, "map") else {"map": str(self.config.map_dir)}
-                contexts = [_Worker(worker_view(loc), ScratchDir()) for _ in range(self.config.workers)]
+                info = map_info(loc, self.config) if hasattr(loc, "map") else {"map": map_name(self.config)}
+                contexts = [_Worker(worker_view(loc), self.new_scratch()) for _ in range(self.config.workers)]
             self.contexts = contexts
             pool: WorkerPool[Any] = WorkerPool(self.config.workers, self.config.queue, lambda i: contexts[i],
                                                lambda w: w.close(), retry_after_s=self.config.retry_after_s)
         except Exception as exc:  # noqa: BLE001 - any failure is the service's state, told once
+            with self._lock:
+                stopping = self._state == "stopping"
+            if stopping:  # stopped while loading (SIGTERM): not a failed load
+                log.debug("loading stopped: %s", exc)
+                self.remove_scratch()
+                self._loaded.set()
+                return
             msg = str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"
             if not isinstance(exc, OreosError):
                 log.exception("loading the map failed")
@@ -168,6 +193,7 @@ class LocalizationService:
                 self.load_s = time.perf_counter() - t0
         if stopping:
             pool.close(0.0)
+            self.remove_scratch()
         else:
             log.info("map %s loaded in %.1f s: %s places; %d workers, queue %d", self.config.map_dir, self.load_s,
                      info.get("places", "?"), self.config.workers, self.config.queue)
@@ -181,9 +207,11 @@ class LocalizationService:
         from oreos.service.procs import ChildLocalizer
 
         cfg = self.config
-        children = [ChildLocalizer(cfg.map_dir, cfg.weights, cfg.localizer_config(), f"oreos-worker-{i}")
-                    for i in range(cfg.workers)]
+        children: list[ChildLocalizer] = []
         try:
+            for i in range(cfg.workers):
+                children.append(ChildLocalizer(cfg.map_dir, cfg.weights, cfg.localizer_config(), f"oreos-worker-{i}",
+                                               scratch=self.new_scratch()))
             info = map_info(SimpleNamespace(map=PlaceMap.load(cfg.map_dir, verify=False)), cfg)
             info["index"] = cfg.index
             for child in children:
@@ -232,7 +260,7 @@ class LocalizationService:
         if self.state == "ready" and pool is not None:
             return pool
         if self.state == "loading":
-            raise NotReady(f"the map {self.config.map_dir} is still loading; retry after "
+            raise NotReady(f"the map {map_name(self.config)} is still loading; retry after "
                            f"{self.config.retry_after_s:g} s", retry_after_s=self.config.retry_after_s)
         if self.state == "failed":
             raise NotReady(f"the map could not be loaded: {self._error}", retry_after_s=None)
@@ -259,10 +287,31 @@ class LocalizationService:
         return pool.submit(job)
 
     def close(self, timeout_s: float = 1.0) -> None:
-        """Stop: refuse new requests, fail the waiting ones, give running ones ``timeout_s``."""
+        """Stop: refuse new requests, fail the waiting ones, give running ones ``timeout_s``, then remove every
+        scratch folder (also of a load still running: it stops at its next one). Safe to call again."""
         with self._lock:
             pool = self._pool
             if self._state != "failed":  # a failed load stays failed: the CLI exits 1 with its message
                 self._state = "stopping"
         if pool is not None and not pool.close(timeout_s):
-            log.warning("a localization was still running after %.1f s; not waiting for it", timeout_s)
+            log.warning("a worker was still busy after %.1f s (a localization, or its child process stopping); "
+                        "not waiting for it", timeout_s)
+        self.remove_scratch()
+
+    # ---------------------------------------------------------------- scratch folders
+    def new_scratch(self) -> ScratchDir:
+        """A scratch folder for one worker, removed by :meth:`close`; NotReady once the service stopped."""
+        with self._lock:
+            if self._scratch_closed:
+                raise NotReady("the service is stopping")
+            scratch = ScratchDir()
+            self._scratch.append(scratch)
+            return scratch
+
+    def remove_scratch(self) -> None:
+        """Remove every scratch folder of this service (a worker still running fails its request: it is stopping)."""
+        with self._lock:
+            self._scratch_closed = True
+            folders, self._scratch = self._scratch, []
+        for scratch in folders:
+            scratch.close()

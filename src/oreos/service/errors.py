@@ -47,6 +47,13 @@ class Unauthorized(ServiceError):
     word = "unauthorized"
 
 
+class RequestTimeout(ServiceError):
+    """The request's body did not arrive whole within ``ServiceConfig.body_timeout_s`` (a slow or stalled client)."""
+
+    http_status = 408
+    word = "request_timeout"
+
+
 class PayloadTooLarge(ServiceError):
     http_status = 413
     word = "too_large"
@@ -81,7 +88,7 @@ class DeadlineExceeded(ServiceError):
 
 
 ERRORS_BY_WORD: dict[str, type[ServiceError]] = {
-    cls.word: cls for cls in (ServiceError, BadRequest, UnreadableScan, Unauthorized, PayloadTooLarge,
-                              UnsupportedMediaType, Busy, NotReady, DeadlineExceeded)
+    cls.word: cls for cls in (ServiceError, BadRequest, UnreadableScan, Unauthorized, RequestTimeout,
+                              PayloadTooLarge, UnsupportedMediaType, Busy, NotReady, DeadlineExceeded)
 }
 """For the client: the ``status`` word of an error body back to its class."""

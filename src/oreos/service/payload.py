@@ -5,10 +5,16 @@ exists) under the file's own base name (``velodyne_sync/NAME.bin`` keeps its
 folder, which picks the NCLT reader), read with :func:`oreos.io.readers.read_scan`
 and deleted; every message names the client's file name, not the temporary
 path, so a bad payload gets the one-line message the CLI prints for that file.
+Any failure of the reader on the client's bytes is the client's (400,
+:class:`~oreos.service.errors.UnreadableScan`), also one the reader did not
+name (a ``ValueError`` of numpy for an ``.npy`` header claiming shape
+``(-2, -2)``, an ``OverflowError`` for a PLY of ``10**20`` vertices); only
+the scratch folder failing is the service's (500).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import shutil
@@ -25,6 +31,10 @@ from oreos.service.errors import BadRequest, ServiceError, UnreadableScan
 if TYPE_CHECKING:
     from oreos.localization.result import LocalizationResult
 
+log = logging.getLogger(__name__)
+
+SCRATCH_PREFIX = "oreos-serve-"
+"""Scratch folders are ``oreos-serve-PID-XXXXXXXX`` (whose they are, and a stale one of a killed server tells its pid)."""
 EXTENSIONS: tuple[str, ...] = (".bin", ".pcd", ".ply", ".npy")
 NCLT_FOLDER = "velodyne_sync"
 _MAX_NAME = 255
@@ -74,7 +84,7 @@ class ScratchDir:
     """One worker's private temporary folder (removed by :meth:`close`)."""
 
     def __init__(self) -> None:
-        self.path = Path(tempfile.mkdtemp(prefix="oreos-serve-", dir=scratch_root()))
+        self.path = Path(tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{os.getpid()}-", dir=scratch_root()))
 
     def read(self, payload: ScanPayload) -> np.ndarray:
         """The points of ``payload`` as :func:`~oreos.io.readers.read_scan` reads them from a file of its name.
@@ -113,6 +123,11 @@ def read_written(path: Path, filename: str) -> np.ndarray:
         raise UnreadableScan(str(exc).replace(str(path), filename)) from None
     except OSError as exc:
         raise ServiceError(f"cannot read the scan back from {path}: {exc.strerror or exc}") from None
+    except Exception as exc:  # noqa: BLE001 - the reader failed on the client's bytes: the client's error
+        why = " ".join(f"{type(exc).__name__}: {exc}".replace(str(path), filename).split())[:300]
+        log.warning("the reader failed on %s without naming the problem (%s)", filename, why)
+        raise UnreadableScan(f"{filename}: not a readable {PurePosixPath(filename).suffix or 'scan'} file "
+                             f"({why})") from None
 
 
 def json_line(result: LocalizationResult, scan: str) -> dict[str, Any]:

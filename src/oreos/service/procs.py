@@ -63,13 +63,16 @@ def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> 
 class ChildLocalizer:
     """One worker thread's child process; :meth:`run` sends it a payload and waits for the JSON line."""
 
-    def __init__(self, map_dir: Path, weights: Path | None, config: Any, name: str) -> None:
-        """``config``: the child's :class:`~oreos.localization.localizer.LocalizerConfig`."""
+    def __init__(self, map_dir: Path, weights: Path | None, config: Any, name: str,
+                 scratch: ScratchDir | None = None) -> None:
+        """``config``: the child's :class:`~oreos.localization.localizer.LocalizerConfig`; ``scratch``: where
+        payloads are handed to the child as files (memory: /dev/shm), a new folder if None; :meth:`close`
+        removes it."""
         self._args = (str(map_dir), str(weights) if weights else None, config)
         self._name = name
         self._proc: Any = None
         self._conn: Connection | None = None
-        self._scratch = ScratchDir()  # payloads are handed to the child as files here (memory: /dev/shm)
+        self._scratch = scratch if scratch is not None else ScratchDir()
         self.start()
 
     def start(self) -> None:

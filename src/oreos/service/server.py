@@ -4,7 +4,15 @@ On SIGTERM (or the first Ctrl-C) the service stops admitting, answers the
 requests still waiting for a worker with 503 at once, lets the running ones
 finish (at most :data:`GRACE_S`) and closes the connections: the process is
 gone within about 1.5 s. uvicorn then raises the signal again, so the
-caller's own handler (or Python's ``KeyboardInterrupt``) sees it.
+caller's own handler (or Python's ``KeyboardInterrupt``) sees it. Every way
+out (SIGTERM or Ctrl-C while loading or serving, a failed load, a forced
+exit) ends in :meth:`LocalizationService.close`, which removes the workers'
+scratch folders (``/dev/shm/oreos-serve-PID-*``).
+
+The connections run :mod:`oreos.service.connections` (a deadline for a
+request's headers, a cap on open connections) with uvicorn's own limits:
+``timeout_keep_alive``, ``limit_concurrency``, h11's largest header; the
+body's deadline is the app's.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import uvicorn
 
 from oreos.errors import ConfigError
 from oreos.service.app import create_app
+from oreos.service.connections import limited_protocol
 from oreos.service.engine import LocalizationService
 
 log = logging.getLogger(__name__)
@@ -73,8 +82,12 @@ class _Server(uvicorn.Server):
 def _uvicorn_config(service: LocalizationService, log_level: str) -> uvicorn.Config:
     # h11 whatever else is installed: httptools (uvicorn[standard]) answers a bad header itself, without the
     # service's one-line error, and measured no faster here (2 MB payloads: 2.9 vs 3.3 ms server CPU a request)
-    return uvicorn.Config(create_app(service), http="h11", log_level=log_level, access_log=False, lifespan="on",
-                          timeout_graceful_shutdown=int(GRACE_S), timeout_keep_alive=5, server_header=False)
+    cfg = service.config
+    return uvicorn.Config(create_app(service), http=limited_protocol(cfg.header_timeout_s, cfg.max_connections),
+                          log_level=log_level, access_log=False, lifespan="on",
+                          timeout_graceful_shutdown=int(GRACE_S), timeout_keep_alive=cfg.keep_alive_s,
+                          limit_concurrency=cfg.max_connections, h11_max_incomplete_event_size=1024 * cfg.max_header_kb,
+                          server_header=False)
 
 
 def serve(service: LocalizationService, sock: socket.socket, *, log_level: str = "warning",
@@ -111,6 +124,7 @@ def serve(service: LocalizationService, sock: socket.socket, *, log_level: str =
     finally:
         if main:
             signal.signal(signal.SIGTERM, previous)
+        service.close(0.0)  # done already unless uvicorn was forced out (a second Ctrl-C): the scratch folders
 
 
 class BackgroundServer:
@@ -142,6 +156,7 @@ class BackgroundServer:
         self._server.should_exit = True
         self._thread.join(timeout_s)
         self.sock.close()
+        self.service.close(0.0)
 
     def __enter__(self) -> BackgroundServer:
         return self.start()
