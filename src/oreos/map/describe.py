@@ -124,37 +124,73 @@ def describe_images(model: DescriptorModel, images: np.ndarray) -> tuple[np.ndar
 
 # --------------------------------------------------------------------------- frame selection
 _RANGE = re.compile(r"^(\d+)(?:-(\d+)(?::(\d+))?)?$")
+MAX_LISTED_FRAMES = 10_000_000
+"""The most frame numbers :func:`parse_frames` lists (far more than any dataset holds)."""
 
 
-def parse_frames(spec: str) -> list[int]:
-    """Frame numbers of a spec like ``"720"``, ``"0-1000"``, ``"0-1000:5"`` or ``"1,5,100-200"``.
+def frame_ranges(spec: str) -> list[range]:
+    """The ranges of a spec like ``"720"``, ``"0-1000"``, ``"0-1000:5"`` or ``"1,5,100-200"``, in its order.
 
     Ranges are inclusive; ``:S`` takes every S-th frame number. The numbers
-    are the frames' ids in their dataset (file names), not positions.
+    are the frames' ids in their dataset (file names), not positions. No list
+    of frame numbers is built, so ``0-99999999999999`` costs nothing.
     """
-    out: list[int] = []
+    out: list[range] = []
     for part in (p.strip() for p in spec.split(",")):
         m = _RANGE.match(part)
         if not m:
-            raise ConfigError(f"--frames {spec!r}: cannot parse {part!r}; use N, A-B or A-B:STEP, comma separated")
+            raise ConfigError(f"--frames: cannot parse {part!r} in {spec!r}; use N, A-B or A-B:STEP, comma separated")
         a = int(m.group(1))
         b = int(m.group(2)) if m.group(2) is not None else a
         step = int(m.group(3)) if m.group(3) is not None else 1
         if b < a or step < 1:
-            raise ConfigError(f"--frames {spec!r}: bad range {part!r} (need A <= B and STEP >= 1)")
-        out.extend(range(a, b + 1, step))
-    return sorted(set(out))
+            raise ConfigError(f"--frames: bad range {part!r} (need A <= B and STEP >= 1)")
+        out.append(range(a, b + 1, step))
+    return out
+
+
+def parse_frames(spec: str) -> list[int]:
+    """The frame numbers of a spec (see :func:`frame_ranges`), sorted, each once; a spec naming more than
+    :data:`MAX_LISTED_FRAMES` is refused rather than listed."""
+    ranges = frame_ranges(spec)
+    count = sum(len(r) for r in ranges)
+    if count > MAX_LISTED_FRAMES:
+        raise ConfigError(f"--frames: {spec!r} names {count} frames, more than the {MAX_LISTED_FRAMES:,} a list "
+                          "of them may hold")
+    return sorted({f for r in ranges for f in r})
+
+
+def _range_text(r: range) -> str:
+    """A range as its spec was typed (``720``, ``0-1000``, ``0-1000:5``)."""
+    if len(r) == 1 and r.step == 1:
+        return str(r.start)
+    return f"{r.start}-{r.stop - 1}" + (f":{r.step}" if r.step != 1 else "")
 
 
 def select_frames(dataset: Any, frames: str | Sequence[int] | None, every_m: float | None) -> np.ndarray:
-    """Positions in ``dataset`` of the map places: the frames asked for, then spaced by ``every_m``."""
+    """Positions in ``dataset`` of the map places: the frames asked for, then spaced by ``every_m``.
+
+    A spec that selects none of the dataset's frames, or a range of it that runs past the dataset's last
+    frame, is a :class:`~oreos.errors.ConfigError` naming the range and the dataset's frame count.
+    """
     from oreos.datasets.sampling import sample_by_distance
 
     n = len(dataset)
     if frames is None:
         positions = np.arange(n)
+    elif isinstance(frames, str):
+        ranges = frame_ranges(frames)
+        ids = [int(f) for f in dataset.frame_ids]  # ints: ``f in range`` is O(1) for an int only
+        positions = np.asarray([i for i, f in enumerate(ids) if any(f in r for r in ranges)], dtype=np.int64)
+        if len(positions) == 0:
+            raise ConfigError(f"--frames: {frames!r} selects none of the {n} frames of {dataset.name} "
+                              f"(its frame numbers run {min(ids, default='-')}..{max(ids, default='-')})")
+        past = next((r for r in ranges if r[-1] > max(ids)), None)
+        if past is not None:
+            raise ConfigError(f"--frames: {_range_text(past)} runs past the last frame of {dataset.name}: its {n} "
+                              f"frames are numbered {min(ids)}..{max(ids)}")
     else:
-        wanted = set(parse_frames(frames) if isinstance(frames, str) else (int(f) for f in frames))
+        wanted = {int(f) for f in frames}
         positions = np.asarray([i for i, f in enumerate(dataset.frame_ids) if f in wanted], dtype=np.int64)
         if len(positions) == 0:
             raise ConfigError(
