@@ -9,6 +9,7 @@ from pathlib import Path
 import typer
 
 from oreos.cli.common import console, handle_errors, progress
+from oreos.cli.options import MAX_PROCESSES, ForceOutput, int_option
 
 
 def register(app: typer.Typer) -> None:
@@ -27,9 +28,10 @@ def register(app: typer.Typer) -> None:
         conditions: str = typer.Option(None, "--conditions", help="Comma-separated subset of the conditions."),
         shared: Path = typer.Option(None, "--shared", help="Real data folder (default: ../shared/data or "
                                     "$OREOS_SHARED_DATA, skipped when absent)."),
-        workers: int = typer.Option(2, "--workers", "-j", help="Processes simulating the worlds."),
+        workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_PROCESSES, help="Processes simulating the "
+                                  "worlds."),
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
-        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
+        force: ForceOutput = False,
     ) -> None:
         """Simulate held-out worlds, damage the queries, rank the map with every model, its random control, LocNet,
         LocNet++ and Scan Context; poses from the true place (with FPFH + RANSAC); the real frames."""

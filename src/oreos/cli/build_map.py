@@ -8,6 +8,8 @@ from typing import Any
 import typer
 
 from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.options import (Arch, BuildWeights, DataSensor, EveryM, ForceOutput, Frames, Poses, PoseTopic, Topic,
+                               VoxelM, int_option)
 
 
 def register(app: typer.Typer) -> None:
@@ -19,21 +21,16 @@ def register(app: typer.Typer) -> None:
                                     "a Velodyne .pcap, or one map cloud (.pcd/.ply/.npy/.bin) with --poses."),
         out: Path = typer.Option(..., "--out", "-o", help="Map folder to write: new, empty, or an oreos map (replaced whole). "
                                 "A folder holding files oreos did not make is refused."),
-        frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000, 0-1000:5, 720,1500 (default: all)."),
-        every_m: float = typer.Option(1.0, "--every-m", help="Keep a frame only if it is this far from every kept place (0: keep all)."),
-        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file (.safetensors with its .json); default: the shipped model."),
-        arch: str = typer.Option(None, "--arch", help="Shipped model to use when no --weights: oreos-eq (default) or oreos."),
-        sensor: str = typer.Option(None, "--sensor", "-s", help="Sensor preset (default: the dataset's)."),
-        voxel_m: float = typer.Option(0.75, "--voxel-m", help="Voxel size of the clouds kept for ICP."),
-        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a simulated "
-                                   "root, a demo...); never a folder holding files oreos did not make."),
-        topic: str = typer.Option(None, "--topic", help="Bag only: the sensor_msgs/PointCloud2 topic of the scans "
-                                  "(default: the bag's only PointCloud2 topic)."),
-        pose_topic: str = typer.Option(None, "--pose-topic", help="Bag only: poses of the LiDAR from a nav_msgs/Odometry "
-                                       "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
-        poses: Path = typer.Option(None, "--poses", help="Poses file, TUM (t x y z qx qy qz qw, matched by time in a bag) "
-                                   "or KITTI (3x4, one line per scan or message); for a bag, a folder of scans or "
-                                   "a map cloud (the places to render)."),
+        frames: Frames = None,
+        every_m: EveryM = 1.0,
+        weights: BuildWeights = None,
+        arch: Arch = None,
+        sensor: DataSensor = None,
+        voxel_m: VoxelM = 0.75,
+        force: ForceOutput = False,
+        topic: Topic = None,
+        pose_topic: PoseTopic = None,
+        poses: Poses = None,
         from_cloud: Path = typer.Option(None, "--from-cloud", help="A prebuilt point-cloud map (.pcd/.ply/.npy/.bin of "
                                         "a whole area, in the frame of --poses): each pose's scan is rendered from it "
                                         "(the same as giving the cloud as DATA)."),
@@ -41,10 +38,11 @@ def register(app: typer.Typer) -> None:
                                    "pip install 'oreos\\[distributed]'); both write the same map."),
         address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
                                     "`ray start --head`, ray://HEAD:10001, or auto); default: a local Ray here."),
-        ray_cpus: int = typer.Option(None, "--ray-cpus", help="--engine ray without --address: CPUs of the local Ray "
-                                     "(default 2)."),
-        ray_workers: int = typer.Option(None, "--ray-workers", help="--engine ray: copies of the model describing "
-                                        "scans (default: one a CPU of the Ray cluster, one a GPU where it has GPUs)."),
+        ray_cpus: int = int_option(None, "--ray-cpus", lo=1, hi=4096, help="--engine ray without --address: CPUs "
+                                   "of the local Ray (default 2)."),
+        ray_workers: int = int_option(None, "--ray-workers", lo=1, hi=4096, help="--engine ray: copies of the model "
+                                      "describing scans (default: one a CPU of the Ray cluster, one a GPU where it "
+                                      "has GPUs)."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
         from oreos.storage.outputs import check_output, locked
@@ -116,6 +114,15 @@ def dataset_options(data: Path, topic: str | None, pose_topic: str | None, poses
     return {} if poses is None else {"poses_file": poses}
 
 
+def check_frames(dataset: Any, frames: str | None) -> None:
+    """Refuse a ``--frames`` that selects none of ``dataset``'s frames or runs past its last (one error line,
+    before a progress bar starts)."""
+    if frames is not None:
+        from oreos.map.describe import select_frames
+
+        select_frames(dataset, frames, None)
+
+
 def _ray_options(engine: str, address: str | None, cpus: int | None, workers: int | None) -> Any:
     """The options of ``--engine ray`` (None for the local engine); refuses Ray options without it."""
     from oreos.errors import ConfigError
@@ -153,6 +160,7 @@ def _build(data: Path, weights: Path | None, arch: str | None, sensor: str | Non
             found = ", ".join(dataset.pose_topics()) or "none"
             raise DatasetError(f"{data}: a map needs the pose of every scan; give --pose-topic TOPIC (pose topics in "
                                f"the bag: {found}) or --poses FILE (TUM, matched by time)")
+        check_frames(dataset, frames)
         with progress() as bar:
             task = bar.add_task("describing", total=None, info="")
 

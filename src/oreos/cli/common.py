@@ -13,7 +13,8 @@ from rich.logging import RichHandler
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from oreos.errors import OreosError
+from oreos.cli.options import refusal
+from oreos.errors import ConfigError, OreosError
 
 console = Console()
 err_console = Console(stderr=True)
@@ -38,13 +39,20 @@ def kept_as_it_was(out: Any) -> None:
 
 
 def handle_errors(fn: F) -> F:
-    """Turn an :class:`OreosError` into one red line on stderr and exit code 1, Ctrl-C into one line and 130."""
+    """Turn an :class:`OreosError` into one red line on stderr and exit code 1, Ctrl-C into one line and 130.
+
+    A bad number (or ``--frames``) refused by its option's parser (:mod:`oreos.cli.options`) is such an
+    error, raised here before the command runs: nothing is read or written.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         _setup_logging()
         _interrupt_note[0] = _DEFAULT_NOTE
         try:
+            refused = refusal([*args, *kwargs.values()])
+            if refused is not None:
+                raise ConfigError(refused.message)
             return fn(*args, **kwargs)
         except OreosError as exc:
             # the message is text, not markup: "pip install 'oreos[pcap]'" keeps its brackets

@@ -20,6 +20,7 @@ import numpy as np
 import typer
 
 from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.options import MAX_SEED, K, Arch, BuildWeights, ForceOutput, int_option
 
 DEMO_SEED = 20191
 LOOP_LENGTH_M = 240.0
@@ -136,14 +137,13 @@ def register(app: typer.Typer) -> None:
     @app.command("demo")
     @handle_errors
     def demo_cmd(
-        arch: str = typer.Option(None, "--arch", help="Shipped model: oreos-eq (default) or oreos."),
+        arch: Arch = None,
         out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the simulation, map, figures: "
                                  "new, empty or an earlier demo's (replaced whole, its simulation reused)."),
-        seed: int = typer.Option(DEMO_SEED, "--seed", help="World and heading seed."),
-        k: int = typer.Option(5, "--k", min=1, help="Candidate places verified by ICP."),
-        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file instead of the shipped model."),
-        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
-                                   "simulated root...); never a folder holding files oreos did not make."),
+        seed: int = int_option(DEMO_SEED, "--seed", lo=0, hi=MAX_SEED, help="World and heading seed."),
+        k: K = 5,
+        weights: BuildWeights = None,
+        force: ForceOutput = False,
     ) -> None:
         """Simulate a town twice, map the first drive, localize the second at random headings."""
         import torch

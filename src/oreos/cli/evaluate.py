@@ -11,6 +11,7 @@ import numpy as np
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors, kept_as_it_was, progress
+from oreos.cli.options import DataSensor, ForceOutput, Threads, float_option, int_option
 from oreos.errors import ConfigError
 
 
@@ -53,20 +54,26 @@ def register(app: typer.Typer) -> None:
                              "or an earlier evaluation's (replaced whole)."),
         weights: list[str] = typer.Option([], "--weights", "-w", help="METHOD=PATH.safetensors (repeatable); "
                                           "oreos / oreos-eq default to the shipped weights."),
-        queries: int = typer.Option(0, "--queries", help="At most this many queries per dataset (0: all)."),
-        rotation_step: float = typer.Option(10.0, "--rotation-step", help="Query rotations 0..180 deg in this step."),
-        map_split: float = typer.Option(170.0, "--map-split", help="Seconds of a single sequence that form the map."),
-        map_spacing: float = typer.Option(0.0, "--map-spacing", help="Thin map places to this spacing in m (0: all)."),
-        fpfh_queries: int = typer.Option(10, "--fpfh-queries", help="FPFH+RANSAC runs on this many queries (it is slow)."),
-        fpfh_rotation_step: float = typer.Option(30.0, "--fpfh-rotation-step",
-                                                 help="FPFH+RANSAC runs at rotations that are multiples of this."),
+        queries: int = int_option(0, "--queries", lo=0, hi=1_000_000, help="At most this many queries per dataset "
+                                  "(0: all)."),
+        rotation_step: float = float_option(10.0, "--rotation-step", lo=0.0, lo_open=True, hi=180.0, unit="deg",
+                                            help="Query rotations 0..180 deg in this step."),
+        map_split: float = float_option(170.0, "--map-split", lo=0.0, lo_open=True, hi=1_000_000.0, unit="s",
+                                        help="Seconds of a single sequence that form the map."),
+        map_spacing: float = float_option(0.0, "--map-spacing", lo=0.0, hi=1000.0, unit="m",
+                                          help="Thin map places to this spacing in m (0: all)."),
+        fpfh_queries: int = int_option(10, "--fpfh-queries", lo=0, hi=1_000_000, help="FPFH+RANSAC runs on this "
+                                       "many queries (it is slow)."),
+        fpfh_rotation_step: float = float_option(30.0, "--fpfh-rotation-step", lo=0.0, lo_open=True, hi=180.0,
+                                                 unit="deg", help="FPFH+RANSAC runs at rotations that are multiples "
+                                                 "of this."),
         fpfh_place: str = typer.Option("locnet++", "--fpfh-place", help="Place method that FPFH+RANSAC refines."),
-        fpfh_iterations: int = typer.Option(100_000, "--fpfh-iterations", help="RANSAC iterations at most."),
-        sensor: str = typer.Option(None, "--sensor", help="Sensor preset of the datasets (default: the loader's)."),
-        threads: int = typer.Option(1, "--threads", help="Torch CPU threads (1: measured fastest on a shared machine)."),
+        fpfh_iterations: int = int_option(100_000, "--fpfh-iterations", lo=1, hi=100_000_000,
+                                          help="RANSAC iterations at most."),
+        sensor: DataSensor = None,
+        threads: Threads = 1,
         as_json: bool = typer.Option(False, "--json", help="Print the JSON of every number instead of the tables."),
-        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
-                                   "simulated root...); never a folder holding files oreos did not make."),
+        force: ForceOutput = False,
     ) -> None:
         """Metric global localization vs rotation, recall@k, yaw error, runtime and PR metrics."""
         from oreos.baselines.factory import make_method, parse_methods, parse_weights
@@ -81,17 +88,9 @@ def register(app: typer.Typer) -> None:
         inputs = [Path(p) for spec in data for p in spec.split(",") if p] + [Path(w.split("=", 1)[-1]) for w in weights]
         check_output(out, "evaluate", force=force, inputs=inputs)
         kept_as_it_was(out)
-        if threads < 1:
-            raise ConfigError(f"--threads must be >= 1, got {threads}")
-        torch.set_num_threads(threads)
+        torch.set_num_threads(threads)  # the numbers were checked by their options (oreos.cli.options)
         names = parse_methods(methods)
         wmap = parse_weights(weights)
-        if rotation_step <= 0 or rotation_step > 180:
-            raise ConfigError(f"--rotation-step must be in (0, 180], got {rotation_step}")
-        if queries < 0 or fpfh_queries < 0:
-            raise ConfigError("--queries and --fpfh-queries must be >= 0")
-        if fpfh_rotation_step <= 0:
-            raise ConfigError(f"--fpfh-rotation-step must be > 0, got {fpfh_rotation_step}")
         rotations = tuple(float(a) for a in np.arange(0.0, 180.0 + 1e-9, rotation_step))
         cfg = ProtocolConfig(rotations_deg=rotations, max_queries=queries or None, map_split_s=map_split,
                              map_spacing_m=map_spacing)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors, on_interrupt
+from oreos.cli.options import K, Index, MapWeights, Threads, Topic
 from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
 
 if TYPE_CHECKING:
@@ -138,13 +139,12 @@ def register(app: typer.Typer) -> None:
         scans: list[Path] = typer.Argument(..., help="Scan files (.bin KITTI/NCLT, .pcd, .ply, .npy), folders of "
                                            "them, ROS bags (.bag, .mcap, a rosbag2 folder: every message of --topic) "
                                            "and Velodyne .pcap captures (every turn; pip install 'oreos[pcap]')."),
-        k: int = typer.Option(5, "--k", "-k", min=1, help="Candidate places verified by ICP."),
+        k: K = 5,
         as_json: bool = typer.Option(False, "--json", help="One JSON object per scan on stdout instead of a table."),
-        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
-        index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf (approximate, for huge maps)."),
-        threads: int = typer.Option(1, "--threads", min=1, help="CPU threads of the network (1 measured fastest on a shared 2-core machine)."),
-        topic: str = typer.Option(None, "--topic", help="The sensor_msgs/PointCloud2 topic of the bags "
-                                  "(default: a bag's only PointCloud2 topic)."),
+        weights: MapWeights = None,
+        index: Index = "auto",
+        threads: Threads = 1,
+        topic: Topic = None,
         poses_out: Path = typer.Option(None, "--poses-out", help="Write the localized poses (successes only) to this "
                                        "file for evo_ape / evo_traj; an existing file only with --force."),
         poses_format: PosesFormat = typer.Option(None, "--poses-format", help="Format of --poses-out: tum "

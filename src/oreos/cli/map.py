@@ -15,6 +15,7 @@ from typing import Any
 import typer
 
 from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.options import EveryM, ForceOutput, Frames, MapWeights, Poses, PoseTopic, Topic, int_option
 
 map_app = typer.Typer(name="map", help="Inspect, verify and grow place maps (sessions, merge, index).",
                       no_args_is_help=True, add_completion=False)
@@ -83,15 +84,15 @@ def add_cmd(
     map_dir: Path = typer.Argument(..., help="Map folder to add the session to (rewritten whole, atomically)."),
     data: Path = typer.Argument(..., help="Dataset with poses in the map's world frame (as for build-map)."),
     name: str = typer.Option(None, "--name", help="Name of the new session (default: the dataset's)."),
-    frames: str = typer.Option(None, "--frames", help="Frame numbers to use, e.g. 0-1000:5 (default: all)."),
-    every_m: float = typer.Option(1.0, "--every-m", help="Keep a frame only this far from every kept place of the session (0: all)."),
-    weights: Path = typer.Option(None, "--weights", "-w", help="The map's weights file, if not the shipped model."),
-    topic: str = typer.Option(None, "--topic", help="Bag only: the PointCloud2 topic."),
-    pose_topic: str = typer.Option(None, "--pose-topic", help="Bag only: the pose topic."),
-    poses: Path = typer.Option(None, "--poses", help="Poses file (TUM or KITTI) for a bag or a folder of scans."),
+    frames: Frames = None,
+    every_m: EveryM = 1.0,
+    weights: MapWeights = None,
+    topic: Topic = None,
+    pose_topic: PoseTopic = None,
+    poses: Poses = None,
 ) -> None:
     """Add a session to a map without rebuilding it: only the new scans are described."""
-    from oreos.cli.build_map import dataset_options
+    from oreos.cli.build_map import check_frames, dataset_options
     from oreos.datasets.factory import open_dataset
     from oreos.localization.localizer import load_map_model
     from oreos.map.ops import add_session
@@ -106,6 +107,7 @@ def add_cmd(
     base = PlaceMap.load(map_dir)
     dataset = open_dataset(data, sensor=base.sensor.name, **dataset_options(data, topic, pose_topic, poses))
     try:
+        check_frames(dataset, frames)
         with progress() as bar:
             task = bar.add_task("describing", total=None, info="")
             new = PlaceMap.build(dataset, model, every_m=every_m or None, frames=frames, sensor=base.sensor,
@@ -127,7 +129,7 @@ def merge_cmd(
     a: Path = typer.Argument(..., help="First map (its index training and session ids are kept)."),
     b: Path = typer.Argument(..., help="Second map (same model, sensor and voxel; its sessions are renumbered)."),
     out: Path = typer.Option(..., "--out", "-o", help="Map folder to write (new, empty, or an oreos map: replaced)."),
-    force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
+    force: ForceOutput = False,
 ) -> None:
     """Merge two maps of the same model into a new one."""
     from oreos.map.ops import merge_maps
@@ -145,7 +147,8 @@ def merge_cmd(
 @handle_errors
 def remove_cmd(
     map_dir: Path = typer.Argument(..., help="Map folder (rewritten whole, atomically)."),
-    session: int = typer.Option(..., "--session", help="Id of the session to remove (see `oreos map info`)."),
+    session: int = int_option(..., "--session", lo=0, hi=1_000_000, help="Id of the session to remove (see "
+                              "`oreos map info`)."),
 ) -> None:
     """Remove a session's places from a map."""
     from oreos.map.ops import remove_session

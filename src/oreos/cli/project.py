@@ -8,10 +8,10 @@ import numpy as np
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors
+from oreos.cli.options import RenderSensor
 from oreos.errors import ConfigError, OreosError, ScanReadError
 from oreos.io.readers import read_scan
 from oreos.sensors.projection import EMPTY, project
-from oreos.sensors.presets import SENSORS
 from oreos.sensors.lookup import get_sensor
 
 
@@ -88,8 +88,7 @@ def register(app: typer.Typer) -> None:
     def project_cmd(
         scan: Path = typer.Argument(..., help="Scan file (.bin KITTI/NCLT, .pcd, .ply, .npy)."),
         out: Path = typer.Option(..., "--out", "-o", help="Output .npy (exact float32) or .png (picture)."),
-        sensor: str = typer.Option("hdl64", "--sensor", "-s",
-                                   help=f"Sensor preset ({', '.join(SENSORS)}) or a sensor .yaml file."),
+        sensor: RenderSensor = "hdl64",
         intensity: bool = typer.Option(False, "--intensity", help="Also store intensity (.npy becomes 2 x rows x cols)."),
     ) -> None:
         """Project a scan to a range image (nearest point per pixel, empty pixels -1)."""

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import typer
 
 from oreos.cli.common import console, handle_errors
+from oreos.cli.options import int_option
 
 if TYPE_CHECKING:
     import numpy as np
@@ -74,8 +75,8 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "--out", "-o", help="Write the detected sensor as a YAML sensor file "
                                  "(for --sensor FILE.yaml); an existing file only with --force."),
         name: str = typer.Option("my-lidar", "--name", help="The sensor's name in the YAML file."),
-        cols: int = typer.Option(None, "--cols", min=8, help="Image columns of the YAML sensor (default: the fitting "
-                                 "preset's, else the detected azimuth samples)."),
+        cols: int = int_option(None, "--cols", lo=8, hi=65_536, help="Image columns of the YAML sensor (default: "
+                               "the fitting preset's, else the detected azimuth samples)."),
         force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
     ) -> None:
         """Guess rings, vertical field of view, azimuth resolution and range from one scan; say which preset fits.

@@ -10,6 +10,8 @@ from types import FrameType
 import typer
 
 from oreos.cli.common import err_console, handle_errors, on_interrupt
+from oreos.cli.options import K, Index, MapWeights, float_option, int_option
+from oreos.service.config import MAX_WORKERS
 
 
 def register(app: typer.Typer) -> None:
@@ -18,27 +20,34 @@ def register(app: typer.Typer) -> None:
     def serve_cmd(
         map_dir: Path = typer.Argument(..., help="Map folder made by `oreos build-map`."),
         host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on; anything but loopback needs --token."),
-        port: int = typer.Option(8765, "--port", "-p", help="TCP port (0: any free port; the URL printed names it)."),
-        workers: int = typer.Option(2, "--workers", "-j", help="Threads running the localizer (torch at 1 thread each)."),
-        queue: int = typer.Option(8, "--queue", help="Requests that may wait for a worker; more get 503 + Retry-After."),
-        timeout_s: float = typer.Option(10.0, "--timeout-s", help="Deadline of a request, queue wait included (504 after it)."),
+        port: int = int_option(8765, "--port", "-p", lo=0, hi=65535, help="TCP port (0: any free port; the URL "
+                               "printed names it)."),
+        workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_WORKERS, help="Threads running the localizer "
+                                  "(torch at 1 thread each)."),
+        queue: int = int_option(8, "--queue", lo=0, hi=100_000, help="Requests that may wait for a worker; more get "
+                                "503 + Retry-After."),
+        timeout_s: float = float_option(10.0, "--timeout-s", lo=0.0, lo_open=True, hi=86_400.0, unit="s",
+                                        help="Deadline of a request, queue wait included (504 after it)."),
         token: str = typer.Option(None, "--token", envvar="OREOS_SERVE_TOKEN",
                                   help="Require 'Authorization: Bearer TOKEN' (16+ characters) on /localize and /map."),
-        k: int = typer.Option(5, "--k", "-k", min=1, help="Candidate places verified by ICP (a request may pass ?k=)."),
-        max_mb: float = typer.Option(64.0, "--max-mb", help="Largest scan accepted, in MiB (413 above)."),
-        weights: Path = typer.Option(None, "--weights", "-w", help="Weights file, if the map's model is not the shipped one."),
-        index: str = typer.Option("auto", "--index", help="kNN index: auto, exact, hnsw or ivf."),
-        cache_mb: float = typer.Option(None, "--cache-mb", help="Prepared map places each worker keeps for ICP, in MB "
-                                       "(default: the localizer's, LocalizerConfig.cache_mb; about 1.8 MB a place of "
-                                       "an HDL-64E map): a place not in it is prepared on its way, 5-10 ms CPU."),
-        preload: int = typer.Option(0, "--preload", help="Map places prepared at start (within --cache-mb)."),
+        k: K = 5,
+        max_mb: float = float_option(64.0, "--max-mb", lo=0.0, lo_open=True, hi=4096.0, unit="MiB",
+                                     help="Largest scan accepted, in MiB (413 above)."),
+        weights: MapWeights = None,
+        index: Index = "auto",
+        cache_mb: float = float_option(None, "--cache-mb", lo=0.0, hi=1_048_576.0, unit="MB",
+                                       help="Prepared map places each worker keeps for ICP, in MB (default: the "
+                                       "localizer's, LocalizerConfig.cache_mb; about 1.8 MB a place of an HDL-64E "
+                                       "map): a place not in it is prepared on its way, 5-10 ms CPU."),
+        preload: int = int_option(0, "--preload", lo=0, hi=10_000_000, help="Map places prepared at start (within "
+                                  "--cache-mb)."),
         processes: bool = typer.Option(True, "--processes/--threads",
                                        help="One child process a worker (own localizer and place cache; the "
                                             "default: the localizer holds the GIL, so threads add no throughput), or "
                                             "--threads: worker threads in one process (less memory, quicker start)."),
     ) -> None:
         """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
-        JSON line of `oreos localize --json`), GET /health (200 once loaded) and GET /map.
+        JSON line of `oreos localize --json`; ?k=N overrides --k), GET /health (200 once loaded) and GET /map.
 
         At most WORKERS + QUEUE requests are admitted at once; more get 503 with
         Retry-After. A payload that is no scan gets 400 with the reader's one-line

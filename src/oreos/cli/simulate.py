@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.options import MAX_PROCESSES, MAX_SEED, ForceOutput, RenderSensor, float_option, int_option
 from oreos.sim.realism import EFFECTS
 
 
@@ -20,23 +21,28 @@ def register(app: typer.Typer) -> None:
         trajectory: str = typer.Option("kitti00", "--trajectory", "-t",
                                        help="kitti00 (the real KITTI 00 drive), mulran-kaist03 (the real 5.4 km "
                                             "MulRan KAIST03 drive) or loop (a procedural loop)."),
-        sessions: int = typer.Option(2, "--sessions", "-n", help="Drives through the same world (one sequence each)."),
-        sensor: str = typer.Option("hdl64", "--sensor", "-s", help="Sensor preset (hdl64, hdl32, vlp16, vlp32c, os1-64, os1-64-mulran, os1-128, os0-64) or a YAML sensor file."),
-        every: int = typer.Option(5, "--every", "-k", help="Render every K-th pose of the trajectory."),
-        seed: int = typer.Option(0, "--seed", help="World seed (towns of different seeds differ)."),
-        change: float = typer.Option(0.3, "--change", help="Long-term change between sessions, 0..1."),
-        workers: int = typer.Option(2, "--workers", "-j", help="Processes rendering scans."),
-        route_seed: int = typer.Option(None, "--route-seed", help="Shape of the loop (default: --seed)."),
-        loop_length: float = typer.Option(500.0, "--loop-length", help="Loop: length of the road loop in metres."),
-        loop_laps: int = typer.Option(2, "--loop-laps", help="Loop: passes per session (alternating direction)."),
-        loop_poses: int = typer.Option(None, "--loop-poses", help="Loop: poses per session before --every."),
+        sessions: int = int_option(2, "--sessions", "-n", lo=1, hi=1000, help="Drives through the same world (one "
+                                   "sequence each)."),
+        sensor: RenderSensor = "hdl64",
+        every: int = int_option(5, "--every", "-k", lo=1, hi=1000, help="Render every K-th pose of the trajectory."),
+        seed: int = int_option(0, "--seed", lo=0, hi=MAX_SEED, help="World seed (towns of different seeds differ)."),
+        change: float = float_option(0.3, "--change", lo=0.0, hi=1.0, help="Long-term change between sessions, 0..1."),
+        workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_PROCESSES, help="Processes rendering scans."),
+        route_seed: int = int_option(None, "--route-seed", lo=0, hi=MAX_SEED, help="Shape of the loop (default: "
+                                     "--seed)."),
+        loop_length: float = float_option(500.0, "--loop-length", lo=60.0, hi=20_000.0, unit="m",
+                                          help="Loop: length of the road loop in metres."),
+        loop_laps: int = int_option(2, "--loop-laps", lo=1, hi=1000, help="Loop: passes per session (alternating "
+                                    "direction)."),
+        loop_poses: int = int_option(None, "--loop-poses", lo=2, hi=1_000_000, help="Loop: poses per session before "
+                                     "--every."),
         poses: Path = typer.Option(None, "--poses", help="kitti00 / mulran-kaist03: the poses file (default under "
                                    "../shared/data: kitti/poses/00.txt, mulran/KAIST03/trajectory_poses_all.txt)."),
         without: str = typer.Option("", "--without", help="Realism effects to leave out, comma-separated (or all): "
                                     f"{', '.join(EFFECTS)} (docs/realism.md)."),
-        frames: int = typer.Option(None, "--frames", help="Render at most this many scans per session."),
-        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
-                                   "demo...); never a folder holding files oreos did not make."),
+        frames: int = int_option(None, "--frames", lo=1, hi=1_000_000, help="Render at most this many scans per "
+                                 "session."),
+        force: ForceOutput = False,
     ) -> None:
         """Simulate sessions of a town (KITTI odometry layout, readable by the KITTI loader)."""
         from oreos.sim.realism import Realism

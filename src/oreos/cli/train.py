@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from oreos.cli.common import console, handle_errors, on_interrupt, progress
+from oreos.cli.options import MAX_THREADS, ForceOutput, PoseTopic, Topic, int_option
 from oreos.errors import ConfigError
 
 
@@ -24,22 +25,22 @@ def register(app: typer.Typer) -> None:
         config: Path | None = typer.Option(None, "--config", "-c", help="YAML training config (see configs/)."),
         arch: str | None = typer.Option(None, "--arch", help="Architecture: oreos, oreos-eq or locnet."),
         device: str | None = typer.Option(None, "--device", help="cpu or cuda."),
-        epochs: int | None = typer.Option(None, "--epochs", help="Number of epochs (overrides the config)."),
+        epochs: int | None = int_option(None, "--epochs", lo=1, hi=100_000, help="Number of epochs (overrides the "
+                                        "config)."),
         val: list[Path] | None = typer.Option(None, "--val", help="Held-out validation world(s), same layout as --data "
                                               "(default: a split of --data: the end of each world's last session and "
                                               "every scan near it, kept 20 m from the training scans; recorded in "
                                               "RUN/validation_split.json)."),
         cache: Path | None = typer.Option(None, "--cache", help="Range-image cache folder (default RUN/cache)."),
-        threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads (overrides the config)."),
-        steps_per_epoch: int | None = typer.Option(None, "--steps-per-epoch", help="Steps per epoch (overrides the config)."),
+        threads: int | None = int_option(None, "--threads", lo=1, hi=MAX_THREADS, help="Torch CPU threads "
+                                         "(overrides the config)."),
+        steps_per_epoch: int | None = int_option(None, "--steps-per-epoch", lo=1, hi=10_000_000, help="Steps per "
+                                                 "epoch (overrides the config)."),
         init: Path | None = typer.Option(None, "--init", help="Start from these weights (fine-tuning: a fresh optimizer "
                                          "and lr schedule); ignored when --out holds a run to resume."),
-        force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out (a map, a "
-                                   "simulated root...); never a folder holding files oreos did not make."),
-        topic: str = typer.Option(None, "--topic", help="Bag --data: the sensor_msgs/PointCloud2 topic of the scans "
-                                  "(default: the bag's only PointCloud2 topic)."),
-        pose_topic: str = typer.Option(None, "--pose-topic", help="Bag --data: the LiDAR's poses from a nav_msgs/Odometry "
-                                       "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
+        force: ForceOutput = False,
+        topic: Topic = None,
+        pose_topic: PoseTopic = None,
         poses: Path = typer.Option(None, "--poses", help="Bag --data: a poses file (KITTI or TUM) matched by time."),
     ) -> None:
         """Train with the triplet (or contrastive) loss plus the yaw loss; validate each epoch on --val, or on a
