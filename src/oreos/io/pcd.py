@@ -42,6 +42,9 @@ def read_pcd(path: Path, data: bytes) -> np.ndarray:
     columns: dict[str, np.ndarray] = {}
     if h.mode == "ascii":
         n_cols = sum(h.counts)
+        if n * n_cols > len(data) - h.body_offset:  # a value takes a byte at least: checked before splitting
+            raise ScanReadError(f"{path}: PCD ascii data of {len(data) - h.body_offset} bytes cannot hold the "
+                                f"{n} x {n_cols} values its header says")
         tokens = data[h.body_offset:].decode("ascii", errors="replace").split(maxsplit=n * n_cols)[: n * n_cols]
         if len(tokens) < n * n_cols:
             raise ScanReadError(f"{path}: PCD ascii data holds {len(tokens) // max(n_cols, 1)} points, header says {n}")
@@ -85,9 +88,10 @@ def parse_pcd_header(path: Path, data: bytes) -> PcdHeader:
         if not header.get(key):
             raise ScanReadError(f"{path}: malformed PCD header (no {key} line)")
     fields = header["FIELDS"]
-    sizes = [header_count(path, "PCD", "SIZE", s) for s in header["SIZE"]]
+    limit = len(data)
+    sizes = [header_count(path, "PCD", "SIZE", s, limit) for s in header["SIZE"]]
     types = [t.upper() for t in header["TYPE"]]
-    counts = [header_count(path, "PCD", "COUNT", c) for c in header.get("COUNT", ["1"] * len(fields))]
+    counts = [header_count(path, "PCD", "COUNT", c, limit) for c in header.get("COUNT", ["1"] * len(fields))]
     if not (len(fields) == len(sizes) == len(types) == len(counts)):
         raise ScanReadError(
             f"{path}: PCD header FIELDS/SIZE/TYPE/COUNT lengths differ "
@@ -102,24 +106,29 @@ def parse_pcd_header(path: Path, data: bytes) -> PcdHeader:
             raise ScanReadError(f"{path}: PCD field {name!r} has COUNT {c}; "
                                 f"{'x, y and z must be single values' if name in XYZ else 'a count must be >= 1'}")
     return PcdHeader(fields, [PCD_TYPES[(t, s)] for t, s in zip(types, sizes)], counts,
-                     _n_points(path, header), _mode(path, header), offset)
+                     _n_points(path, header, limit), _mode(path, header), offset)
 
 
-def _n_points(path: Path, header: dict[str, list[str]]) -> int:
+def _n_points(path: Path, header: dict[str, list[str]], limit: int) -> int:
+    """POINTS (or WIDTH x HEIGHT), each at most ``limit``, the file's size in bytes."""
     def one(key: str, default: str | None = None) -> int | None:
         values = header.get(key, [default] if default is not None else None)
         if values is None:
             return None
         if len(values) != 1:
             raise ScanReadError(f"{path}: PCD header: {key} needs one number, got {' '.join(values)!r}")
-        return header_count(path, "PCD", key, values[0])
+        return header_count(path, "PCD", key, values[0], limit)
 
     points, width, height = one("POINTS"), one("WIDTH"), one("HEIGHT", "1")
     if width is not None and height is not None and points is not None and points != width * height:
         raise ScanReadError(f"{path}: PCD header: POINTS {points} is not WIDTH x HEIGHT = {width} x {height}")
     if points is None and width is None:
         raise ScanReadError(f"{path}: malformed PCD header (neither POINTS nor WIDTH)")
-    return points if points is not None else int(width) * int(height)  # type: ignore[arg-type]
+    n = points if points is not None else int(width) * int(height)  # type: ignore[arg-type]
+    if n > limit:
+        raise ScanReadError(f"{path}: PCD header: WIDTH x HEIGHT = {width} x {height} points are more than a file "
+                            f"of {limit} bytes can hold: a corrupt header")
+    return n
 
 
 def _mode(path: Path, header: dict[str, list[str]]) -> str:

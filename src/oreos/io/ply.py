@@ -100,7 +100,7 @@ def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
             if len(parts) != 3:
                 raise ScanReadError(f"{where}: an element needs a name and a count")
             elements.append(PlyElement(parts[1], header_count(path, "PLY", f"line {no}: element {parts[1]!r} count",
-                                                              parts[2])))
+                                                              parts[2], len(data))))
         elif key == "property":
             if not elements:
                 raise ScanReadError(f"{where}: a property before any element")

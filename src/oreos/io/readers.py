@@ -151,7 +151,8 @@ def _read_npy(path: Path, fmt: str = "npy") -> np.ndarray:
 
 def read_npy_header(fh, path: Path, error: type[OreosError] = ScanReadError) -> tuple[tuple[int, ...], bool, np.dtype]:
     """``(shape, fortran_order, dtype)`` of the ``.npy`` file open as ``fh`` (left at the data's start).
-    Not an ``.npy`` (a zip, no magic, a header numpy cannot parse) or an array of Python objects: ``error``."""
+    Not an ``.npy`` (a zip, no magic, a header numpy cannot parse), an array of Python objects, or a
+    shape no array can have (a negative size, more bytes than an address space holds): ``error``."""
     magic = fh.read(len(_NPY_MAGIC))
     if magic.startswith(b"PK"):
         raise error(f"{path}: is a zip archive (an .npz?), not an .npy array; save one array with numpy.save")
@@ -166,6 +167,13 @@ def read_npy_header(fh, path: Path, error: type[OreosError] = ScanReadError) -> 
         raise error(f"{path}: not a readable .npy array (bad header: {' '.join(str(exc).split())[:120]})") from None
     if dtype.hasobject:
         raise error(f"{path}: holds Python objects (dtype {dtype}), which oreos never unpickles")
+    if any(d < 0 for d in shape):
+        raise error(f"{path}: not a readable .npy array (its header declares the shape {shape}, a negative size)")
+    if dtype.itemsize == 0:
+        raise error(f"{path}: not a readable .npy array (its header declares items of 0 bytes, dtype {dtype})")
+    if math.prod(max(d, 1) for d in shape) * dtype.itemsize > np.iinfo(np.intp).max:
+        raise error(f"{path}: not a readable .npy array (its header declares the shape {shape} of {dtype}, "
+                    "larger than any array can be)")
     return shape, fortran, dtype
 
 

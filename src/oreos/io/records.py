@@ -12,15 +12,24 @@ INTENSITY_NAMES = ("intensity", "reflectance", "i", "remission", "scalar_intensi
 """Field names taken as the intensity channel, first match wins."""
 
 
-def header_count(path: Path, kind: str, what: str, text: str) -> int:
-    """A non-negative whole number from a header, or a :class:`ScanReadError` naming it."""
+def header_count(path: Path, kind: str, what: str, text: str, limit: int) -> int:
+    """A non-negative whole number from a header, at most ``limit`` (the file's size in bytes: a point or a
+    value of a point takes a byte at least), or a :class:`ScanReadError` naming it."""
     try:
         value = int(text)
     except ValueError:
-        raise ScanReadError(f"{path}: {kind} header: {what} {text!r} is not a whole number") from None
+        raise ScanReadError(f"{path}: {kind} header: {what} {text[:40]!r} is not a whole number") from None
     if value < 0:
         raise ScanReadError(f"{path}: {kind} header: {what} is negative ({value})")
+    if value > limit:
+        raise ScanReadError(f"{path}: {kind} header: {what} {_short(value)} is more than a file of {limit} bytes "
+                            "can hold: a corrupt header")
     return value
+
+
+def _short(value: int) -> str:
+    """A huge number as ``1e+26`` (its 27 digits say nothing more)."""
+    return str(value) if value < 10**12 else f"{float(value):.3g}"
 
 
 def check_unique(path: Path, kind: str, names: list[str], ignore: tuple[str, ...] = ()) -> None:
