@@ -1,6 +1,7 @@
 """Issue 29, scan headers: fields at extreme values (negative, 0, 2**31, 2**63, 10**26) are one ScanReadError
 naming the file, checked against the file's size before anything is allocated; in ``oreos project`` and
-``oreos sensor detect`` one ``error:`` line."""
+``oreos sensor detect`` one ``error:`` line. And a sensor of more than 2**24 pixels projects every point
+into its own pixel (the flat index was computed in float32)."""
 
 from __future__ import annotations
 
@@ -101,3 +102,24 @@ def test_project_and_sensor_detect_give_one_error_line(tmp_path, name):
     assert CASES[name][1].split(" ")[0] in line
     assert not (tmp_path / "img.npy").exists()
     one_error_line(runner.invoke(app, ["sensor", "detect", str(path)]), path)
+
+
+# ------------------------------------------------------------------ projection beyond 2**24 pixels
+def test_a_sensor_of_more_than_2_24_pixels_puts_each_point_in_its_own_pixel(tmp_path):
+    """1025 x 16384 pixels (the sensor file allows 2048 x 16384): on the last row, the last column and
+    column 7, where float32 ``row * cols + col`` rounds past the image's end and to column 8."""
+    from oreos.sensors.file import load_sensor_file
+    from oreos.sensors.projection import EMPTY, project
+
+    (tmp_path / "big.yaml").write_text("name: big\nrows: 1025\ncols: 16384\nfov_up_deg: 10.0\nfov_down_deg: -10.0\n"
+                                       "max_range_m: 100.0\n")
+    sensor = load_sensor_file(tmp_path / "big.yaml")
+    assert sensor.rows * sensor.cols > 2**24
+    # both far below the field of view (clipped into the last row); azimuth just under -180 deg: the last
+    # column; azimuth (1 - 15 / 16384) * 180 deg: the middle of column 7 (column 0 looks backwards)
+    az = np.pi * (1 - 15 / 16384)
+    pts = np.array([[-20.0, -1e-5, -40.0], [15.0 * np.cos(az), 15.0 * np.sin(az), -30.0]], np.float32)
+    image = project(pts, sensor)
+    assert sorted(np.argwhere(image != EMPTY).tolist()) == [[1024, 7], [1024, 16383]]
+    assert image[1024, 16383] == pytest.approx(np.hypot(20.0, 40.0), rel=1e-6)
+    assert image[1024, 7] == pytest.approx(np.hypot(15.0, 30.0), rel=1e-6)

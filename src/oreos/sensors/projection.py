@@ -60,7 +60,9 @@ def _pixel_coordinates(
         col, row, range_m = col[keep], row[keep], range_m[keep]
     np.clip(col, 0, sensor.cols - 1, out=col)
     np.clip(row, 0, sensor.rows - 1, out=row)
-    flat = (row * sensor.cols + col).astype(np.int64)
+    # the flat index in integers: in float32, row * cols + col is rounded above 2**24 pixels (a sensor file
+    # may have 2048 x 16384), which put points in a neighbouring pixel or past the image's end
+    flat = row.astype(np.int64) * sensor.cols + col.astype(np.int64)
     return flat, range_m, keep
 
 
