@@ -10,6 +10,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from oreos.errors import OreosError
+
+ROTATION_TOL = 1e-3
+"""How far a pose's rotation may be from orthonormal (largest entry of ``R^T R - I``): files of 6 significant
+digits are ~1e-6 off; a zero, scaled or sheared matrix is far beyond."""
+
 
 @dataclass(frozen=True)
 class Pose2D:
@@ -86,3 +92,44 @@ def rotate_points_yaw(points: np.ndarray, yaw_deg: float) -> np.ndarray:
 def planar_distance_m(T_a: np.ndarray, T_b: np.ndarray) -> float:
     """Horizontal (x, y) distance between two poses in metres."""
     return float(np.hypot(T_a[0, 3] - T_b[0, 3], T_a[1, 3] - T_b[1, 3]))
+
+
+def check_pose(T: np.ndarray, where: str, error: type[OreosError]) -> None:
+    """Refuse a 4x4 pose (or a 3x3 rotation) that is no rigid transform: NaN or inf, a rotation that is
+    not orthonormal within :data:`ROTATION_TOL` (all zeros, scaled, sheared) or a reflection (det -1).
+    ``error`` names ``where`` (``FILE:LINE``): every pose reader calls this on every pose it reads."""
+    T = np.asarray(T, dtype=np.float64)
+    if not np.isfinite(T).all():
+        raise error(f"{where}: the pose holds NaN or inf")
+    R = T[:3, :3]
+    off = float(np.abs(R.T @ R - np.eye(3)).max())
+    if off > ROTATION_TOL:
+        scale = float(np.sqrt(max(np.trace(R.T @ R), 0.0) / 3.0))
+        raise error(f"{where}: not a rotation: R^T R is {off:.3g} off the identity (rows of mean length "
+                    f"{scale:.3g}, a rotation's are 1)")
+    if np.linalg.det(R) < 0:
+        raise error(f"{where}: not a rotation but a reflection (det -1); is an axis flipped?")
+
+
+def quaternion_pose(x_m: float, y_m: float, z_m: float, qx: float, qy: float, qz: float, qw: float, where: str,
+                    error: type[OreosError]) -> np.ndarray:
+    """4x4 pose of a position and a (Hamilton, ``qw`` last) unit quaternion, checked by :func:`check_pose`:
+    a quaternion of norm ``s`` is the rotation scaled by ``s^2``, so one whose norm is not 1 (within
+    the tolerance; zero included) is refused like a scaled matrix. The result is exactly orthonormal."""
+    q = np.array([qw, qx, qy, qz], dtype=np.float64)
+    w, x, y, z = q
+    scaled = np.array([  # |q|^2 R(q / |q|): the rotation matrix of q without normalising it
+        [w * w + x * x - y * y - z * z, 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), w * w - x * x + y * y - z * z, 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), w * w - x * x - y * y + z * z],
+    ])
+    norm2 = float(q @ q)
+    if np.isfinite(norm2) and abs(norm2 - 1.0) > ROTATION_TOL:
+        raise error(f"{where}: not a rotation: the quaternion (qx qy qz qw) has norm {np.sqrt(norm2):.6g}, "
+                    "a rotation's has norm 1")
+    T = np.eye(4)
+    T[:3, :3] = scaled
+    T[:3, 3] = [x_m, y_m, z_m]
+    check_pose(T, where, error)
+    T[:3, :3] = scaled / norm2
+    return T

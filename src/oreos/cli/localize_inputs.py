@@ -32,23 +32,23 @@ class Query:
 
 def file_time_s(path: Path, cache: dict[Path, Any]) -> float | None:
     """The time of a scan file where its layout tells it: an NCLT ``velodyne_sync/<utime>.bin``, or a KITTI
-    ``velodyne/NNNNNN.bin`` with the sequence's ``times.txt``; None otherwise."""
-    import numpy as np
+    ``velodyne/NNNNNN.bin`` with the sequence's ``times.txt`` (read and checked once: a malformed one is a
+    DatasetError before any scan is localized); None otherwise."""
+    from oreos.datasets.base import frame_number
+    from oreos.datasets.kitti import read_times
 
-    if not path.stem.isdigit():
+    frame = frame_number(path.stem)
+    if frame is None:
         return None
     if path.parent.name == "velodyne_sync":
-        return int(path.stem) / 1e6
+        return frame / 1e6
     times_file = path.parent.parent / "times.txt"
     if path.parent.name != "velodyne" or not times_file.is_file():
         return None
     if times_file not in cache:
-        try:
-            cache[times_file] = np.atleast_1d(np.loadtxt(times_file, dtype=np.float64))
-        except (OSError, ValueError):
-            cache[times_file] = None
-    times, frame = cache[times_file], int(path.stem)
-    return float(times[frame]) if times is not None and frame < len(times) else None
+        cache[times_file] = read_times(times_file)
+    times = cache[times_file]
+    return float(times[frame]) if frame < len(times) else None
 
 
 def _unreadable(why: str, t0: float) -> LocalizationResult:

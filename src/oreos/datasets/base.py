@@ -15,6 +15,12 @@ def visible(paths: Iterable[Path]) -> list[Path]:
     return sorted(p for p in paths if not p.name.startswith("."))
 
 
+def frame_number(name: str) -> int | None:
+    """The frame number of a scan file's stem (``000042`` -> 42): ASCII digits only, else None
+    (``-1``, ``+3``, ``1_000``, ``²`` or `` 7`` name no frame)."""
+    return int(name) if name.isascii() and name.isdigit() else None
+
+
 def sequence_folders(root: Path) -> list[Path]:
     """The session folders in the ``sequences/`` folder of a KITTI-layout root, hidden ones left out."""
     return [p for p in visible((root / "sequences").iterdir()) if p.is_dir()]

@@ -8,39 +8,30 @@ given, in the scans' (z-up) frame.
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 import numpy as np
 
-from oreos.datasets.base import ScanDataset, visible
+from oreos.datasets.base import ScanDataset, frame_number, visible
 from oreos.errors import DatasetError
+from oreos.geometry import check_pose, quaternion_pose
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
+from oreos.io.text import read_text_lines
 
 SCAN_EXTENSIONS = (".bin", ".pcd", ".ply", ".npy")
 
 
-def quaternion_to_matrix(qx: float, qy: float, qz: float, qw: float) -> np.ndarray:
-    q = np.array([qw, qx, qy, qz], dtype=np.float64)
-    n = np.linalg.norm(q)
-    if n == 0:
-        raise ValueError("zero quaternion")
-    w, x, y, z = q / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def read_poses_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """(poses (N, 4, 4), times_s (N,) or None) from a KITTI or TUM poses file."""
+    """(poses (N, 4, 4), times_s (N,) or None) from a KITTI or TUM poses file; every pose a rigid transform
+    (:func:`oreos.geometry.check_pose`), every time finite."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: no such poses file")
     poses, times = [], []
     fmt = None
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text_lines(path, DatasetError, "poses file"), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -54,15 +45,15 @@ def read_poses_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         if fmt and this != fmt:
             raise DatasetError(f"{path}:{lineno}: mixes KITTI and TUM lines")
         fmt = this
-        T = np.eye(4)
+        where = f"{path}:{lineno}"
         if fmt == "kitti":
+            T = np.eye(4)
             T[:3, :] = np.asarray(vals).reshape(3, 4)
+            check_pose(T, where, DatasetError)
         else:
-            try:
-                T[:3, :3] = quaternion_to_matrix(*vals[4:8])
-            except ValueError:
-                raise DatasetError(f"{path}:{lineno}: zero quaternion") from None
-            T[:3, 3] = vals[1:4]
+            T = quaternion_pose(*vals[1:8], where, DatasetError)
+            if not math.isfinite(vals[0]):
+                raise DatasetError(f"{where}: the time is {vals[0]}, not a finite number of seconds")
             times.append(vals[0])
         poses.append(T)
     if not poses:
@@ -89,7 +80,7 @@ class FolderDataset(ScanDataset):
         self.sensor = sensor
         self.min_points = min_points
         self.paths = files
-        self.frame_ids = [int(f.stem) if f.stem.isdigit() else i for i, f in enumerate(files)]
+        self.frame_ids = [n if (n := frame_number(f.stem)) is not None else i for i, f in enumerate(files)]
         self.poses, self.times_s = None, None
         pf = Path(poses_file) if poses_file else path / "poses.txt"
         if pf.is_file():

@@ -9,23 +9,25 @@ indexed by file name: a folder may hold only some frames of a sequence.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
-from oreos.datasets.base import ScanDataset, visible
+from oreos.datasets.base import ScanDataset, frame_number, visible
 from oreos.errors import DatasetError
-from oreos.geometry import invert
+from oreos.geometry import check_pose, invert
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
+from oreos.io.text import read_text_lines
 
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:
-    """A KITTI poses file (one 3x4 row-major matrix a line) as (N, 4, 4) float64."""
+    """A KITTI poses file (one 3x4 row-major matrix a line) as (N, 4, 4) float64; every pose a rigid transform."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: no such poses file")
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text_lines(path, DatasetError, "poses file"), start=1):
         if not line.strip():
             continue
         try:
@@ -34,6 +36,7 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
             raise DatasetError(f"{path}:{lineno}: poses line is not numeric") from None
         if len(vals) != 12:
             raise DatasetError(f"{path}:{lineno}: expected 12 numbers (a 3x4 matrix), got {len(vals)}")
+        check_pose(np.reshape(vals, (3, 4)), f"{path}:{lineno}", DatasetError)
         rows.append(vals)
     if not rows:
         raise DatasetError(f"{path}: the poses file is empty")
@@ -43,20 +46,21 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
 
 
 def read_calib_tr(path: str | Path) -> np.ndarray:
-    """The ``Tr:`` (velodyne -> cam0) line of a KITTI ``calib.txt`` as a 4x4."""
+    """The ``Tr:`` (velodyne -> cam0) line of a KITTI ``calib.txt`` as a 4x4 (a rigid transform)."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: no such calibration file")
-    for line in path.read_text().splitlines():
+    for lineno, line in enumerate(read_text_lines(path, DatasetError, "calibration file"), start=1):
         if line.startswith("Tr:"):
             try:
                 vals = [float(v) for v in line[3:].split()]
             except ValueError:
-                raise DatasetError(f"{path}: the Tr: line is not numeric") from None
+                raise DatasetError(f"{path}:{lineno}: the Tr: line is not numeric") from None
             if len(vals) != 12:
-                raise DatasetError(f"{path}: the Tr: line needs 12 numbers, has {len(vals)}")
+                raise DatasetError(f"{path}:{lineno}: the Tr: line needs 12 numbers, has {len(vals)}")
             T = np.eye(4)
             T[:3, :] = np.asarray(vals).reshape(3, 4)
+            check_pose(T, f"{path}:{lineno}: Tr", DatasetError)
             return T
     raise DatasetError(f"{path}: no 'Tr:' line (velodyne -> cam0 calibration)")
 
@@ -73,11 +77,26 @@ def write_kitti_poses_text(T_lidar: np.ndarray, Tr: np.ndarray) -> str:
 
 
 def read_times(path: str | Path) -> np.ndarray:
+    """A KITTI ``times.txt``: one finite time in seconds a line (blank and ``#`` lines skipped), as (N,) float64."""
     path = Path(path)
-    try:
-        return np.loadtxt(path, dtype=np.float64, ndmin=1)
-    except (ValueError, OSError) as exc:
-        raise DatasetError(f"{path}: cannot read timestamps ({exc})") from None
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such timestamps file")
+    times = []
+    for lineno, line in enumerate(read_text_lines(path, DatasetError, "timestamps file"), start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        parts = text.split()
+        if len(parts) != 1:
+            raise DatasetError(f"{path}:{lineno}: expected one time in seconds a line, got {len(parts)} values")
+        try:
+            t = float(parts[0])
+        except ValueError:
+            raise DatasetError(f"{path}:{lineno}: {parts[0][:40]!r} is not a time in seconds") from None
+        if not math.isfinite(t):
+            raise DatasetError(f"{path}:{lineno}: the time is {parts[0]}, not a finite number of seconds")
+        times.append(t)
+    return np.asarray(times, dtype=np.float64)
 
 
 class KittiSequence(ScanDataset):
@@ -96,10 +115,11 @@ class KittiSequence(ScanDataset):
         files = visible(velodyne.glob("*.bin"))
         if not files:
             raise DatasetError(f"{velodyne}: holds no .bin scans")
-        try:
-            ids = [int(f.stem) for f in files]
-        except ValueError:
-            raise DatasetError(f"{velodyne}: scan file names must be frame numbers like 000042.bin") from None
+        numbers = [frame_number(f.stem) for f in files]
+        bad = next((f for f, n in zip(files, numbers) if n is None), None)
+        if bad is not None:
+            raise DatasetError(f"{bad}: scan file names must be frame numbers like 000042.bin (0 or more)")
+        ids = [int(n) for n in numbers]  # type: ignore[arg-type]
         order = np.argsort(ids, kind="stable")
         self.paths = [files[i] for i in order]
         self.frame_ids = [ids[i] for i in order]

@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.datasets.base import ScanDataset, visible
+from oreos.datasets.base import ScanDataset, frame_number, visible
 from oreos.errors import DatasetError
 from oreos.io.readers import DEFAULT_MIN_POINTS, read_scan
+from oreos.io.text import read_text_lines
 
 log = logging.getLogger(__name__)
 
@@ -49,9 +50,10 @@ def euler_pose(x: float, y: float, z: float, roll: float, pitch: float, yaw: flo
 def read_nclt_groundtruth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(utime_us (M,), T_w_body (M, 4, 4)) from an NCLT ground-truth csv; NaN rows dropped."""
     path = Path(path)
+    lines = read_text_lines(path, DatasetError, "ground-truth file")
     try:
-        table = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2)
-    except (ValueError, OSError) as exc:
+        table = np.loadtxt(lines, delimiter=",", dtype=np.float64, ndmin=2)
+    except ValueError as exc:
         raise DatasetError(f"{path}: cannot read NCLT ground truth ({exc})") from None
     if table.shape[1] < 7:
         raise DatasetError(f"{path}: expected 7 columns (utime, x, y, z, roll, pitch, yaw), got {table.shape[1]}")
@@ -74,10 +76,11 @@ class NcltSession(ScanDataset):
         files = visible(velo.glob("*.bin"))
         if not files:
             raise DatasetError(f"{velo}: holds no .bin scans")
-        try:
-            utimes = np.array([int(f.stem) for f in files], dtype=np.int64)
-        except ValueError:
-            raise DatasetError(f"{velo}: scan names must be microsecond timestamps like 1326652795280148.bin") from None
+        numbers = [frame_number(f.stem) for f in files]
+        bad = next((f for f, n in zip(files, numbers) if n is None or n >= 2**63), None)
+        if bad is not None:
+            raise DatasetError(f"{bad}: scan names must be microsecond timestamps like 1326652795280148.bin")
+        utimes = np.array(numbers, dtype=np.int64)
         order = np.argsort(utimes)
         files = [files[i] for i in order]
         utimes = utimes[order]

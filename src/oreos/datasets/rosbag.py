@@ -43,6 +43,7 @@ import numpy as np
 
 from oreos.datasets.base import ScanDataset
 from oreos.errors import DatasetError, OreosError, ScanReadError
+from oreos.geometry import quaternion_pose
 from oreos.io.pointcloud2 import decode_pointcloud2
 from oreos.io.readers import DEFAULT_MIN_POINTS, clean_points
 
@@ -105,16 +106,12 @@ def header_stamp_ns(raw: bytes | memoryview, ros2: bool) -> int:
 
 
 def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """4x4 rotation of a (normalized here) quaternion; a zero quaternion is a ValueError."""
-    q = np.array([x, y, z, w], dtype=np.float64)
-    n = float(np.linalg.norm(q))
-    if not np.isfinite(n) or n == 0.0:
-        raise ValueError("zero or non-finite quaternion")
-    from scipy.spatial.transform import Rotation
-
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(q / n).as_matrix()
-    return T
+    """4x4 rotation of a unit quaternion (:func:`oreos.geometry.quaternion_pose`); a zero, non-unit or
+    non-finite one is a ValueError."""
+    try:
+        return quaternion_pose(0.0, 0.0, 0.0, x, y, z, w, "the message", DatasetError)
+    except DatasetError as exc:
+        raise ValueError(str(exc).removeprefix("the message: ")) from None
 
 
 def pose_of_message(msg: Any) -> np.ndarray:
@@ -299,8 +296,8 @@ def read_pose_topic(bag: Any, path: Path, topic: str) -> PoseTrack:
             ns = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
             try:
                 T = pose_of_message(msg)
-            except ValueError:
-                log.warning("%s: a %s message at %.3f s has a zero quaternion; left out", path, topic, (ns or t_ns) / 1e9)
+            except ValueError as exc:
+                log.warning("%s: a %s message at %.3f s: %s; left out", path, topic, (ns or t_ns) / 1e9, exc)
                 continue
             if not np.isfinite(T).all():
                 log.warning("%s: a %s message at %.3f s holds NaN or inf; left out", path, topic, (ns or t_ns) / 1e9)
