@@ -190,6 +190,8 @@ def show_cmd(
 
     if out.suffix.lower() != ".png":
         raise OutputError(f"--out {out}: must end in .png")
+    if out.is_dir():
+        raise OutputError(f"--out {out}: is a folder; give a file name")
     if out.exists() and not force:
         raise OutputError(f"--out {out}: exists; pass --force to replace it")
     trajectory_png(PlaceMap.load(map_dir), out)

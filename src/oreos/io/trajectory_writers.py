@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oreos.storage.atomic import atomic_write_text, is_within
+from oreos.storage.atomic import atomic_write_text, check_writable, is_within
 from oreos.errors import ConfigError, OutputError
 
 POSE_FORMATS: tuple[str, ...] = ("kitti", "tum")
@@ -86,7 +86,8 @@ def check_trajectory_out(path: str | Path, *, force: bool = False, inputs: Itera
     """Refuse a poses output that would lose data; returns it resolved.
 
     A new path is fine; an existing file only with ``force``; never a folder,
-    an input file, or a path inside an input folder (a map, a rosbag2 folder).
+    an input file, a path inside an input folder (a map, a rosbag2 folder), or a
+    folder where nothing can be written (a read-only filesystem).
     """
     path = Path(path)
     where = f"{option} {path}"
@@ -107,4 +108,5 @@ def check_trajectory_out(path: str | Path, *, force: bool = False, inputs: Itera
             raise OutputError(f"{where}: exists; pass --force to replace it or choose another path")
     if not target.parent.is_dir():
         raise OutputError(f"{where}: the folder {path.parent} does not exist")
+    check_writable(target.parent, where)  # a read-only folder is refused before the run, not after it
     return target

@@ -27,6 +27,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from oreos.errors import OutputError
+
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
@@ -77,9 +79,48 @@ def _deferred(path: Path) -> bool:
     return any(text.startswith(root + os.sep) for root in _DEFERRED)
 
 
+_REASONS = {
+    errno.EROFS: "the filesystem is read-only",
+    errno.EBUSY: "it is in use, a mount point maybe, and cannot be replaced",
+    errno.EISDIR: "it is a folder; give a file name",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "the disk quota is exceeded",
+}
+
+
+def write_failure(path: str | Path, exc: OSError, what: str = "write it") -> OutputError:
+    """The :class:`OutputError` of an ``OSError`` while writing the output ``path``: one line naming it and
+    the reason in words (a read-only filesystem, a mount point, a folder, permissions, a full disk)."""
+    reason = _REASONS.get(exc.errno or 0) or exc.strerror or type(exc).__name__
+    return OutputError(f"{path}: cannot {what} ({reason})")
+
+
+def check_writable(folder: str | Path, what: str) -> None:
+    """Create and remove a temp file in ``folder``: where nothing can be written (a read-only filesystem,
+    no permission) an :class:`OutputError` naming ``what`` now, before the work whose result would be lost."""
+    probe = Path(folder) / f".oreos-probe-{os.getpid()}-{secrets.token_hex(4)}.tmp"
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        os.unlink(probe)
+    except OSError as exc:
+        raise write_failure(what, exc) from None
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename."""
+    """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename; an OSError
+    (a read-only filesystem, ``path`` a folder or a mount point) is an :class:`OutputError` naming ``path``,
+    and ``path`` keeps what it held."""
     path = Path(path)
+    try:
+        _write_bytes(path, data)
+    except OSError as exc:
+        raise write_failure(path, exc) from None
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     sync = not _deferred(path)
@@ -169,15 +210,23 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     fsynced and an existing ``path`` is replaced in one atomic exchange; on
     an exception the temp folder is removed and ``path`` is left as it was.
     Use :func:`oreos.storage.outputs.output_dir` for a user's ``--out``: it also
-    refuses folders oreos did not make and locks out a second writer.
+    refuses folders oreos did not make and locks out a second writer. An OSError
+    of the temp folder or the swap (a read-only filesystem, ``path`` a mount
+    point) is an :class:`OutputError` naming ``path``.
     """
     path = Path(path)
-    tmp = make_temp_dir(path)
+    try:
+        tmp = make_temp_dir(path)
+    except OSError as exc:
+        raise write_failure(path, exc, "write it (a temp folder beside it)") from None
     _DEFERRED.add(str(tmp))
     try:
         yield tmp
-        fsync_tree(tmp)
-        swap_in(tmp, path)
+        try:
+            fsync_tree(tmp)
+            swap_in(tmp, path)
+        except OSError as exc:  # what the caller wrote into tmp failing is the caller's; this is the swap's
+            raise write_failure(path, exc, "put the new folder in its place") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

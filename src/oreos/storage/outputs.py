@@ -34,6 +34,7 @@ from pathlib import Path
 
 from oreos import __version__
 from oreos.storage.atomic import FORMAT_VERSION, OLD_TAG, TEMP_TAG, atomic_directory, atomic_write_json, fsync_dir, is_within
+from oreos.storage.atomic import write_failure
 from oreos.errors import OutputError
 
 log = logging.getLogger(__name__)
@@ -204,9 +205,12 @@ def locked(path: str | Path, option: str = "--out") -> Iterator[None]:
         finally:
             _HELD[key] -= 1
         return
-    lock.parent.mkdir(parents=True, exist_ok=True)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            lock.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:  # a read-only filesystem, no permission: nothing can be written there
+            raise write_failure(f"{option} {path}", exc, "write there (its lock file)") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
