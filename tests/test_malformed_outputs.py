@@ -1,12 +1,15 @@
-"""Issue 29, outputs: an ``--out`` / ``--poses-out`` on a read-only filesystem (EROFS), a read-only mount
-point (EBUSY) or a folder (EISDIR) is one ``error:`` line naming it, the old content kept."""
+"""Issue 29, outputs and batches: an ``--out`` / ``--poses-out`` on a read-only filesystem (EROFS), a
+read-only mount point (EBUSY) or a folder (EISDIR) is one ``error:`` line naming it, the old content kept;
+a corrupt bag in an ``oreos localize`` batch is a failed row and the other scans still get theirs."""
 
 from __future__ import annotations
 
 import errno
+import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -144,3 +147,37 @@ def test_project_out_that_is_a_folder(tmp_path, scan):
     r = runner.invoke(app, ["project", str(scan), "--out", str(folder)])
     one_error_line(r, folder, "it is a folder; give a file name")
     assert folder.is_dir() and list(folder.iterdir()) == []
+
+
+# ------------------------------------------------------------------ a corrupt bag in a batch
+def test_a_corrupt_bag_in_a_localize_batch_is_a_failed_row(street, tmp_path):
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 50)
+    good = street["queries"] / "a_turned.bin"
+    r = runner.invoke(app, ["localize", str(street["map"]), str(good), str(broken), str(good), "--json", "--k", "4"])
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    assert r.exit_code == 1 and "Traceback" not in r.output, r.output
+    rows = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [d["scan"] for d in rows] == [str(good), str(broken), str(good)]
+    assert rows[0]["success"] and rows[2]["success"], rows
+    bad = rows[1]
+    assert bad["success"] is False and bad["status"] == "unreadable" and bad["x"] is None
+    assert bad["reason"].startswith(f"cannot read scan: {broken}: ") and "\n" not in bad["reason"]
+    assert "3 scans: 2 localized, 0 not localized, 1 unreadable" in r.output
+    t = runner.invoke(app, ["localize", str(street["map"]), str(broken), str(good), "--k", "4"])
+    assert t.exit_code == 1 and f"unreadable: {broken}: " in t.output and "error:" not in t.output, t.output
+    assert "2 scans: 1 localized, 0 not localized, 1 unreadable" in t.output
+
+
+def test_scans_after_a_corrupt_bag_keep_their_poses_out_rows(street, tmp_path):
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(b"\x89MCAP0\r\n" + bytes(64))
+    good = street["queries"] / "a_turned.bin"
+    out = tmp_path / "p.kitti"
+    r = runner.invoke(app, ["localize", str(street["map"]), str(broken), str(good), "--k", "4", "--poses-out", str(out),
+                            "--poses-format", "kitti"])
+    assert r.exit_code == 1 and "Traceback" not in r.output, r.output
+    rows = [line.split() for line in out.read_text().splitlines() if not line.startswith("#")]
+    assert len(rows) == 1 and len(rows[0]) == 12
+    R = np.array(rows[0], dtype=float).reshape(3, 4)[:, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-6)

@@ -74,34 +74,60 @@ def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
                  lambda: bag.read_points(i))
 
 
+@dataclass(frozen=True)
+class Unopened:
+    """A bag or pcap of the run that could not be opened (corrupt, no such topic...): one failed row."""
+
+    path: Path
+    error: Exception
+
+    def close(self) -> None:
+        pass
+
+
 def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
     """Every bag among ``paths`` opened on its PointCloud2 topic, and every Velodyne pcap (before any scan is
-    localized): each message or turn is a scan."""
+    localized): each message or turn is a scan. One that cannot be opened is an :class:`Unopened`, a failed
+    row like a broken scan file, and the run goes on; if no input is left to localize, its error is the run's."""
     from oreos.datasets.pcap import VelodynePcapDataset, is_pcap
     from oreos.datasets.rosbag import RosbagDataset, is_bag
-    from oreos.errors import ConfigError
+    from oreos.errors import ConfigError, OreosError
 
     bags: dict[Path, Any] = {}
     try:
         for p in paths:
-            if is_bag(p) and p not in bags:
-                bags[p] = RosbagDataset(p, topic=topic, min_points=1)
-            elif is_pcap(p) and p not in bags:
-                bags[p] = VelodynePcapDataset(p, min_points=1)
+            if p in bags or not (is_bag(p) or is_pcap(p)):
+                continue
+            try:
+                bags[p] = RosbagDataset(p, topic=topic, min_points=1) if is_bag(p) else VelodynePcapDataset(p, min_points=1)
+            except OreosError as exc:
+                bags[p] = Unopened(p, exc)
     except BaseException:
         for b in bags.values():
             b.close()
         raise
     if topic and not any(is_bag(p) for p in bags):
         raise ConfigError("--topic names the scans' topic in a ROS bag, and no bag is given (.bag, .mcap, a rosbag2 folder)")
+    failed = [b for b in bags.values() if isinstance(b, Unopened)]
+    if failed and len(failed) == len(bags) and all(p in bags for p in paths):
+        raise failed[0].error  # nothing else to localize: the one-line error of the run
     return bags
 
 
+def _unopened_query(bag: Unopened) -> Query:
+    def fail() -> np.ndarray:
+        raise bag.error
+
+    return Query(bag.path.name, str(bag.path), None, lambda: _unreadable(str(bag.error), time.perf_counter()), fail)
+
+
 def queries(loc: Localizer, paths: list[Path], bags: dict[Path, Any]) -> Iterator[Query]:
-    """The scans of a run in order: a file is one, a bag is each message of its topic."""
+    """The scans of a run in order: a file is one, a bag is each message of its topic (or one failed row)."""
     cache: dict[Path, Any] = {}
     for p in paths:
-        if p in bags:
+        if isinstance(bags.get(p), Unopened):
+            yield _unopened_query(bags[p])
+        elif p in bags:
             for i in range(len(bags[p])):
                 yield _message_query(loc, bags[p], i)
         else:
