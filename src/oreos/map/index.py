@@ -131,8 +131,10 @@ class DescriptorIndex:
         return entry
 
     @classmethod
-    def open(cls, path: Path, v: np.ndarray, entry: dict[str, Any], *, num_threads: int = 2) -> DescriptorIndex:
-        """The index a map was saved with: IVF lists memory-mapped, HNSW read whole."""
+    def open(cls, path: Path, v: np.ndarray, entry: dict[str, Any], *, num_threads: int = 2,
+             source: str | None = None) -> DescriptorIndex:
+        """The index a map was saved with: IVF lists memory-mapped, HNSW read whole. ``source``: where faiss
+        reads it (the file the map opened at load, ``/proc/self/fd/N``), if not ``path``."""
         kind = entry["kind"]
         if kind == "exact":
             return cls(v, "exact")
@@ -140,7 +142,7 @@ class DescriptorIndex:
 
         faiss.omp_set_num_threads(num_threads)
         try:
-            index = faiss.read_index(str(path), faiss.IO_FLAG_MMAP if kind == "ivf" else 0)
+            index = faiss.read_index(source or str(path), faiss.IO_FLAG_MMAP if kind == "ivf" else 0)
         except RuntimeError as exc:
             raise MapError(f"{path}: not a readable faiss index ({str(exc).splitlines()[0][:160]}); "
                            "rebuild it with `oreos map index`") from None
@@ -150,7 +152,7 @@ class DescriptorIndex:
         if kind == "ivf" and entry.get("nprobe"):
             faiss.extract_index_ivf(index).nprobe = int(entry["nprobe"])
         out = cls(v, kind, num_threads=num_threads, _faiss=index)
-        out._path = Path(path) if kind == "ivf" else None
+        out._path = Path(source or path) if kind == "ivf" else None
         return out
 
     def _modifiable(self) -> Any:

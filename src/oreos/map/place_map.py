@@ -66,7 +66,7 @@ from oreos.map.describe import (  # noqa: F401 (re-exported: the names were firs
     select_frames,
 )
 from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
-from oreos.map.store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
+from oreos.map.store import FileGuard, fd_path, mapped, one_version, open_entry, sha256_file, verify_folder, write_array
 from oreos.models.base import DescriptorModel
 from oreos.registration import downsample
 from oreos.sensors.file import sensor_from_record, sensor_record
@@ -190,7 +190,11 @@ class PlaceMap:
         entry = self.index_entry
         if (entry is not None and self.path is not None and not kwargs and kind in ("auto", entry["kind"])
                 and (entry["kind"] == "exact" or entry.get("file"))):
-            self._index = DescriptorIndex.open(self.path / str(entry.get("file") or INDEX_FILE), self.v, entry)
+            ipath = self.path / str(entry.get("file") or INDEX_FILE)
+            guard = next((g for g in self._guards if g.path == ipath), None)  # the index file opened at load
+            if guard is not None:
+                guard.check()
+            self._index = DescriptorIndex.open(ipath, self.v, entry, source=fd_path(guard) if guard else None)
         else:
             if self.path is not None and len(self) >= AUTO_APPROX_MIN_PLACES:
                 log.info("%s: no saved %s index; building one in memory (`oreos map index` saves it)", self.path, kind)
@@ -356,6 +360,10 @@ class PlaceMap:
         if given, the model. ``verify``: also the SHA-256 of every file and finite poses and
         descriptors (reads everything; ``oreos map verify``)."""
         path = Path(path)
+        return one_version(path, lambda: cls._load(path, model, verify))
+
+    @classmethod
+    def _load(cls, path: Path, model: DescriptorModel | None, verify: bool) -> PlaceMap:
         manifest = cls.read_manifest(path)
         if model is not None:
             check_model_matches(manifest, model, path)

@@ -7,13 +7,19 @@ be exactly as long as that (a cheap check, microseconds, instead of hashing
 gigabytes). Then:
 
 - ``v`` and the small per-place arrays (poses, frame ids, sessions: 136
-  bytes a place) are memory-mapped (``np.load(mmap_mode="r")``): exact
+  bytes a place) are memory-mapped (from the file opened at load): exact
   search reads ``v`` all anyway, and the kernel's page cache holds it, not
   the process's heap;
 - the bulk, ``w`` and the clouds, is a :class:`Rows`: rows read on demand
   with ``os.pread`` (the orientation descriptors of the re-ranked
   candidates, the clouds of the few verified ones), so a query costs a few
   hundred kilobytes of reads and none of it stays mapped into the process.
+
+Every file is opened once, by name, and only used through that handle (read,
+mapped, its index handed to faiss as ``/proc/self/fd/N``), and a load is
+done again when the folder was swapped for a new version meanwhile
+(:func:`one_version`): a map loaded while ``oreos map add`` rewrites it is the
+old version or the new one, never a mix of both.
 
 A file truncated or replaced after the load is caught at its first use: every
 read checks the file's size (``fstat``, about a microsecond) and a short read
@@ -28,13 +34,15 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
-from oreos.errors import MapError
+from oreos.errors import MapError, OreosError
+
+T = TypeVar("T")
 
 CHUNK_BYTES = 64 << 20
 """Arrays are copied and hashed in chunks of this size (bounded memory whatever the map's size)."""
@@ -48,12 +56,14 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype, int]:
-    """``(shape, dtype, data offset)`` of a C-order ``.npy`` file; its size must be exactly that."""
+def npy_header(path: Path, fd: int | None = None) -> tuple[tuple[int, ...], np.dtype, int]:
+    """``(shape, dtype, data offset)`` of a C-order ``.npy`` file (read through ``fd`` where given: the
+    file opened, not whatever the path holds by now); its size must be exactly that."""
     from oreos.io.readers import read_npy_header
 
     try:
-        with open(path, "rb") as fh:
+        with (os.fdopen(os.dup(fd), "rb") if fd is not None else open(path, "rb")) as fh:
+            fh.seek(0)
             shape, fortran, dtype = read_npy_header(fh, path, MapError)
             offset = fh.tell()
             size = os.fstat(fh.fileno()).st_size
@@ -76,29 +86,92 @@ def _mib(n: int) -> str:
 
 
 def open_entry(folder: Path, entry: dict[str, Any]) -> Rows:
-    """One array of a map folder after the cheap check (header vs manifest, size vs header)."""
+    """One array of a map folder after the cheap check (header vs manifest, size vs header). The file is
+    opened once: its header, its size and every later read or mapping are of that one file."""
     path = folder / entry["file"]
     if not path.is_file():
         raise MapError(f"{path}: missing from the map folder {folder}")
-    shape, dtype, offset = npy_header(path)
-    if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"]:
-        raise MapError(f"{path}: shape {shape} {dtype}, manifest says {tuple(entry['shape'])} {entry['dtype']}")
-    return Rows(path, shape, dtype, offset)
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError as exc:
+        raise MapError(f"{path}: cannot read the array ({exc.strerror or exc})") from None
+    try:
+        shape, dtype, offset = npy_header(path, fd)
+        if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"]:
+            raise MapError(f"{path}: shape {shape} {dtype}, manifest says {tuple(entry['shape'])} {entry['dtype']}")
+        return Rows(path, shape, dtype, offset, fd=fd)
+    except BaseException:
+        os.close(fd)
+        raise
 
 
 def mapped(rows: Rows) -> np.ndarray:
-    """The array of ``rows`` memory-mapped read-only (call ``rows.check()`` before each use)."""
+    """The array of ``rows`` memory-mapped read-only from the file ``rows`` opened (never mapped again by
+    path, where a rewrite of the map may have put another version); call ``rows.check()`` before each use."""
     if math.prod(rows.shape) == 0:
         return np.zeros(rows.shape, rows.dtype)
-    return np.load(rows.path, mmap_mode="r", allow_pickle=False)
+    rows.check()
+    assert rows.fd is not None
+    with os.fdopen(os.dup(rows.fd), "rb") as fh:  # the mapping keeps its own handle
+        return np.memmap(fh, dtype=rows.dtype, mode="r", offset=rows.offset, shape=rows.shape)
+
+
+def fd_path(guard: FileGuard) -> str:
+    """A path that opens the very file ``guard`` opened (``/proc/self/fd/N`` on Linux; else its path), for
+    a library that opens files by name (faiss)."""
+    if guard.fd is not None and os.path.isdir("/proc/self/fd"):
+        return f"/proc/self/fd/{guard.fd}"
+    return str(guard.path)
+
+
+LOAD_TRIES = 20
+"""How often :func:`one_version` loads a map again that was rewritten while it was being loaded."""
+
+
+def one_version(path: Path, load: Callable[[], T]) -> T:
+    """``load()`` of the map folder ``path`` with every file of one version of it.
+
+    ``oreos map add`` / ``map remove`` / ``map index`` and a save over a map build the new version in a
+    new folder and swap it in (:func:`oreos.storage.atomic.atomic_directory`); the old folder is then
+    removed, and never comes back. So the folder is held open (its inode cannot be reused) and, if
+    ``path`` names another folder after ``load()`` than before it, a swap happened while the files
+    were being opened one by one, and the load (or its error, a mix of two versions) is thrown away
+    and done again, up to :data:`LOAD_TRIES` times.
+    """
+    for _ in range(LOAD_TRIES):
+        try:
+            dir_fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError:
+            return load()  # no folder there (or not one): the load says so
+        try:
+            try:
+                result = load()
+            except OreosError:
+                if _same_folder(path, dir_fd):
+                    raise
+                continue
+            if _same_folder(path, dir_fd):
+                return result
+        finally:
+            os.close(dir_fd)
+    raise MapError(f"{path}: rewritten {LOAD_TRIES} times while it was being loaded; load it again when "
+                   "`oreos map add` / `map remove` are done")
+
+
+def _same_folder(path: Path, dir_fd: int) -> bool:
+    try:
+        now, then = os.stat(path), os.fstat(dir_fd)
+    except OSError:
+        return False
+    return (now.st_dev, now.st_ino) == (then.st_dev, then.st_ino)
 
 
 class FileGuard:
     """The size and modification time of a file at load; :meth:`check` refuses it once they changed."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, fd: int | None = None) -> None:
         self.path = Path(path)
-        self.fd: int | None = os.open(self.path, os.O_RDONLY)
+        self.fd: int | None = os.open(self.path, os.O_RDONLY) if fd is None else fd
         st = os.fstat(self.fd)
         self.file_bytes, self._mtime_ns = st.st_size, st.st_mtime_ns
 
@@ -127,13 +200,13 @@ class Rows(FileGuard):
     unless asked (``np.asarray(rows)``). Indexing gives numpy arrays: ``rows[i]``, ``rows[a:b]``,
     ``rows[index_array]``."""
 
-    def __init__(self, path: Path, shape: tuple[int, ...], dtype: np.dtype, offset: int) -> None:
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: np.dtype, offset: int, fd: int | None = None) -> None:
         self.path = Path(path)
         self.shape = tuple(shape)
         self.dtype = np.dtype(dtype)
         self.offset = int(offset)
         self.row_bytes = int(math.prod(self.shape[1:]) * self.dtype.itemsize)
-        super().__init__(path)
+        super().__init__(path, fd)
         if self.file_bytes != self.offset + self.shape[0] * self.row_bytes:
             raise MapError(f"{self.path}: {self.file_bytes} bytes, its header needs {self.offset + self.nbytes}; "
                            "truncated or corrupt; rebuild the map")
