@@ -1,4 +1,5 @@
-"""Fuzzing (hypothesis): random and mutated scan files, map manifests and weights headers.
+"""Fuzzing (hypothesis): random and mutated scan files, map manifests and weights headers; scan headers
+at extreme values and text files of every format that are not UTF-8.
 
 Whatever the bytes, no exception but an :class:`OreosError` (one line, naming
 the file) escapes a reader or loader, and the CLI (``oreos project``,
@@ -292,3 +293,118 @@ def test_cli_project_and_localize_on_mutated_scans(scans, map_setup, work, data,
     assert_clean_cli(result)
     assert result.exit_code in (0, 1)
     assert_clean_cli(runner.invoke(app, ["localize", str(map_setup["map"]), str(path), "--json"]), reports_scans=True)
+
+
+# ------------------------------------------------------------------ header fields at extreme values (issue 29)
+EXTREMES = [10**26, 2**63, 2**31, -2, 0, 2**64, 2**63 - 1, 2**32, 2**31 - 1, -1, 1, 3]
+"""Hypothesis tries the first ones most: the values that found bugs first."""
+FIELDS = {".pcd": (b"POINTS", b"COUNT", b"WIDTH", b"HEIGHT", b"SIZE"), ".ply": (b"element",)}
+
+
+@st.composite
+def extreme_headers(draw: Any, data: bytes, suffix: str) -> bytes:
+    """``data`` with numbers of its header (PCD WIDTH/HEIGHT/POINTS/COUNT/SIZE, a PLY element count, the .npy
+    shape and dtype) set to extreme values: negative, 0, 2**31, 2**63, 10**26 and their neighbours; PCD's
+    WIDTH and POINTS at times together, a header consistent in itself that only the file's size belies."""
+    big = st.sampled_from(EXTREMES)
+    if suffix == ".npy":
+        shape = tuple(draw(st.lists(big, min_size=2, max_size=3)))
+        descr = draw(st.sampled_from(["<f4", "<f8", "<i2", "|u1", "|V0", "<U0", "|S0"]))
+        header = f"{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape!r}, }}".encode()
+        header = header.ljust(118 if len(header) < 118 else len(header) + 64 - (len(header) + 11) % 64) + b"\n"
+        body = data[data.index(b"\n", 10) + 1:]
+        return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header + body
+    end = data.index(b"end_header\n" if suffix == ".ply" else b"\nDATA") + 1
+    lines = data[:end].split(b"\n")
+    for _ in range(draw(st.integers(1, 3))):
+        at = [k for f in FIELDS[suffix] for k, line in enumerate(lines) if line.startswith(f)]
+        k = draw(st.sampled_from(at))
+        words = lines[k].split(b" ")
+        value = str(draw(big)).encode()
+        if words[0] in (b"WIDTH", b"POINTS") and draw(st.booleans()):
+            lines = [b"HEIGHT 1" if ln.startswith(b"HEIGHT") else ln.split(b" ")[0] + b" " + value
+                     if ln.startswith((b"WIDTH", b"POINTS")) else ln for ln in lines]
+            continue
+        words[draw(st.integers(len(words) - 1 if suffix == ".ply" else 1, len(words) - 1))] = value
+        lines[k] = b" ".join(words)
+    return b"\n".join(lines) + data[end:]
+
+
+HEADER_KINDS = ["pcd-bin", "pcd-ascii", "ply-bin", "ply-ascii", "npy", "npy-f8"]
+
+
+@FUZZ
+@given(data=st.data(), kind=st.sampled_from(HEADER_KINDS), min_points=st.sampled_from([1, 100]))
+def test_scan_headers_at_extreme_values(scans, work, data, kind, min_points):
+    src = scans[kind]
+    path = work / f"x{src.suffix}"
+    path.write_bytes(data.draw(extreme_headers(src.read_bytes(), src.suffix)))
+    check_read(path, min_points)
+
+
+@FEW
+@given(data=st.data(), kind=st.sampled_from(HEADER_KINDS))
+def test_cli_project_and_sensor_detect_on_extreme_headers(scans, work, data, kind):
+    src = scans[kind]
+    path = work / f"xc{src.suffix}"
+    path.write_bytes(data.draw(extreme_headers(src.read_bytes(), src.suffix)))
+    result = runner.invoke(app, ["project", str(path), "--out", str(work / "img.npy")])
+    assert_clean_cli(result)
+    assert result.exit_code in (0, 1)
+    result = runner.invoke(app, ["sensor", "detect", str(path)])
+    assert_clean_cli(result)
+    assert result.exit_code in (0, 1)
+
+
+# ------------------------------------------------------------------ not UTF-8, every text format (issue 29)
+EYE_LINE = "1 0 0 0 0 1 0 0 0 0 1 0\n"
+TEXTS: dict[str, tuple[str, str, str]] = {
+    # name: (file name, a valid text, the reader)
+    "kitti-poses": ("00.txt", EYE_LINE * 3, "oreos.datasets.kitti:read_kitti_poses"),
+    "kitti-calib": ("calib.txt", "P0: " + EYE_LINE + "Tr: " + EYE_LINE, "oreos.datasets.kitti:read_calib_tr"),
+    "kitti-times": ("times.txt", "0.0\n0.1\n0.2\n", "oreos.datasets.kitti:read_times"),
+    "folder-poses": ("poses.txt", "# poses\n" + EYE_LINE * 3, "oreos.datasets.folder:read_poses_file"),
+    "tum": ("poses.tum", "# t x y z qx qy qz qw\n" + "0.5 1 2 3 0 0 0 1\n" * 3,
+            "oreos.datasets.folder:read_poses_file"),
+    "nclt-groundtruth": ("groundtruth_s.csv", "1,0,0,0,0,0,0\n2,1,0,0,0,0,0.1\n",
+                         "oreos.datasets.nclt:read_nclt_groundtruth"),
+    "sensor-yaml": ("s.yaml", "name: s\nrows: 16\ncols: 512\nfov_up_deg: 15\nfov_down_deg: -15\nmax_range_m: 90\n",
+                    "oreos.sensors.file:load_sensor_file"),
+    "train-yaml": ("t.yaml", "epochs: 2\nbatch_size: 4\n", "oreos.training.trainer:load_config"),
+}
+LINE_NUMBERED = {"kitti-poses", "kitti-calib", "kitti-times", "folder-poses", "tum", "nclt-groundtruth"}
+BAD_UTF8 = [b"\xe9", b"\xff", b"\xfe\xff", b"\xc3", b"\xc3(", b"\x80", b"\xed\xa0\x80", b"\xf8\x88\x80\x80\x80",
+            b"\xc0\xaf"]
+
+
+def reader_of(kind: str) -> Any:
+    import importlib
+
+    module, func = TEXTS[kind][2].split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+@pytest.mark.parametrize("kind", sorted(TEXTS))
+def test_text_formats_read_their_valid_text(work, kind):
+    name, text, _ = TEXTS[kind]
+    (work / name).write_text(text)
+    reader_of(kind)(work / name)
+
+
+@FUZZ
+@given(data=st.data(), kind=st.sampled_from(sorted(TEXTS)))
+def test_text_files_that_are_not_utf8(work, data, kind):
+    """Bytes that are no UTF-8 anywhere in the file: one OreosError line naming it (and the line, where
+    the format has lines of numbers), never a UnicodeDecodeError."""
+    name, text, _ = TEXTS[kind]
+    raw = text.encode()
+    at = data.draw(st.integers(0, len(raw)))
+    line = raw[:at].count(b"\n") + 1
+    path = work / name
+    path.write_bytes(raw[:at] + data.draw(st.sampled_from(BAD_UTF8)) + raw[at:])
+    with pytest.raises(OreosError) as info:
+        reader_of(kind)(path)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg, msg
+    if kind in LINE_NUMBERED:
+        assert f"not UTF-8 text at line {line} " in msg, msg
