@@ -69,7 +69,7 @@ from oreos.map.folder import check_model_matches, open_map_folder, write_map_fol
 from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
 from oreos.map.manifest import ARRAY_DTYPES, CLOUD_SCALE_M, check_arrays  # noqa: F401 (CLOUD_SCALE_M re-exported)
 from oreos.map.manifest import read_manifest as _read_manifest
-from oreos.map.store import FileGuard
+from oreos.map.store import FileGuard, fd_path, one_version
 from oreos.models.base import DescriptorModel
 from oreos.sensors.presets import SensorPreset
 
@@ -184,7 +184,11 @@ class PlaceMap:
         entry = self.index_entry
         if (entry is not None and self.path is not None and not kwargs and kind in ("auto", entry["kind"])
                 and (entry["kind"] == "exact" or entry.get("file"))):
-            self._index = DescriptorIndex.open(self.path / str(entry.get("file") or INDEX_FILE), self.v, entry)
+            ipath = self.path / str(entry.get("file") or INDEX_FILE)
+            guard = next((g for g in self._guards if g.path == ipath), None)  # the index file opened at load
+            if guard is not None:
+                guard.check()
+            self._index = DescriptorIndex.open(ipath, self.v, entry, source=fd_path(guard) if guard else None)
         else:
             if self.path is not None and len(self) >= AUTO_APPROX_MIN_PLACES:
                 log.info("%s: no saved %s index; building one in memory (`oreos map index` saves it)", self.path, kind)
@@ -272,7 +276,7 @@ class PlaceMap:
         if given, the model. ``verify``: also the SHA-256 of every file and finite poses and
         descriptors (reads everything; ``oreos map verify``). See :func:`oreos.map.folder.open_map_folder`."""
         path = Path(path)
-        return cls(**open_map_folder(path, cls.read_manifest(path), model, verify=verify))
+        return one_version(path, lambda: cls(**open_map_folder(path, cls.read_manifest(path), model, verify=verify)))
 
 
 class _ByPlace:
