@@ -184,7 +184,7 @@ def test_kitti_poses_and_calibration_must_be_rotations(street, tmp_path, which, 
 
 
 def test_bag_poses_from_a_file_and_a_topic_are_checked(tmp_path):
-    from oreos.datasets.rosbag import pose_of_message, pose_track_from_file
+    from oreos.datasets.pose_tracks import pose_of_message, pose_track_from_file
 
     (tmp_path / "p.txt").write_text(f"{EYE}\n{SCALED}\n")
     with pytest.raises(DatasetError, match=r"p\.txt:2: not a rotation"):

@@ -77,9 +77,9 @@ def test_a_rewrite_between_two_array_files_is_loaded_again(tmp_path, monkeypatch
             VERSIONS[9].save(path)
         return rows
 
-    import oreos.map.place_map as place_map
+    import oreos.map.folder as map_folder
 
-    monkeypatch.setattr(place_map, "open_entry", open_entry_then_rewrite)
+    monkeypatch.setattr(map_folder, "open_entry", open_entry_then_rewrite)
     assert assert_one_version(PlaceMap.load(path)) == 9
 
 

@@ -10,6 +10,8 @@ from typing import Any
 
 import pytest
 
+from oreos.errors import OutputError
+
 from oreos.storage import atomic
 from oreos.storage.atomic import atomic_write_bytes, atomic_write_json
 
@@ -70,6 +72,6 @@ def test_a_failed_rename_leaves_the_old_file_and_no_temp(tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(atomic.os, "replace", failing)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(OutputError, match="data.bin: cannot write it .no space left"):  # one line naming the file
         atomic_write_bytes(target, b"new")
     assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["data.bin"]
