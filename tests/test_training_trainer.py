@@ -429,3 +429,26 @@ def test_names_moved_out_of_the_trainer_module_still_import_with_a_warning():
     assert old_figure is curves_module.curves_figure
     with pytest.raises(ImportError):
         from oreos.training.trainer import no_such_name  # noqa: F401
+
+
+def test_a_checkpoint_removes_only_oreos_own_earlier_tensor_files(tmp_path):
+    """Earlier checkpoints go by their exact oreos names (``checkpoint-<step>-<sha12>.safetensors``); a file of the
+    user's whose name merely starts the same way stays (it went with the old ``checkpoint*`` pattern)."""
+    from oreos.training.checkpoint import OWN_CHECKPOINT, save_checkpoint
+
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    run.mkdir()
+    model = torch.nn.Linear(2, 2)
+    opt = torch.optim.SGD(model.parameters(), lr=0.1)
+    mine = run / "checkpoint-mine.safetensors"
+    mine.write_bytes(b"u")
+    save_checkpoint(run, model, opt, {"global_step": 1})
+    first = json.loads((run / "checkpoint.json").read_text())["tensors_file"]
+    with torch.no_grad():
+        model.weight.add_(1.0)
+    save_checkpoint(run, model, opt, {"global_step": 2})
+    second = json.loads((run / "checkpoint.json").read_text())["tensors_file"]
+    assert first != second and OWN_CHECKPOINT.fullmatch(first) and OWN_CHECKPOINT.fullmatch(second)
+    assert not (run / first).exists() and (run / second).is_file()
+    assert mine.read_bytes() == b"u"

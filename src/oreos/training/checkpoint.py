@@ -6,6 +6,7 @@ matches its SHA-256 (:func:`save_checkpoint`).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,8 @@ from oreos.models.weights import load_state, read_tensors, state_tensors
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_bytes, atomic_write_json
 from oreos.training.run_files import CHECKPOINT_FORMAT, read_checkpoint_meta
 
+OWN_CHECKPOINT = re.compile(r"checkpoint(-\d{8}-[0-9a-f]{12})?\.safetensors")
+"""The names oreos gives a checkpoint's tensors (by step and content; ``checkpoint.safetensors`` before)."""
 
 
 def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
@@ -53,8 +56,8 @@ def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
     })
     atomic_write_bytes(run_dir / tensors_file, data)
     atomic_write_json(run_dir / "checkpoint.json", meta)
-    for old in list(run_dir.glob("checkpoint*.safetensors")):
-        if old.name != tensors_file:
+    for old in list(run_dir.iterdir()):  # earlier checkpoints by their exact oreos names; a user's file stays
+        if old.name != tensors_file and OWN_CHECKPOINT.fullmatch(old.name) and old.is_file():
             old.unlink(missing_ok=True)
 
 
