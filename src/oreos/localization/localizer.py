@@ -7,7 +7,8 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 2. ``describe``: the model's ``(v, w)`` of the scan.
 3. ``search``: the ``rerank`` nearest map places by ``v``; with a yaw-equivariant
    ``w`` (``oreos-eq``) they are re-ranked by the peak circular correlation of
-   ``w`` (:mod:`oreos.localization.retrieval`) and the first ``k`` are kept, else the
+   ``w`` (:mod:`oreos.localization.retrieval`; from the spectra the map stores,
+   :mod:`oreos.localization.rerank_stored`) and the first ``k`` are kept, else the
    ``k`` nearest by ``v``.
 4. ``yaw``: the model's yaw of the query in each candidate's frame
    (``estimate_yaw``; convention of :mod:`oreos.sensors.projection`).
@@ -61,6 +62,7 @@ from oreos.map.folder import check_model_matches
 from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
+from oreos.localization.rerank_stored import rerank_spectra
 from oreos.localization.retrieval import can_rerank, rerank
 from oreos.registration import (
     PreparedTarget,
@@ -131,6 +133,9 @@ class Localizer:
         self._target_bytes = 0
         self._index = place_map.index(self.config.index)
         self._rerank = self.config.rerank > 1 and can_rerank(model)
+        if self._rerank and place_map.w_rfft is None and place_map.path is not None:
+            log.info("%s: the map stores no spectra of w (made before layout 3): re-ranking computes them for "
+                     "every query; `oreos map index %s` or a rebuild adds them", place_map.path, place_map.path)
         t0 = time.perf_counter()
         for i in range(min(len(place_map), self.config.preload, self.config.cache_size)):
             self._target(i)
@@ -209,7 +214,9 @@ class Localizer:
         ranked = None
         if self._rerank:
             pool, _ = self._index.search(v[0], max(k, min(cfg.rerank, len(self.map))))
-            ranked = rerank(self.model, w[0], pool, self.map.w_places)
+            spectra = self.map.spectra_of(pool)  # stored with the map (layout 3): the map side's FFTs done
+            ranked = (rerank(self.model, w[0], pool, self.map.w_places) if spectra is None
+                      else rerank_spectra(self.model, w[0], pool, spectra))
             keep = ranked.similarity[:k] >= ranked.similarity[0] - cfg.max_similarity_gap
             keep[0] = True
             idx, dist = ranked.indices[:k][keep], ranked.distances[:k][keep]

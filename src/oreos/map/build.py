@@ -11,7 +11,8 @@ shares the rest, so that both make the same map and the same record:
   ``int16``);
 - :func:`build_record`: the manifest's ``build`` entry (dataset, frames,
   spacing, how the scans fit the sensor, timings, version, time);
-- :func:`place_map_fields`: the map's fields from the described places.
+- :func:`place_map_fields`: the map's fields from the described places (with the spectra of ``w`` that
+  re-ranking uses, :mod:`oreos.map.spectra`).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from oreos.map.describe import (
     select_frames,
 )
 from oreos.map.manifest import CLOUD_SCALE_M
+from oreos.map.spectra import has_azimuth, w_spectra
 from oreos.models.base import DescriptorModel
 from oreos.registration import downsample
 from oreos.sensors.lookup import get_sensor
@@ -146,6 +148,7 @@ def place_map_fields(dataset: Any, model: DescriptorModel, preset: SensorPreset,
     """The fields of the :class:`~oreos.map.place_map.PlaceMap` of the described places (one session)."""
     offsets = np.zeros(len(clouds) + 1, np.int64)
     offsets[1:] = np.cumsum([len(c) for c in clouds])
+    w = np.asarray(w)
     return dict(
         sensor=preset,
         model=model_identity(model),
@@ -155,6 +158,7 @@ def place_map_fields(dataset: Any, model: DescriptorModel, preset: SensorPreset,
         w=w,
         cloud_offsets=offsets,
         cloud_cm=np.concatenate(clouds) if len(clouds) else np.zeros((0, 3), np.int16),
+        w_rfft=w_spectra(w) if has_azimuth(w.shape) else None,  # re-ranking's map side of the FFT, done once
         cloud_voxel_m=float(cloud_voxel_m),
         info=info,
         sessions=[{"id": 0, "name": str(getattr(dataset, "name", "") or "session 0"), "num_places": len(positions),

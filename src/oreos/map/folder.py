@@ -30,12 +30,13 @@ from oreos.errors import MapError, OreosError
 from oreos.map.describe import model_identity
 from oreos.map.index import INDEX_FILE, DescriptorIndex
 from oreos.map.manifest import ARRAY_DTYPES, MANIFEST, check_arrays, write_manifest
+from oreos.map.spectra import SPECTRA_ARRAY, SPECTRA_DTYPE, has_azimuth, spectra_chunks, spectra_shape
 from oreos.map.store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
 from oreos.models.base import DescriptorModel
 from oreos.sensors.file import sensor_from_record, sensor_record
 from oreos.sensors.presets import SensorPreset
 
-OPTIONAL_ARRAYS = ("session", "place_scan")
+OPTIONAL_ARRAYS = ("session", "place_scan", "w_rfft")
 """Arrays a map folder may hold besides :data:`~oreos.map.manifest.ARRAY_DTYPES`'s."""
 
 
@@ -50,7 +51,8 @@ def save_index(search: DescriptorIndex, folder: Path) -> dict[str, Any]:
 def write_map_folder(path: Path, arrays: dict[str, np.ndarray], search: DescriptorIndex, *, sensor: SensorPreset,
                      model: dict[str, Any], cloud_voxel_m: float, sessions: list[dict[str, Any]],
                      build: dict[str, Any], force: bool = False) -> Path:
-    """Write a map folder at ``path``: ``arrays`` (name -> array, in the order written), the index and the manifest.
+    """Write a map folder at ``path``: ``arrays`` (name -> array, in the order written), the index and the manifest;
+    ``w``'s spectra (:mod:`oreos.map.spectra`) are computed from it when ``arrays`` lacks them.
 
     An existing map at ``path`` is replaced (it may be the source of ``arrays``: the new folder is written beside
     it and swapped in); ``force`` replaces another kind of oreos output.
@@ -60,6 +62,10 @@ def write_map_folder(path: Path, arrays: dict[str, np.ndarray], search: Descript
     with output_dir(path, "map", force=force) as tmp:
         entries = {name: write_array(tmp / f"{name}.npy", [arr], arr.dtype, tuple(arr.shape))
                    for name, arr in arrays.items()}
+        w = arrays["w"]
+        if SPECTRA_ARRAY not in entries and has_azimuth(w.shape):  # a map made before layout 3: add them
+            entries[SPECTRA_ARRAY] = write_array(tmp / f"{SPECTRA_ARRAY}.npy", spectra_chunks(w), SPECTRA_DTYPE,
+                                                 spectra_shape(w.shape))
         write_manifest(tmp, num_places=len(arrays["poses"]), sensor=sensor_record(sensor), model=model,
                        cloud_voxel_m=cloud_voxel_m, arrays=entries, sessions=sessions, index=save_index(search, tmp),
                        build=build)
@@ -99,11 +105,12 @@ def open_map_folder(path: Path, manifest: dict[str, Any], model: DescriptorModel
     # and v are memory-mapped: numpy arrays, their pages read when touched
     arrays: dict[str, Any] = {name: rows[name] if name in ("w", "cloud_cm") else mapped(rows[name])
                               for name in ARRAY_DTYPES}
-    extra = {name: mapped(rows[name]) for name in OPTIONAL_ARRAYS if name in rows}
+    # so are w's spectra (re-ranking reads the candidates' rows)
+    extra = {name: rows[name] if name == "w_rfft" else mapped(rows[name]) for name in OPTIONAL_ARRAYS if name in rows}
     return dict(sensor=sensor, model=manifest["model"], cloud_voxel_m=float(manifest["cloud"]["voxel_m"]),
                 info=dict(manifest.get("build", {}), path=str(path)), session=extra.get("session"),
                 sessions=list(manifest.get("sessions") or []), place_scan=extra.get("place_scan"),
-                index_entry=index_entry, path=path, _guards=guards, **arrays)
+                w_rfft=extra.get("w_rfft"), index_entry=index_entry, path=path, _guards=guards, **arrays)
 
 
 def check_model_matches(manifest: dict[str, Any], model: DescriptorModel, path: Path | str) -> None:

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from oreos import __version__
 from oreos.storage.atomic import FORMAT_VERSION
 from oreos.errors import MapError
+from oreos.map.spectra import has_azimuth, spectra_shape
 from oreos.storage.validation import FileName, Sha256, read_json, shown, validate
 
 MAP_FORMAT = "oreos-place-map"
@@ -33,12 +34,15 @@ DIGEST_FIELD = "manifest_sha256"
 ARRAY_DTYPES: dict[str, str] = {"poses": "float64", "frame_ids": "int64", "v": "float32", "w": "float16",
                                 "cloud_offsets": "int64", "cloud_cm": "int16"}
 """The map's arrays every map holds and their dtypes, in the order they are written."""
-OPTIONAL_DTYPES: dict[str, str] = {"session": "int32", "place_scan": "int64"}
+OPTIONAL_DTYPES: dict[str, str] = {"session": "int32", "place_scan": "int64", "w_rfft": "complex64"}
 """Arrays of layout 2 (:data:`MAP_LAYOUT`): each place's session id, and the scan (row of ``w`` and of the
-clouds) each place uses when places share scans (absent: place i uses scan i)."""
-MAP_LAYOUT = 2
+clouds) each place uses when places share scans (absent: place i uses scan i); of layout 3: the spectra of
+``w`` along azimuth for re-ranking (:mod:`oreos.map.spectra`; only a ``w`` with an azimuth axis has them)."""
+MAP_LAYOUT = 3
 """Layout 1: the six arrays, the index rebuilt at load. Layout 2: sessions, an optional place -> scan table
-and a persistent search index (``index.faiss``); layout-1 maps still load (one session, an index in memory)."""
+and a persistent search index (``index.faiss``); layout-1 maps still load (one session, an index in memory).
+Layout 3: the spectra of ``w`` (``w_rfft``); maps of layouts 1-2 still load and re-rank without them, computing
+them per query as before (``oreos map index MAP`` adds them)."""
 INDEX_KINDS = ("exact", "ivf", "hnsw")
 CLOUD_SCALE_M = 0.01
 """Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
@@ -130,7 +134,8 @@ class Manifest(BaseModel):
         what = "num_scans" if shared else "num_places"
         want = {"poses": "(num_places, 4, 4)", "frame_ids": "(num_places,)", "v": "(num_places, D)",
                 "w": f"({what}, ...)", "cloud_offsets": f"({what} + 1,)", "cloud_cm": "(M, 3)",
-                "session": "(num_places,)", "place_scan": "(num_places,)"}
+                "session": "(num_places,)", "place_scan": "(num_places,)",
+                "w_rfft": f"({what}, ..., cols // 2 + 1) of w's (..., cols)"}
         dtypes = {**ARRAY_DTYPES, **OPTIONAL_DTYPES}
         for name, entry in self.arrays.items():
             if name not in dtypes:
@@ -138,7 +143,8 @@ class Manifest(BaseModel):
             s = entry.shape
             fits = {"poses": s == [n, 4, 4], "frame_ids": s == [n], "v": len(s) == 2 and s[0] == n and s[1] >= 1,
                     "w": len(s) >= 2 and s[0] == scans, "cloud_offsets": s == [scans + 1],
-                    "cloud_cm": len(s) == 2 and s[1] == 3, "session": s == [n], "place_scan": s == [n]}[name]
+                    "cloud_cm": len(s) == 2 and s[1] == 3, "session": s == [n], "place_scan": s == [n],
+                    "w_rfft": has_azimuth(s_w) and s == list(spectra_shape(s_w))}[name]
             if not fits:
                 raise ValueError(f"array {name!r} has shape {tuple(s)}, a map of {n} places needs {want[name]}")
             if entry.dtype != dtypes[name]:

@@ -8,7 +8,9 @@ folder: the new folder is built beside it and swapped in atomically), and
 every array hashed while it is written. The search index is updated, not
 retrained: new places are added to a trained IVF index
 (:meth:`~oreos.map.index.DescriptorIndex.extended`), a merged or thinned map
-re-fills the first map's trained index (:meth:`~oreos.map.index.DescriptorIndex.rebuilt`).
+re-fills the first map's trained index (:meth:`~oreos.map.index.DescriptorIndex.rebuilt`). The spectra of
+``w`` (:mod:`oreos.map.spectra`) follow their scans; a map made before them gets them computed, so any of
+these operations (``oreos map index MAP`` the cheapest) brings an older map to the current layout.
 """
 
 from __future__ import annotations
@@ -28,12 +30,15 @@ from oreos.map.folder import save_index
 from oreos.map.index import DescriptorIndex
 from oreos.map.manifest import write_manifest
 from oreos.map.place_map import PlaceMap
+from oreos.map.spectra import SPECTRA_ARRAY, SPECTRA_DTYPE, has_azimuth, spectra_shape, w_spectra
 from oreos.map.store import write_array
 from oreos.sensors.file import sensor_record
 
 log = logging.getLogger(__name__)
 
 ROWS_PER_CHUNK = 50_000
+SPECTRA_ROWS_PER_CHUNK = 2_000
+"""Spectra are copied or computed this many scans at a time (oreos-eq: 58 MB)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,14 @@ def _take(arr: Any, rows: np.ndarray) -> Iterator[np.ndarray]:
             yield np.asarray(arr[int(chunk[0]):int(chunk[-1]) + 1])
         else:
             yield np.asarray(arr[chunk])
+
+
+def _spectra(pm: PlaceMap, scans: np.ndarray) -> Iterator[np.ndarray]:
+    """The spectra of ``w`` of ``pm``'s scans ``scans``: its stored ones, or computed (a map of layout 1-2)."""
+    step = SPECTRA_ROWS_PER_CHUNK
+    for a in range(0, len(scans), step):
+        rows = scans[a:a + step]
+        yield np.asarray(pm.w_rfft[rows]) if pm.w_rfft is not None else w_spectra(np.asarray(pm.w[rows]))
 
 
 def _runs(scans: np.ndarray) -> list[tuple[int, int]]:
@@ -114,6 +127,10 @@ def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, An
         }
         if not identity:
             arrays["place_scan"] = write_array(tmp / "place_scan.npy", [all_place_scan], np.int64, (n,))
+        if has_azimuth((scan_base, *w_shape)):  # w's spectra: copied where a part has them, else computed
+            arrays[SPECTRA_ARRAY] = write_array(
+                tmp / f"{SPECTRA_ARRAY}.npy", [c for p, u in zip(parts, scans) for c in _spectra(p.source, u)],
+                SPECTRA_DTYPE, spectra_shape((scan_base, *w_shape)))
         entry = save_index(index(np.load(tmp / "v.npy", mmap_mode="r")), tmp)
         counts = np.bincount(np.concatenate(session_parts), minlength=max(s["id"] for s in sessions) + 1)
         sessions = [{**s, "num_places": int(counts[s["id"]])} for s in sessions if counts[s["id"]] > 0]

@@ -18,6 +18,8 @@ On disk a map is a folder::
     MAP/cloud_offsets.npy (S + 1,) int64      scan j's points are rows offsets[j]:offsets[j+1]
     MAP/cloud_cm.npy      (M, 3) int16        downsampled clouds, centimetres
     MAP/place_scan.npy    (N,) int64          optional: the scan of each place (absent: place i is scan i)
+    MAP/w_rfft.npy        (S, C, F) complex64 spectra of w along azimuth, for re-ranking (layout 3; w with an
+                                              azimuth axis only, F = cols // 2 + 1: :mod:`oreos.map.spectra`)
     MAP/index.faiss       the search index over v (IVF / HNSW maps; exact search needs none)
 
 written through :func:`oreos.storage.outputs.output_dir` (a crash mid-write leaves
@@ -69,6 +71,7 @@ from oreos.map.folder import check_model_matches, open_map_folder, write_map_fol
 from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
 from oreos.map.manifest import ARRAY_DTYPES, CLOUD_SCALE_M, check_arrays  # noqa: F401 (CLOUD_SCALE_M re-exported)
 from oreos.map.manifest import read_manifest as _read_manifest
+from oreos.map.spectra import spectra_shape
 from oreos.map.store import FileGuard
 from oreos.models.base import DescriptorModel
 from oreos.sensors.presets import SensorPreset
@@ -109,6 +112,9 @@ class PlaceMap:
     """``{"id", "name", "num_places", ...}`` of each session, in the order they were added."""
     place_scan: Any = None
     """(N,) int64 scan (row of ``w`` and of the clouds) of each place; None: place i is scan i."""
+    w_rfft: Any = None
+    """(S, C, cols // 2 + 1) complex64 spectra of ``w`` (:mod:`oreos.map.spectra`); None: not stored (a map made
+    before layout 3, or a ``w`` without an azimuth axis). A map built or saved in memory gets them at save."""
     index_entry: dict[str, Any] | None = None
     """The manifest's ``index`` entry of a loaded map (kind, parameters, file)."""
     path: Path | None = None
@@ -119,7 +125,8 @@ class PlaceMap:
         scans = len(self.w) if self.place_scan is not None else n
         if not (len(self.frame_ids) == len(self.v) == n and len(self.w) == scans and len(self.cloud_offsets) == scans + 1
                 and (self.session is None or len(self.session) == n)
-                and (self.place_scan is None or len(self.place_scan) == n)):
+                and (self.place_scan is None or len(self.place_scan) == n)
+                and (self.w_rfft is None or tuple(self.w_rfft.shape) == spectra_shape(self.w.shape))):
             raise MapError(
                 f"inconsistent map: {n} poses, {len(self.frame_ids)} frame ids, {len(self.v)} v, "
                 f"{len(self.w)} w, {len(self.cloud_offsets)} cloud offsets"
@@ -140,6 +147,8 @@ class PlaceMap:
         out["session"] = self.session_ids()
         if self.place_scan is not None:
             out["place_scan"] = self.place_scan
+        if self.w_rfft is not None:
+            out["w_rfft"] = self.w_rfft
         return out
 
     # ---------------------------------------------------------------- access
@@ -155,6 +164,12 @@ class PlaceMap:
     def w_of(self, places: np.ndarray) -> np.ndarray:
         """Orientation descriptors of the places ``places`` (read from disk for a loaded map)."""
         return np.asarray(self.w[np.asarray(self.scan_of(np.asarray(places, dtype=np.int64)))])
+
+    def spectra_of(self, places: np.ndarray) -> np.ndarray | None:
+        """The stored spectra of ``w`` of the places ``places`` (None: the map stores none)."""
+        if self.w_rfft is None:
+            return None
+        return np.asarray(self.w_rfft[np.asarray(self.scan_of(np.asarray(places, dtype=np.int64)))])
 
     @property
     def w_places(self) -> Any:
