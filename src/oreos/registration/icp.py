@@ -3,7 +3,11 @@
 A map place is prepared once, on its first use as a candidate
 (:func:`prepare_target`, about 5-10 ms): its downsampled cloud gets
 covariances, a Gaussian voxel map (VGICP) or a kd-tree (GICP /
-point-to-plane), and a kd-tree for the fitness; the localizer keeps prepared
+point-to-plane), and a kd-tree for the fitness. None of it can be stored with
+the map and loaded back: small_gicp 1.0.1 (the newest release) builds a point
+cloud only from points, its covariances only by estimating them (kNN, about
+two thirds of the time), its voxel map only from such a cloud and its kd-tree
+only by building it, with nothing to load a saved one. The localizer keeps prepared
 places in a cache bounded in bytes (:attr:`PreparedTarget.nbytes`). A query is prepared
 once per localization (:func:`prepare_source`: strided subsampling, a voxel
 grid, a cap on the point count, covariances) and can then be aligned against
@@ -114,7 +118,11 @@ def prepare_target(
     else:
         xyz = downsample(points, cfg.map_voxel_m, max_range_m=cfg.max_range_m).astype(np.float64)
     cloud = small_gicp.PointCloud(xyz)
-    tree = small_gicp.KdTree(cloud, num_threads=cfg.num_threads)
+    # a kd-tree over the bare points (its own copy of them, in the same order): it finds the cloud's neighbours
+    # for the covariances as one over the cloud would (the same indices: bit for bit the same covariances and
+    # voxel map), and it is the fitness's tree too, without keeping the cloud's covariances alive; VGICP needs
+    # only the voxel map (one kd-tree build a place instead of two: about 1 of 11 ms)
+    tree = small_gicp.KdTree(xyz if cfg.method == "vgicp" else cloud, num_threads=cfg.num_threads)
     voxelmap = None
     if len(xyz) >= cfg.num_neighbors:
         if cfg.method in ("vgicp", "gicp"):
@@ -124,8 +132,6 @@ def prepare_target(
         if cfg.method == "vgicp":
             voxelmap = small_gicp.GaussianVoxelMap(cfg.vgicp_voxel_m)
             voxelmap.insert(cloud)
-            # VGICP needs only the voxel map; the fitness a kd-tree over bare points (no covariances kept)
-            tree = small_gicp.KdTree(xyz, num_threads=cfg.num_threads)
     return PreparedTarget(
         points=xyz.astype(np.float32),
         method=cfg.method,
