@@ -99,12 +99,22 @@ class LocalizerConfig:
     rival_tries: int = 1
     """A sure fit ends the search before the other candidates are tried; then up to this many of them whose place
     lies more than ``rival_m`` from its pose are tried (at their yaw estimate) as its rivals (0: the check sees only
-    the search's tries; an unsure fit's round has tried every candidate already). It is what catches a place
-    mapped twice (the same scan at two poses). Cost (``benchmarks/ambiguity.py``, dense x 6 conditions, change
+    the search's tries; an unsure fit's round has tried every candidate already), and only those close to it in
+    descriptor distance (``rival_max_gap``). It is what catches a place mapped twice (the same scan at two poses).
+    Cost before ``rival_max_gap`` (``benchmarks/ambiguity.py``, dense x 6 conditions, change
     x sector90 / crop30, 100 queries each): 0.42-0.61 more ICP tries a query on average (1.55-4.35 without the check,
     the most still 12), median CPU time 1.4-14 ms more on a loaded 2-core machine (32-56 ms without; that run's
     noise: 0, the same ICP work as no check, came out 1.8 ms faster to 5.2 ms slower); with 0 no extra try
     and still the same 4 refusals there."""
+    rival_max_gap: float = 0.1
+    """Of the candidates ``rival_tries`` may try, only those whose descriptor distance (``1 -`` aligned similarity
+    after re-ranking, else the ``v`` distance) is at most this above the accepted candidate's: the places that
+    look like it (a place mapped twice: the same distance, 0). The others are places the descriptors already tell
+    apart, whose try, after a sure fit, found no rival: on the 80-place simulated KITTI 00 replay map (80 queries
+    of its second drive, ``benchmarks/bench_query.py``) 71 queries made that try, at gaps 0.03-0.69 (median 0.63),
+    and none of the 71 came out a rival (more than ``rival_m`` away with a distinctness below
+    ``min_distinctness``); with 0.1 the ICP tries fell from 1.93 to 1.05 a query, every success the same.
+    A large value: every far candidate is tried, as before."""
     max_similarity_gap: float = 1.0
     """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
     verified (1: all ``k`` are)."""
@@ -131,5 +141,7 @@ class LocalizerConfig:
             raise ConfigError("max_slide_ratio must be >= 0 (0: not checked) and slide_m > 0")
         if not 0 <= self.min_distinctness <= 1 or not self.rival_m > 0 or self.rival_tries < 0:
             raise ConfigError("min_distinctness must lie in [0, 1] (0: not checked), rival_m > 0, rival_tries >= 0")
+        if not self.rival_max_gap >= 0:
+            raise ConfigError(f"rival_max_gap must be >= 0, got {self.rival_max_gap}")
         if not self.cache_mb >= 0 or min(self.max_icp_tries, self.max_icp_tries_without_yaw) < 1 or self.preload < 0:
             raise ConfigError("cache_mb must be >= 0, max_icp_tries(_without_yaw) >= 1 and preload >= 0")

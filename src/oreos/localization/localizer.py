@@ -305,9 +305,11 @@ class Localizer:
                    pending: dict[int, Any]) -> tuple[str, int]:
         """Why the accepted alignment ``aligned[best_i]`` is ambiguous (``""``: it is not) and the extra ICP
         tries made to tell: first each untried candidate whose place lies more than ``rival_m`` from the
-        accepted pose, at its yaw estimate (at most ``rival_tries``)."""
+        accepted pose and whose descriptor distance is within ``rival_max_gap`` of the accepted candidate's
+        (a look-alike place, or the same place mapped twice), at its yaw estimate (at most ``rival_tries``)."""
         cfg, best = self.config, aligned[best_i]
-        far = [c for c in cands if not math.isfinite(c.fitness)
+        accepted = min((c.descriptor_distance for c in cands if c.index == best.place), default=-math.inf)
+        far = [c for c in cands if not math.isfinite(c.fitness) and c.descriptor_distance - accepted <= cfg.rival_max_gap
                and np.hypot(*(np.asarray(self.map.poses[c.index])[:2, 3] - best.T_world[:2, 3])) > cfg.rival_m]
         far = far[:cfg.rival_tries]
         for cand in far:
