@@ -113,7 +113,9 @@ class LocalizerConfig:
     apart, whose try, after a sure fit, found no rival: on the 80-place simulated KITTI 00 replay map (80 queries
     of its second drive, ``benchmarks/bench_query.py``) 71 queries made that try, at gaps 0.03-0.69 (median 0.63),
     and none of the 71 came out a rival (more than ``rival_m`` away with a distinctness below
-    ``min_distinctness``); with 0.1 the ICP tries fell from 1.93 to 1.05 a query, every success the same.
+    ``min_distinctness``); with 0.1 the ICP tries fell from 1.93 to 1.05 a query, every success the same. On the
+    300-place one (150 queries): 130 such tries at gaps 0.14-0.70, the 99 more than ``rival_m`` away of
+    distinctness 0.71 or more.
     A large value: every far candidate is tried, as before."""
     max_similarity_gap: float = 1.0
     """Candidates whose aligned similarity (re-ranking) is more than this below the best one's are not
