@@ -33,7 +33,7 @@ did not wander more than ``max_correction_m`` from the candidate, the pose
 is finite, does not slide (``max_slide_ratio``) and no alignment at a pose
 far from it fits nearly as well (``min_distinctness``, the ambiguity check
 of :mod:`oreos.localization.verification`; after a sure fit, ``rival_tries`` more ICP
-tries to find out); otherwise ``success=False`` with the reason, no pose,
+tries to find out, on far candidates that look like the accepted one, ``rival_max_gap``); otherwise ``success=False`` with the reason, no pose,
 and ICP's best alignment only under ``best_guess``. Bad scans (empty, too few points,
 only NaN, another sensor than the map's) and unreadable files give
 ``success=False`` with a reason and never a pose (result types:
@@ -309,7 +309,8 @@ class Localizer:
         (a look-alike place, or the same place mapped twice), at its yaw estimate (at most ``rival_tries``)."""
         cfg, best = self.config, aligned[best_i]
         accepted = min((c.descriptor_distance for c in cands if c.index == best.place), default=-math.inf)
-        far = [c for c in cands if not math.isfinite(c.fitness) and c.descriptor_distance - accepted <= cfg.rival_max_gap
+        far = [c for c in cands if not math.isfinite(c.fitness)
+               and c.descriptor_distance - accepted <= cfg.rival_max_gap
                and np.hypot(*(np.asarray(self.map.poses[c.index])[:2, 3] - best.T_world[:2, 3])) > cfg.rival_m]
         far = far[:cfg.rival_tries]
         for cand in far:
