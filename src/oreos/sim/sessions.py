@@ -37,8 +37,12 @@ from oreos import __version__
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
 from oreos.storage.outputs import check_output, output_dir
-from oreos.sim.lidar import LidarParams, SceneCache, cast_scan
+from oreos.sim.beams import LidarParams
+from oreos.sim.lidar import cast_scan
+from oreos.sim.parts import Parts, PartsBuilder
 from oreos.sim.realism import Realism
+from oreos.sim.scenes import SceneCache
+from oreos.sim.session_changes import add_car
 from oreos.sim.trajectory import (
     MOUNT_HEIGHT_M,
     TRAJECTORIES,
@@ -50,7 +54,7 @@ from oreos.sim.trajectory import (
     road_attitude,
     route_of,
 )
-from oreos.sim.world import Parts, PartsBuilder, World, WorldConfig
+from oreos.sim.world import World, WorldConfig
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +120,7 @@ def agents_near(world: World, T: np.ndarray, rng: np.random.Generator, n_cars: i
                 u = rng.uniform(size=4)
                 if np.hypot(*(c - T[:2, 3])) < 6.5:
                     continue
-                world._car(b, c, yaw, u)
+                add_car(b, world.ground, c, yaw, u)
             else:
                 if sw < 1.0:
                     continue
@@ -238,7 +242,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
              progress: Progress | None = None, *, route_seed: int | None = None,
              loop_spec: LoopSpec | None = None, poses_path: str | Path | None = None,
              max_frames: int | None = None, azimuth_samples: int | None = None,
-             density: float | None = None, force: bool = False, realism: Realism | None = None) -> list[Path]:
+             density: float | None = None, force: bool = False, realism: Realism | None = None,
+             records: dict[str, Any] | None = None) -> list[Path]:
     """Simulate ``sessions`` drives through the world of ``seed``; returns the sequence folders.
 
     ``trajectory`` is ``"kitti00"`` (the real KITTI 00 poses, from
@@ -248,6 +253,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
     each session short (tests). ``progress(done, total)`` is called as scans
     are written. ``azimuth_samples`` overrides the sensor's (tests: fewer rays).
     ``realism``: the realism effects (:class:`oreos.sim.realism.Realism`, default all).
+    ``records``: JSON files (plain name: content) written into the root with it,
+    so they are the root's own (the benchmark's ``benchmark_world.json``).
 
     The root appears whole or not at all and replaces an earlier simulated
     root entirely; a root oreos did not make (a real dataset) is refused,
@@ -300,6 +307,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
                 "sensor": sensor, "every": every, "change": change, "world": world.summary(),
                 "sequences": names, "frames": [len(s.poses) for s in specs], "realism": realism.as_dict(),
             })
+            for name, record in (records or {}).items():
+                atomic_write_json(root / Path(name).name, record)
     finally:
         _RENDERER = None
     return [out_dir / "sequences" / n for n in names]
