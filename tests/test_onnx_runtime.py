@@ -336,20 +336,26 @@ import oreos.cli.serve, oreos.service.server  # what `oreos serve` imports (uvic
 from oreos.service.config import ServiceConfig
 from oreos.service.engine import LocalizationService
 from oreos.service.payload import ScanPayload
-svc = LocalizationService(ServiceConfig(map_dir=Path(sys.argv[1]), workers=1, queue=0))
+svc = LocalizationService(ServiceConfig(map_dir=Path(sys.argv[1]), workers=1, queue=0, processes=sys.argv[3] == "1"))
 svc.load_now()
 assert svc.state == "ready", svc.error
 line, _, _ = svc.submit(ScanPayload("q.bin", Path(sys.argv[2]).read_bytes())).result(60)
 assert line["success"], line
 assert "torch" not in sys.modules, "torch was imported"
+for pid in [c.pid for c in svc.contexts if hasattr(c, "pid")]:  # the worker processes: the libraries they mapped
+    libs = Path(f"/proc/{pid}/maps").read_text()
+    assert "onnxruntime" in libs and "libtorch" not in libs, f"worker {pid}: torch loaded"
+    print("worker", pid)
 svc.close()
 print("ok")
 """
 
 
-def test_the_service_localizes_without_importing_torch(maps):
+@pytest.mark.parametrize("processes", [False, True])
+def test_the_service_localizes_without_importing_torch(maps, processes):
     pytest.importorskip("fastapi")
     pytest.importorskip("uvicorn")
-    r = subprocess.run([sys.executable, "-c", _SERVE, str(maps["oreos-eq"]), str(maps["query"])], env=_env(),
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", _SERVE, str(maps["oreos-eq"]), str(maps["query"]), str(int(processes))],
+                       env=_env(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-2000:]
+    assert ("worker" in r.stdout) == processes, r.stdout  # with processes, the check saw the children

@@ -7,7 +7,8 @@ ONNX runtime (:mod:`oreos.models.onnx_runtime`) where the weights have a checked
 ``oreos-eq`` and ``oreos``), else the torch model (a debug log line says why; a warning where an export
 exists but is refused); torch is imported only then. ``runtime`` (or the environment variable
 ``OREOS_RUNTIME``): ``auto`` (that choice), ``onnx`` (the ONNX runtime or a
-:class:`~oreos.errors.WeightsError`), ``torch`` (torch always).
+:class:`~oreos.errors.WeightsError`), ``torch`` (torch always). Either runtime runs the network at
+:func:`~oreos.models.onnx_runtime.inference_threads` threads (1 unless set; :func:`torch_threads`).
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ def load_inference_model(weights: str | Path | None = None, arch: str | None = N
     """A model to localize with: the ONNX runtime of ``weights`` (or of the shipped ``arch``; default
     ``oreos-eq``, else ``oreos``) where its checked export exists, else the torch :func:`load_model`."""
     from oreos.errors import WeightsError
-    from oreos.models.onnx_runtime import NoOnnxExport, OnnxUnavailable, inference_threads, load_onnx, threads_were_set
+    from oreos.models.onnx_runtime import NoOnnxExport, OnnxUnavailable, inference_threads, load_onnx
 
     runtime = resolve_runtime(runtime)
     if runtime != "torch":
@@ -93,11 +94,25 @@ def load_inference_model(weights: str | Path | None = None, arch: str | None = N
             model.weights_info["_source"] = str(path) if weights is not None else f"packaged:{model.config.arch}"
             return model
     model = load_model(weights, arch)
-    if threads_were_set():  # the CLI's --threads, the service's one a worker
-        import torch
-
-        torch.set_num_threads(inference_threads())
+    torch_threads(inference_threads())
     return model
+
+
+def torch_threads(n: int) -> None:
+    """Run torch's inference at ``n`` intra-op threads and one inter-op thread, as the ONNX sessions run.
+
+    A process-wide torch setting, made where a torch model is loaded to localize with (the Python API
+    included; :func:`~oreos.models.onnx_runtime.set_inference_threads` for another count). Torch's inter-op
+    threads can be set once, before its first parallel work: in a process that did such work already they
+    stay as they are (a debug line)."""
+    import torch
+
+    torch.set_num_threads(int(n))
+    if torch.get_num_interop_threads() != 1:
+        try:
+            torch.set_num_interop_threads(1)
+        except RuntimeError as exc:  # torch's inter-op pool already started in this process
+            log.debug("torch's inter-op threads stay %d: %s", torch.get_num_interop_threads(), exc)
 
 
 def load_model(weights: str | Path | None = None, arch: str | None = None) -> DescriptorModel:

@@ -54,8 +54,7 @@ class NoOnnxExport(OnnxUnavailable):
 
 def set_inference_threads(n: int) -> None:
     """CPU threads of the networks: intra-op threads of the ONNX sessions made from now on, and torch's
-    (now, if torch is loaded, else when a torch model is loaded by :func:`oreos.models.loading.load_inference_model`;
-    never set, torch keeps its own default)."""
+    (now, if torch is loaded, and whenever :func:`oreos.models.loading.load_inference_model` loads a torch model)."""
     if int(n) < 1:
         raise ConfigError(f"threads must be >= 1, got {n}")
     _THREADS[0] = int(n)
@@ -66,11 +65,6 @@ def set_inference_threads(n: int) -> None:
 def inference_threads() -> int:
     """The thread count of :func:`set_inference_threads` (1 where it was never called)."""
     return _THREADS[0] or 1
-
-
-def threads_were_set() -> bool:
-    """Whether :func:`set_inference_threads` was called (the CLI and the service do)."""
-    return _THREADS[0] is not None
 
 
 def onnx_paths(weights: str | Path, arch: str) -> dict[str, Path]:
