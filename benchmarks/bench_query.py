@@ -19,8 +19,10 @@
   query, RSS and peak RSS, ``os.getloadavg()`` at start and end, the cores the process may use, and the medians
   per stage of the localizer.
 
-``--one-core`` pins the process to one core (``os.sched_setaffinity``) and torch to one thread: the target of the
-issue is measured so. On a machine other processes load, the wall times are inflated; say so with the numbers.
+The network runs in the default runtime of ``Localizer.load`` (``--runtime auto``: the torch-free ONNX runtime for
+the shipped model; ``torch`` for the torch model, as before issue 25), at one thread either way; the report names the
+runtime that ran. ``--one-core`` pins the process to one core (``os.sched_setaffinity``): the target of the issue is
+measured so. On a machine other processes load, the wall times are inflated; say so with the numbers.
 """
 
 from __future__ import annotations
@@ -100,27 +102,29 @@ class ScanContextICP:
 
 
 def run(args: argparse.Namespace) -> dict:
-    import torch
+    import sys
 
     from oreos.datasets.factory import open_dataset
     from oreos.geometry import wrap_deg, yaw_deg_of
     from oreos.localization.localizer import STAGES, Localizer
+    from oreos.models.onnx_runtime import is_onnx, set_inference_threads
 
-    torch.set_num_threads(1)
+    set_inference_threads(1)  # the network at one thread, ONNX Runtime or torch
     seq0, seq1 = make_world(args.data, args.places)
     map_dir = make_map(seq0, args.data / f"map-{args.places}")
     if args.one_core:  # the world and the map are made with every core; the queries run on one
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     load_start = os.getloadavg()
     t0 = time.perf_counter()
-    loc = Localizer.load(map_dir)
+    loc = Localizer.load(map_dir, runtime=args.runtime)
     start_s = time.perf_counter() - t0
+    runtime = f"{'onnx' if is_onnx(loc.model) else 'torch'} ({type(loc.model).__name__})"
     methods = {"oreos": loc.localize}
     if args.layout2:
-        old = Localizer.load(map_dir)
+        old = Localizer.load(map_dir, runtime=args.runtime)
         old.map.w_rfft = None  # a map made before layout 3
         methods["oreos, no stored spectra"] = old.localize
-    sc = ScanContextICP(Localizer.load(map_dir), seq0)
+    sc = ScanContextICP(Localizer.load(map_dir, runtime=args.runtime), seq0)
     methods["scancontext+icp"] = sc.localize
     queries = open_dataset(seq1)
     picks = np.unique(np.linspace(0, len(queries) - 1, min(args.queries, len(queries))).round().astype(int))
@@ -160,6 +164,7 @@ def run(args: argparse.Namespace) -> dict:
 
     return {
         "places": len(loc.map), "queries": len(picks), "load_start": load_start, "load_end": os.getloadavg(),
+        "runtime": runtime, "torch_imported": "torch" in sys.modules,
         "cores": os.cpu_count(), "usable_cores": len(os.sched_getaffinity(0)), "start_s": start_s,
         "rss_mb": rss, "peak_rss_mb": hwm, "cache_mb": loc.cache_bytes / 1e6, "cached_places": len(loc._targets),
         "disk_kb_per_place": sum(p.stat().st_size for p in map_dir.iterdir()) / len(loc.map) / 1e3,
@@ -175,7 +180,7 @@ def run(args: argparse.Namespace) -> dict:
 
 def report(s: dict) -> str:
     lines = [f"### Localization on a {s['places']}-place simulated KITTI 00 replay map, {s['queries']} queries, "
-             "default path", "",
+             f"default path, the network in {s['runtime']}", "",
              "| method | median ms | p90 ms | max ms | median CPU ms | p90 CPU ms | right | wrong | ICP tries mean / max |",
              "|---|---|---|---|---|---|---|---|---|"]
     for m, r in s["methods"].items():
@@ -188,7 +193,8 @@ def report(s: dict) -> str:
               f"({s['cached_places']} places)",
               f"load average at start {', '.join(f'{x:.1f}' for x in s['load_start'])}, at the end "
               f"{', '.join(f'{x:.1f}' for x in s['load_end'])}; {s['usable_cores']} of {s['cores']} cores usable",
-              machine_line()]
+              f"torch {'imported (the map was built with it here)' if s['torch_imported'] else 'never imported'}; "
+              + machine_line()]
     return "\n".join(lines)
 
 
@@ -199,6 +205,8 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=500)
     ap.add_argument("--one-core", action="store_true", help="pin the process to one core")
     ap.add_argument("--layout2", action="store_true", help="also the same map with its stored spectra hidden")
+    ap.add_argument("--runtime", choices=("auto", "onnx", "torch"), default="auto",
+                    help="the network's runtime (auto: ONNX for the shipped model)")
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = ap.parse_args()
     summary = run(args)

@@ -5,13 +5,14 @@
 
 Each measured run is a fresh process (issue 25's start-up): ``oreos localize MAP SCAN --json`` (``cli``) or
 ``oreos.Localizer.load(MAP).localize(oreos.read_scan(SCAN))`` (``api``), timed from the spawn to its first
-result line on stdout (``first``) and to its exit (``exit``), with the child's CPU time and peak RSS
-(``os.wait4``'s rusage of that child, what ``getrusage(RUSAGE_CHILDREN)`` sums; the largest over the runs
-is reported). Each configuration gets ``--warmup`` untimed runs first (the page cache warm, as for a
+result line on stdout (``first``) and to its exit (``exit``), with the child's CPU time and peak RSS,
+measured (``os.wait4``'s rusage of that child, ``ru_maxrss``: the most resident memory the process ever held;
+the largest over the runs is reported). Each configuration gets ``--warmup`` untimed runs first (the page cache warm, as for a
 service restarted on the same machine), then ``--repeats`` timed ones: median and p90. ``torch`` is the
-same run with ``OREOS_RUNTIME=torch`` (the model in torch, as before issue 25). The machine's load average
-(1 min) at start and end, and its cores, are printed with the table: on a shared machine the wall times
-are only comparable within one run.
+same run with ``OREOS_RUNTIME=torch`` (the model in torch, as before issue 25). The machine's load averages
+(1, 5, 15 min, ``os.getloadavg``) at the start and end of the measurements (after the maps are made) and of
+each configuration, and its cores, are printed with the table: on a shared machine the wall times are only
+comparable within one run.
 
 The maps (``--dir``, made once and kept): the real places are the shipped oreos-eq's map of KITTI 00
 frames 0, 2, 4, 15, 94, 198 (``../shared/data``; without it, a small simulated drive), the query is KITTI
@@ -45,8 +46,13 @@ API = ("import sys, json, oreos; loc = oreos.Localizer.load(sys.argv[1]); r = lo
 CLI = "import sys; from oreos.cli.main import app; sys.argv[0] = 'oreos'; app()"
 
 
-def load1() -> float:
-    return round(os.getloadavg()[0], 2)
+def loads() -> list[float]:
+    """The load averages over 1, 5 and 15 minutes."""
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def loads_text(x: list[float]) -> str:
+    return ", ".join(f"{v:.2f}" for v in x)
 
 
 # --------------------------------------------------------------------------- the maps
@@ -138,6 +144,7 @@ def run_once(mode: str, runtime: str, map_dir: Path, scan: Path) -> dict[str, fl
 
 
 def measure(mode: str, runtime: str, map_dir: Path, scan: Path, repeats: int, warmup: int) -> dict[str, object]:
+    load_start = loads()
     for _ in range(warmup):
         run_once(mode, runtime, map_dir, scan)
     runs = [run_once(mode, runtime, map_dir, scan) for _ in range(repeats)]
@@ -147,7 +154,7 @@ def measure(mode: str, runtime: str, map_dir: Path, scan: Path, repeats: int, wa
             "median_exit_s": statistics.median(float(r["exit_s"]) for r in runs),
             "median_cpu_s": statistics.median(float(r["cpu_s"]) for r in runs),
             "max_rss_mb": max(float(r["rss_mb"]) for r in runs), "all_success": all(r["success"] for r in runs),
-            "runs": runs}
+            "load_start": load_start, "load_end": loads(), "runs": runs}
 
 
 def top_imports(map_dir: Path, scan: Path, runtime: str, n: int = 15) -> list[tuple[str, float]]:
@@ -177,7 +184,7 @@ def main() -> None:
     args.dir.mkdir(parents=True, exist_ok=True)
     real, scan = real_map(args.dir)
     maps = {int(s): sized_map(real, int(s), args.dir) for s in args.sizes.split(",")}
-    start = {"load_1min": load1(), "cores": os.cpu_count(), "utc": time.strftime("%Y-%m-%d %H:%M:%SZ", time.gmtime())}
+    start = {"load": loads(), "cores": os.cpu_count(), "utc": time.strftime("%Y-%m-%d %H:%M:%SZ", time.gmtime())}
     rows = []
     for n, map_dir in maps.items():
         for mode in args.modes.split(","):
@@ -187,19 +194,22 @@ def main() -> None:
                 print(f"{n:>9,} places {mode} {runtime:5}: first result median {row['median_first_s']:.2f} s, "
                       f"p90 {row['p90_first_s']:.2f} s, exit {row['median_exit_s']:.2f} s, CPU {row['median_cpu_s']:.2f} s, "
                       f"max RSS {row['max_rss_mb']:.0f} MB{'' if row['all_success'] else ', NOT LOCALIZED'} "
-                      f"(load {load1()})", flush=True)
-    end = {"load_1min": load1(), "utc": time.strftime("%Y-%m-%d %H:%M:%SZ", time.gmtime())}
+                      f"(load {loads_text(row['load_start'])} -> {loads_text(row['load_end'])})", flush=True)
+    end = {"load": loads(), "utc": time.strftime("%Y-%m-%d %H:%M:%SZ", time.gmtime())}
     imports = {rt: top_imports(maps[max(maps)], scan, rt) for rt in args.runtimes.split(",")} if args.imports else {}
     result = {"start": start, "end": end, "scan": str(scan), "repeats": args.repeats, "warmup": args.warmup,
               "rows": rows, "imports": imports}
     (args.dir / "startup.json").write_text(json.dumps(result, indent=1))
-    print(f"\n| places | run | runtime | first result median (s) | p90 (s) | exit (s) | CPU (s) | max RSS (MB) |")
-    print("|---:|---|---|---:|---:|---:|---:|---:|")
+    print("\n| places | run | runtime | first result median (s) | p90 (s) | exit (s) | CPU (s) | peak RSS (MB) "
+          "| load at start, end (1 min) |")
+    print("|---:|---|---|---:|---:|---:|---:|---:|---|")
     for r in rows:
         print(f"| {r['places']:,} | {r['mode']} | {r['runtime']} | {r['median_first_s']:.2f} | {r['p90_first_s']:.2f} | "
-              f"{r['median_exit_s']:.2f} | {r['median_cpu_s']:.2f} | {r['max_rss_mb']:.0f} |")
-    print(f"\n{start['cores']} cores; load average (1 min) {start['load_1min']} at start ({start['utc']}), "
-          f"{end['load_1min']} at end; {args.warmup} warm-up + {args.repeats} timed runs each; query {scan}")
+              f"{r['median_exit_s']:.2f} | {r['median_cpu_s']:.2f} | {r['max_rss_mb']:.0f} | "
+              f"{r['load_start'][0]:.2f}, {r['load_end'][0]:.2f} |")
+    print(f"\n{start['cores']} cores; load average (1, 5, 15 min) {loads_text(start['load'])} at start ({start['utc']}), "
+          f"{loads_text(end['load'])} at end ({end['utc']}); {args.warmup} warm-up + {args.repeats} timed runs each; "
+          f"peak RSS measured (the child's ru_maxrss); query {scan}")
     for rt, top in imports.items():
         print(f"\nslowest top-level imports, oreos localize ({rt}, {max(maps):,} places): "
               + ", ".join(f"{name} {ms:.0f} ms" for name, ms in top))

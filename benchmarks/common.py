@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,12 +24,9 @@ def median_ms(fn: Callable[[], object], *, repeats: int = 50, warmup: int = 5) -
 
 
 def machine_line() -> str:
-    try:
-        import torch
-
-        threads = f", torch threads {torch.get_num_threads()}"
-    except ImportError:  # pragma: no cover
-        threads = ""
+    """The machine, and torch's threads where this process imported torch (never imported only for this line)."""
+    torch = sys.modules.get("torch")
+    threads = f", torch threads {torch.get_num_threads()}" if torch is not None else ""
     return f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores{threads}, python {platform.python_version()}"
 
 
