@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
         port: int = int_option(8765, "--port", "-p", lo=0, hi=65535, help="TCP port (0: any free port; the URL "
                                "printed names it)."),
         workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_WORKERS, help="Threads running the localizer "
-                                  "(torch at 1 thread each)."),
+                                  "(the network at 1 thread each, ONNX Runtime or torch)."),
         queue: int = int_option(8, "--queue", lo=0, hi=100_000, help="Requests that may wait for a worker; more get "
                                 "503 + Retry-After."),
         timeout_s: float = float_option(10.0, "--timeout-s", lo=0.0, lo_open=True, hi=86_400.0, unit="s",
