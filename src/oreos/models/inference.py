@@ -15,6 +15,15 @@ import numpy as np
 from oreos.models.onnx_runtime import is_onnx
 
 
+def _tensor(a: np.ndarray) -> Any:
+    """``a`` as a torch tensor sharing its memory; a copy of a read-only array (a map's memory map, a broadcast
+    view), which torch may not share."""
+    import torch
+
+    a = np.ascontiguousarray(a)
+    return torch.from_numpy(a if a.flags.writeable else a.copy())
+
+
 def describe(model: Any, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(v, w)`` float32 of a ``(B, rows, cols)`` batch of normalised range images."""
     images = np.ascontiguousarray(images, dtype=np.float32)
@@ -23,7 +32,7 @@ def describe(model: Any, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import torch
 
     with torch.inference_mode():
-        v, w = model(torch.from_numpy(images)[:, None])
+        v, w = model(_tensor(images)[:, None])
         return v.float().numpy(), w.float().numpy()
 
 
@@ -34,7 +43,7 @@ def correlation(model: Any, w_query: np.ndarray, w_map: np.ndarray, *, map_norma
     import torch
 
     with torch.inference_mode():
-        wq, wm = torch.as_tensor(np.asarray(w_query, np.float32)), torch.as_tensor(np.asarray(w_map, np.float32))
+        wq, wm = _tensor(np.asarray(w_query, np.float32)), _tensor(np.asarray(w_map, np.float32))
         return model.correlation(wq, wm, map_normalized=map_normalized).float().numpy()
 
 
@@ -46,7 +55,7 @@ def yaw_from_correlation(model: Any, corr: np.ndarray) -> tuple[np.ndarray, np.n
         import torch
 
         with torch.inference_mode():
-            delta, conf = (t.float().numpy() for t in model.yaw_from_correlation(torch.from_numpy(np.asarray(corr))))
+            delta, conf = (t.float().numpy() for t in model.yaw_from_correlation(_tensor(np.asarray(corr))))
     return np.asarray(delta, np.float64), np.asarray(conf, np.float64)
 
 
@@ -60,6 +69,6 @@ def estimate_yaw(model: Any, w_query: np.ndarray, w_map: np.ndarray) -> tuple[np
         import torch
 
         with torch.inference_mode():
-            out = model.estimate_yaw(torch.from_numpy(np.ascontiguousarray(w_query)), torch.from_numpy(w_map))
+            out = model.estimate_yaw(_tensor(w_query), _tensor(w_map))
             delta, conf = (t.float().numpy() for t in out)
     return np.asarray(delta, np.float64), np.asarray(conf, np.float64)
