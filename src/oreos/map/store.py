@@ -41,19 +41,12 @@ from typing import Any, TypeVar
 import numpy as np
 
 from oreos.errors import MapError, OreosError
+from oreos.storage.validation import sha256_file
 
 T = TypeVar("T")
 
 CHUNK_BYTES = 64 << 20
 """Arrays are copied and hashed in chunks of this size (bounded memory whatever the map's size)."""
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def npy_header(path: Path, fd: int | None = None) -> tuple[tuple[int, ...], np.dtype, int]:

@@ -20,7 +20,6 @@ Sessions run on the CPU with :func:`inference_threads` intra-op threads (1 unles
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import sys
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 from oreos.errors import ConfigError, WeightsError
 from oreos.models import numpy_ops
 from oreos.models.config import ModelConfig
+from oreos.storage.validation import sha256_file
 
 log = logging.getLogger(__name__)
 
@@ -74,14 +74,6 @@ def onnx_paths(weights: str | Path, arch: str) -> dict[str, Path]:
     st, _ = weight_paths(weights)
     stem = st.with_suffix("")
     return {g: stem.with_name(stem.name + (".onnx" if g == "describe" else f".{g}.onnx")) for g in GRAPHS[arch]}
-
-
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _session(path: Path) -> Any:
@@ -142,7 +134,7 @@ def load_onnx(weights: str | Path, info: dict[str, Any] | None = None) -> OnnxMo
         path = st_path.with_name(Path(graph["file"]).name)
         if not path.is_file():
             raise OnnxUnavailable(f"{path} not found (named in {json_path.name})")
-        if _sha256_file(path) != graph["sha256"]:
+        if sha256_file(path) != graph["sha256"]:
             raise OnnxUnavailable(f"{path} is corrupt or was replaced: its SHA-256 does not match {json_path.name}")
         try:
             sessions[name] = _session(path)

@@ -8,6 +8,7 @@ makes a pydantic ``ValidationError`` one line naming the fields.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -21,6 +22,15 @@ MAX_JSON_BYTES = 64 << 20
 """Larger JSON files oreos reads (manifests, sidecars, checkpoints) are refused unread."""
 SHA256_PATTERN = r"^[0-9a-f]{64}$"
 _BARE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+
+
+def sha256_file(path: Path) -> str:
+    """The SHA-256 of a file's bytes (hex), read in blocks of 1 MiB (bounded memory whatever its size)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def _sha256(value: str) -> str:
