@@ -19,7 +19,9 @@ frames 0, 2, 4, 15, 94, 198 (``../shared/data``; without it, a small simulated d
 00 frame 1 (about 1 m from place 0). A map of N places holds those real places and N - n synthetic ones
 (**synthetic descriptors, only for the size**): random unit ``v``, poses on a far-away grid, all sharing
 one decoy scan (random ``w``, a tiny random cloud), so that they are searched but never verified. From
-50,000 places the map has its saved IVF index (``index="auto"``), as a real map of that size would.
+50,000 places the map has its saved IVF index (``index="auto"``), as a real map of that size would; making
+the 10^6-place map trains that index once, which takes long on a small machine (``--sizes`` without 1000000
+leaves it out).
 """
 
 from __future__ import annotations
