@@ -14,12 +14,16 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors, on_interrupt
-from oreos.cli.options import K, Index, MapWeights, Threads, Topic
+from oreos.cli.options import K, Gt, GtPoseTopic, Index, MapWeights, Rotate, Threads, Topic, TurnSeed, float_option
 from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
+
+from oreos.evaluation.truth import RIGHT_DEG, RIGHT_M
 
 if TYPE_CHECKING:
     import numpy as np
     from rich.progress import Progress
+
+    from oreos.cli.localize_judge import RunJudge
 
     from oreos.localization.result import LocalizationResult
     from oreos.localization.localizer import Localizer
@@ -96,6 +100,13 @@ class PosesFormat(str, Enum):
     tum = "tum"
 
 
+def poses_format_of(path: Path, fmt: PosesFormat | None) -> str:
+    """The format of a poses file: as given, else KITTI for a ``.kitti`` name and TUM for any other."""
+    if fmt is not None:
+        return fmt.value
+    return "kitti" if path.suffix.lower() == ".kitti" else "tum"
+
+
 def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
     """A 4x4 pose as nested lists (rows), 9 decimals; None for no pose."""
     if T is None:
@@ -147,8 +158,22 @@ def register(app: typer.Typer) -> None:
         topic: Topic = None,
         poses_out: Path = typer.Option(None, "--poses-out", help="Write the localized poses (successes only) to this "
                                        "file for evo_ape / evo_traj; an existing file only with --force."),
-        poses_format: PosesFormat = typer.Option(None, "--poses-format", help="Format of --poses-out: tum "
-                                                 "(t x y z qx qy qz qw; default) or kitti (3x4, no time)."),
+        poses_format: PosesFormat = typer.Option(None, "--poses-format", help="Format of --poses-out and --gt-out: "
+                                                 "tum (t x y z qx qy qz qw; default) or kitti (3x4, no time; the "
+                                                 "default for a .kitti name)."),
+        gt: Gt = None,
+        pose_topic: GtPoseTopic = None,
+        rotate: Rotate = None,
+        seed: TurnSeed = 0,
+        right_m: float = float_option(RIGHT_M, "--right-m", lo=0.0, hi=1000.0, lo_open=True, unit="m",
+                                      help="With ground truth: a localized scan within this distance (and "
+                                      "--right-deg) of its truth is right, else wrong (the benchmark's 1 m)."),
+        right_deg: float = float_option(RIGHT_DEG, "--right-deg", lo=0.0, hi=180.0, lo_open=True, unit="deg",
+                                        help="With ground truth: the yaw error a right localization may have "
+                                        "(the benchmark's 5 deg)."),
+        gt_out: Path = typer.Option(None, "--gt-out", help="With ground truth: write the truth of exactly the rows "
+                                    "of --poses-out (the localized scans, same order, times and format) for "
+                                    "evo_ape; an existing file only with --force."),
         force: bool = typer.Option(False, "--force", help="Replace an existing --poses-out or --rerun file."),
         plot: Path = typer.Option(None, "--plot", help="Write pictures to this folder: per scan a bird's-eye view of "
                                   "it aligned on its map place (and the first candidates); for several scans also "
@@ -168,12 +193,15 @@ def register(app: typer.Typer) -> None:
         or the scan's time when known, else the scan's index; the file's
         comment lines say which).
 
+        --gt FILE|auto (or --pose-topic for a bag) gives every row its
+        position and yaw error against the truth and whether it is right
+        (within --right-m and --right-deg); the summary counts right, wrong
+        and failed. --rotate DEG|random turns every scan (and its truth).
+
         Exit status: 0 every scan localized; 3 every file read but some scan not
         localized; 1 some file could not be read (or the map or an option is
         bad: one 'error:' line); 2 a usage error of the command line.
         """
-        from rich.table import Table
-
         import torch
 
         from oreos.errors import ConfigError
@@ -181,12 +209,15 @@ def register(app: typer.Typer) -> None:
         from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
 
         torch.set_num_threads(threads)
-        if poses_format is not None and poses_out is None:
+        if poses_format is not None and poses_out is None and gt_out is None:
             raise ConfigError("--poses-format says the format of --poses-out; give --poses-out FILE")
-        fmt = (poses_format or PosesFormat.tum).value
-        if poses_out is not None:
-            check_trajectory_out(poses_out, force=force, inputs=[map_dir, *scans])
-            on_interrupt(f"--poses-out {poses_out} was not written (nothing half-written is kept)")
+        if gt_out is not None and gt is None and pose_topic is None:
+            raise ConfigError("--gt-out writes the ground truth of the localized scans; give it with --gt FILE|auto "
+                              "or --pose-topic TOPIC")
+        for out, option in ((poses_out, "--poses-out"), (gt_out, "--gt-out")):
+            if out is not None:
+                check_trajectory_out(out, force=force, inputs=[map_dir, *scans], option=option)
+                on_interrupt(f"{option} {out} was not written (nothing half-written is kept)")
 
         scans = expand_folders(scans)
         if plot is not None:
@@ -203,15 +234,20 @@ def register(app: typer.Typer) -> None:
         bags = open_bags(scans, topic)
         try:
             from oreos.cli.localize_rerun import with_recording
+            from oreos.cli.localize_truth import judged_runs
 
-            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, STAGES, on_result))
+            runs0, judge = judged_runs(loc, scans, bags, gt, pose_topic, rotate, seed, right_m, right_deg)
+            if judge.truth is not None:
+                err_console.print(f"ground truth: {judge.truth.source}", highlight=False, soft_wrap=True)
+            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, STAGES, on_result,
+                                                                       runs=runs0, judge=judge))
             if plot is None:
                 results, runs = runner(None)
             else:
                 from oreos.cli.localize_plots import run_with_pictures
 
                 on_interrupt(f"--plot {plot} was left as it was (nothing half-written is kept)")
-                results, runs = run_with_pictures(plot, loc, map_dir, [map_dir, *scans], runner)
+                results, runs = run_with_pictures(plot, loc, map_dir, [map_dir, *scans], runner, judge)
                 err_console.print(f"wrote {plot}: {len(runs)} scan picture{'s' if len(runs) != 1 else ''}"
                                   + (" and trajectory.png" if len(runs) > 1 else ""), highlight=False, soft_wrap=True)
             if rerun is not None:
@@ -223,13 +259,7 @@ def register(app: typer.Typer) -> None:
             for bag in bags.values():
                 bag.close()
         if not as_json:
-            table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
-            table.add_column(TABLE_COLUMNS[0], overflow="ellipsis", max_width=24)  # numbers are never cut, the name is
-            for col in TABLE_COLUMNS[1:]:
-                table.add_column(col, justify="left" if col == "status" else "right", no_wrap=True, min_width=len(col))
-            for q, res in zip(runs, results):
-                table.add_row(*table_row(q.name, res))
-            console.print(table)
+            console.print(_table(map_dir, loc, runs, results, judge))
             for q, res in zip(runs, results):
                 if res.status == "unreadable":  # the reader's message names the file
                     line = f"[yellow]unreadable:[/] {res.reason.removeprefix(UNREADABLE_PREFIX)}"
@@ -240,18 +270,49 @@ def register(app: typer.Typer) -> None:
         for hint in hints.values():
             if hint:
                 err_console.print(f"[yellow]hint:[/] {hint}", highlight=False, soft_wrap=True)
-        if poses_out is not None:
-            timed = all(q.time_s is not None for q in runs)
-            rows = [StampedPose(q.time_s if timed else float(i), res.T_world_scan)
-                    for i, (q, res) in enumerate(zip(runs, results)) if res.success and res.T_world_scan is not None]
-            write_trajectory(poses_out, rows, fmt, poses_header(fmt, map_dir, len(rows), len(runs), timed))
-            err_console.print(f"wrote {poses_out}: {len(rows)} poses ({fmt.upper()}"
+        timed = all(q.time_s is not None for q in runs)
+        done = [i for i, res in enumerate(results) if res.success and res.T_world_scan is not None]
+        for out, what in ((poses_out, "poses"), (gt_out, "true poses")):
+            if out is None:
+                continue
+            poses = [results[i].T_world_scan for i in done] if what == "poses" else [judge.truth.poses[i] for i in done]
+            rows = [StampedPose(runs[i].time_s if timed else float(i), T) for i, T in zip(done, poses)]
+            fmt = poses_format_of(out, poses_format)
+            header = poses_header(fmt, map_dir, len(rows), len(runs), timed)
+            if what != "poses":
+                header[0] = (f"the ground truth of the {len(rows)} localized scans of {len(runs)} by oreos localize "
+                             f"in the map {map_dir} (the rows of its --poses-out), from {judge.truth.source}; "
+                             "each pose is T_world_lidar")
+            write_trajectory(out, rows, fmt, header)
+            err_console.print(f"wrote {out}: {len(rows)} {what} ({fmt.upper()}"
                               f"{'' if fmt == 'kitti' else ', t = ' + ('time' if timed else 'scan index')})",
                               highlight=False, soft_wrap=True)
         summary = summarize(results)
         err_console.print(summary.line(), highlight=False, soft_wrap=True)
+        judged = judge.summary_line(results)
+        if judged is not None:
+            err_console.print(judged, highlight=False, soft_wrap=True)
         if summary.exit_code:
             raise typer.Exit(code=summary.exit_code)
+
+
+def _table(map_dir: Path, loc: Localizer, runs: list[Query], results: list[LocalizationResult], judge: RunJudge
+           ) -> Any:
+    """The run's table: a row a scan, its name whole (folded onto a second line where the terminal is narrow)."""
+    from rich.table import Table
+
+    first, last = judge.columns()
+    table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
+    longest = max((len(q.name) for q in runs), default=4)
+    table.add_column(TABLE_COLUMNS[0], overflow="fold", min_width=min(max(longest, 4), 32))  # never cut short
+    for col in [*first, *TABLE_COLUMNS[1:-1], *last, TABLE_COLUMNS[-1]]:
+        table.add_column(col, justify="left" if col in ("status", "right") else "right", no_wrap=True,
+                         min_width=len(col))
+    for i, (q, res) in enumerate(zip(runs, results)):
+        row = table_row(q.name, res)
+        before, after = judge.cells(i, res)
+        table.add_row(row[0], *before, *row[1:-1], *after, row[-1])
+    return table
 
 
 def _sensor_hint(q: Query, loc: Localizer) -> str:
@@ -267,12 +328,14 @@ def _sensor_hint(q: Query, loc: Localizer) -> str:
 
 def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool, stages: tuple[str, ...],
          on_result: Callable[[int, Query, LocalizationResult], None] | None = None,
+         *, runs: list[Query] | None = None, judge: RunJudge | None = None,
          ) -> tuple[list[LocalizationResult], list[Query]]:
     """Localize every query in order (JSON lines as they come), with a progress bar where one helps;
-    ``on_result(i, query, result)`` after each."""
+    ``on_result(i, query, result)`` after each. ``runs``: the queries, if not those of ``scans`` as they are
+    (turned ones); ``judge``: their turns and truth, in the JSON lines."""
     import contextlib
 
-    runs = list(queries(loc, scans, bags))
+    runs = list(queries(loc, scans, bags)) if runs is None else runs
     results: list[LocalizationResult] = []
     show = _show_progress(len(runs), as_json)
     with (_progress_bar() if show else contextlib.nullcontext()) as bar:
@@ -287,6 +350,8 @@ def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool
                 line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in stages}
                 line["T_world_scan"] = pose_matrix_json(res.T_world_scan if res.success else None)
                 line["time_s"] = q.time_s
+                if judge is not None:
+                    line.update(judge.json_fields(len(results) - 1, res))
                 typer.echo(json.dumps(line))
             if bar is not None:
                 done = Counter(r.status for r in results)["ok"]

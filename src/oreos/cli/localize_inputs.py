@@ -28,6 +28,10 @@ class Query:
     localize: Callable[[], LocalizationResult]
     read: Callable[[], np.ndarray]
     """Its points again (for a picture or a sensor hint); may raise an OreosError."""
+    path: Path | None = None
+    """The scan file, or the bag or pcap the message or turn is of."""
+    index: int | None = None
+    """A message's (or turn's) position in its bag's (pcap's) dataset; None for a scan file."""
 
 
 def file_time_s(path: Path, cache: dict[Path, Any]) -> float | None:
@@ -71,7 +75,7 @@ def _message_query(loc: Localizer, bag: Any, i: int) -> Query:
         return loc.localize(points)
 
     return Query(f"{bag.root.stem}#{bag.frame_ids[i]}", bag.label(i), float(bag.times_s[i]), run,
-                 lambda: bag.read_points(i))
+                 lambda: bag.read_points(i), bag.root, i)
 
 
 def open_bags(paths: list[Path], topic: str | None) -> dict[Path, Any]:
@@ -107,7 +111,7 @@ def queries(loc: Localizer, paths: list[Path], bags: dict[Path, Any]) -> Iterato
                 yield _message_query(loc, bags[p], i)
         else:
             yield Query(p.name, str(p), file_time_s(p, cache), lambda p=p: loc.localize_file(p),
-                        lambda p=p: read_scan_file(p))
+                        lambda p=p: read_scan_file(p), p)
 
 
 def read_scan_file(path: Path) -> np.ndarray:

@@ -33,6 +33,7 @@ _COMMANDS: tuple[str, ...] = (
     "build_map",
     "map",
     "localize",
+    "poses",
     "sensor",
     "serve",
     "evaluate",

@@ -166,3 +166,41 @@ Index = Annotated[str, typer.Option(..., "--index", help="kNN index: auto, exact
 ForceOutput = Annotated[bool, typer.Option(..., "--force", help="Replace another kind of oreos output at --out (one "
                                            "that another oreos command wrote); never a folder holding files oreos "
                                            "did not make.")]
+
+
+# --------------------------------------------------------------------------- turned scans and ground truth
+MAX_TURN_DEG = 360.0
+
+
+def _turn(value: Any) -> Any:
+    """``--rotate``: ``random`` or a finite number of degrees in -360..360 (unchanged), or a :class:`Refused`."""
+    if value is None or isinstance(value, Refused):
+        return value
+    text = str(value).strip()
+    if text.lower() == "random":
+        return "random"
+    why = f"{text!r} is neither a number of degrees nor 'random'"
+    try:
+        number = float(text)
+    except ValueError:
+        number = float("nan")
+    else:
+        why = f"{text} is out of range" if math.isfinite(number) else f"{text} is not a finite number"
+    if math.isfinite(number) and abs(number) <= MAX_TURN_DEG:
+        return number
+    return Refused(f"--rotate: {why}; --rotate must be random or in -{_num(MAX_TURN_DEG)}..{_num(MAX_TURN_DEG)} deg")
+
+
+Rotate = Annotated[str, typer.Option(..., "--rotate", parser=_turn, metavar="<DEG|random>",
+                                     help="Turn every scan about z before localizing: as if the sensor stood "
+                                     "turned DEG counter-clockwise (its true yaw + DEG), or 'random': a uniform "
+                                     "heading per scan from --seed.")]
+TurnSeed = Annotated[int, int_option(..., "--seed", lo=0, hi=MAX_SEED,
+                                     help="Seed of --rotate random (scan i's heading depends on the seed and i only).")]
+Gt = Annotated[str, typer.Option(..., "--gt", metavar="<FILE|auto>",
+                                 help="Ground truth of the scans (T_world_lidar in the map's world frame): a KITTI "
+                                 "file (a line a scan, or line N = frame N) or TUM (by time); 'auto': each scan's "
+                                 "own dataset (KITTI poses/NN.txt in the LiDAR frame, a folder's poses.txt).")]
+GtPoseTopic = Annotated[str, typer.Option(..., "--pose-topic", help="Bag only: the ground truth of its scans from "
+                                          "a nav_msgs/Odometry or geometry_msgs/PoseStamped topic of the same bag, "
+                                          "matched by header stamp.")]

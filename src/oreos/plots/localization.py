@@ -1,14 +1,19 @@
 """Pictures of localization results (``oreos localize --plot DIR``), matplotlib's Agg backend.
 
 - :func:`scan_figure`: a bird's-eye view of one query aligned on its map
-  place's cloud (world frame, metres): the place's cloud in grey, the query
-  in colour where it was localized (or ICP's best try, marked *not verified*,
-  where it was not), the first candidate places numbered by rank, the pose
-  as an arrow; pose, fitness and verdict in the title.
+  place's cloud (world frame, metres): the place's cloud in orange, the query
+  in blue where it was localized (or ICP's best try, marked *not verified*,
+  where it was not), the first candidate places by rank (``1: place 3``, the
+  map's place numbers, as in the table and the reasons), the pose as an
+  arrow; pose, fitness and verdict in the title. With ground truth, the true
+  pose (a black arrow), the error as a line from it, and the error in the title.
 - :func:`trajectory_figure`: a batch's localized poses on the map's
-  trajectory (place positions), failures' best tries as red crosses.
+  trajectory (place positions), failures' best tries as red crosses, every
+  scan named (labels placed apart, :mod:`oreos.plots.labels`); with ground
+  truth, the true positions and each error.
 
-Each returns PNG bytes; the caller writes them (atomically, in an oreos output folder).
+Each returns PNG bytes (``*_plot`` the matplotlib figure, for tests); the caller writes them (atomically, in
+an oreos output folder).
 """
 
 from __future__ import annotations
@@ -25,6 +30,9 @@ from oreos.localization.result import LocalizationResult
 MAX_DRAWN_POINTS = 60_000
 """A query is thinned to this many points for drawing (every n-th point)."""
 CANDIDATES_DRAWN = 5
+NAMED_SCANS = 40
+"""A trajectory picture names every scan up to this many; beyond, only those not localized right."""
+TRUTH_COLOUR = "black"
 
 
 @dataclass(frozen=True)
@@ -35,8 +43,8 @@ class PlacePicture:
     """(n, 3) float32 points of the place the query was aligned on, in the world frame (empty if none)."""
     candidates_xy: np.ndarray
     """(k, 2) world positions of the first candidate places, by rank."""
-    candidate_ids: tuple[int, ...]
-    """Their frame ids (the numbers of their map scans)."""
+    candidate_places: tuple[int, ...]
+    """Their place numbers in the map (``place N`` of the table and the reasons)."""
 
 
 def _pyplot():
@@ -85,17 +93,57 @@ def _legend(ax, where: str) -> None:
             handle.set_alpha(1.0)
 
 
-def _arrow(ax, T: np.ndarray, colour: str, length_m: float, label: str) -> None:
+def _arrow(ax, T: np.ndarray, colour: str, length_m: float, label: str, hollow: bool = False) -> None:
+    """A pose: a dot and an arrow along its heading; ``hollow`` (the truth): a ring and a dashed arrow, drawn
+    under the answer so that both show where they agree."""
     x, y = float(T[0, 3]), float(T[1, 3])
     yaw = math.atan2(T[1, 0], T[0, 0])
     ax.annotate("", xy=(x + length_m * math.cos(yaw), y + length_m * math.sin(yaw)), xytext=(x, y),
-                arrowprops={"arrowstyle": "-|>", "color": colour, "lw": 2.0})
-    ax.plot([x], [y], "o", color=colour, ms=6, label=label, zorder=5)
+                arrowprops={"arrowstyle": "-|>", "color": colour, "lw": 1.3 if hollow else 2.0,
+                            "linestyle": "--" if hollow else "-"}, zorder=4 if hollow else 5)
+    ax.plot([x], [y], "o", color=colour, mfc="none" if hollow else colour, ms=11 if hollow else 6,
+            mew=1.5, label=label, zorder=4 if hollow else 5)
+
+
+@dataclass(frozen=True)
+class TruthPicture:
+    """What a picture shows of a scan's ground truth."""
+
+    T_world_lidar: np.ndarray
+    """The true (turned) pose."""
+    error_m: float = float("nan")
+    """The localized pose's error (NaN: not localized)."""
+    error_yaw_deg: float = float("nan")
+    right: bool | None = None
+    """Within the thresholds (None: not localized)."""
+    thresholds: str = ""
+    """``1 m, 5 deg``: what right means."""
 
 
 def scan_figure(name: str, res: LocalizationResult, points: np.ndarray | None, place: PlacePicture | None,
-                view_m: float = 60.0) -> bytes:
+                view_m: float = 60.0, truth: TruthPicture | None = None, turn_deg: float | None = None) -> bytes:
     """The bird's-eye PNG of one localized (or not) scan; see the module docstring."""
+    return _png(scan_plot(name, res, points, place, view_m, truth, turn_deg)[0])
+
+
+def _truth_line(truth: TruthPicture | None, localized: bool) -> str:
+    if truth is None:
+        return ""
+    if not localized or truth.right is None:
+        x, y = truth.T_world_lidar[0, 3], truth.T_world_lidar[1, 3]
+        return f"\ntruth x {x:.2f} m, y {y:.2f} m, yaw {_yaw(truth.T_world_lidar):.1f} deg"
+    verdict_ = "right" if truth.right else "WRONG"
+    return f"\nerror {truth.error_m:.2f} m, {truth.error_yaw_deg:.2f} deg: {verdict_} ({truth.thresholds})"
+
+
+def _yaw(T: np.ndarray) -> float:
+    return math.degrees(math.atan2(T[1, 0], T[0, 0]))
+
+
+def scan_plot(name: str, res: LocalizationResult, points: np.ndarray | None, place: PlacePicture | None,
+              view_m: float = 60.0, truth: TruthPicture | None = None, turn_deg: float | None = None
+              ) -> tuple[object, list]:
+    """The figure of :func:`scan_figure` and its candidate labels."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8.0, 8.0), dpi=100)
     T = res.T_world_scan if res.success else (res.best_guess.T_world_scan if res.best_guess is not None else None)
@@ -109,17 +157,23 @@ def scan_figure(name: str, res: LocalizationResult, points: np.ndarray | None, p
         _arrow(ax, T, "tab:green" if res.success else "tab:red", 4.0,
                "scan pose" if res.success else "best try (not verified)")
         centre = T[:2, 3]
+    elif truth is not None:
+        centre = truth.T_world_lidar[:2, 3]
     elif place is not None and len(place.candidates_xy):
         centre = place.candidates_xy[0]
     if place is not None and len(place.cloud_world):  # on top: where it covers the query, the two agree
         c = _thin(place.cloud_world)
         ax.scatter(c[:, 0], c[:, 1], s=2.5, c="tab:orange", linewidths=0, label="map place's cloud", rasterized=True)
+    if truth is not None:
+        Tt = truth.T_world_lidar
+        if T is not None and points is not None and len(points):
+            ax.plot([T[0, 3], Tt[0, 3]], [T[1, 3], Tt[1, 3]], "--", color=TRUTH_COLOUR, lw=1.0, zorder=6)
+        _arrow(ax, Tt, TRUTH_COLOUR, 4.0, "ground truth", hollow=True)
     if place is not None:
-        for rank, ((x, y), fid) in enumerate(zip(place.candidates_xy[:CANDIDATES_DRAWN], place.candidate_ids), 1):
+        xy = place.candidates_xy[:CANDIDATES_DRAWN]
+        for rank, (x, y) in enumerate(xy, 1):
             ax.plot([x], [y], "s", mfc="none", mec="tab:blue", ms=9, mew=1.5,
-                    label="candidate places (rank)" if rank == 1 else None, zorder=6)
-            ax.annotate(f"{rank}: #{fid}", (x, y), xytext=(5, 5), textcoords="offset points", fontsize=8,
-                        color="tab:blue")
+                    label="candidate places (rank: place)" if rank == 1 else None, zorder=6)
     half = 0.5 * view_m
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
@@ -133,45 +187,113 @@ def scan_figure(name: str, res: LocalizationResult, points: np.ndarray | None, p
     else:
         pose = "no pose"
     fit = f"fitness {res.fitness:.2f}" if res.icp_tries else "no ICP"
-    ax.set_title(f"{name}: {verdict(res)}\n{pose}; {fit}" + ("" if res.success else f"\n{res.reason[:110]}"),
-                 fontsize=10, color="black" if res.success else "darkred")
+    turned = "" if turn_deg is None else f" (turned {turn_deg:.1f} deg)"
+    wrong = truth is not None and truth.right is False
+    ax.set_title(f"{name}{turned}: {verdict(res)}\n{pose}; {fit}" + _truth_line(truth, res.success)
+                 + ("" if res.success else f"\n{res.reason[:110]}"),
+                 fontsize=10, color="darkred" if wrong or not res.success else "black")
     fig.tight_layout()
-    return _png(fig)
+    labels: list = []
+    if place is not None and len(place.candidates_xy):
+        from oreos.plots.labels import place_labels
+
+        xy = place.candidates_xy[:CANDIDATES_DRAWN]
+        inside = (np.abs(xy - centre).max(axis=1) < half) if len(xy) else np.zeros(0, bool)
+        texts = [f"{rank}: place {p}" for rank, p in enumerate(place.candidate_places[:CANDIDATES_DRAWN], 1)]
+        labels = place_labels(ax, xy[inside], [t for t, k in zip(texts, inside) if k], colour="tab:blue")
+    return fig, labels
 
 
-def trajectory_figure(title: str, map_xy: np.ndarray, names: Sequence[str], results: Sequence[LocalizationResult]
-                      ) -> bytes:
+def trajectory_figure(title: str, map_xy: np.ndarray, names: Sequence[str], results: Sequence[LocalizationResult],
+                      truths: Sequence[TruthPicture] | None = None) -> bytes:
     """The localized poses of a batch (arrows) on the map's place positions (grey line and dots)."""
+    return _png(trajectory_plot(title, map_xy, names, results, truths)[0])
+
+
+def _arrows(ax, poses: Sequence[np.ndarray], length: float, colour: str, label: str, zorder: int = 4) -> None:
+    for i, T in enumerate(poses):
+        yaw = math.atan2(T[1, 0], T[0, 0])
+        ax.arrow(T[0, 3], T[1, 3], length * math.cos(yaw), length * math.sin(yaw), width=0.15 * length,
+                 color=colour, length_includes_head=True, zorder=zorder, label=label if i == 0 else None)
+
+
+def trajectory_plot(title: str, map_xy: np.ndarray, names: Sequence[str], results: Sequence[LocalizationResult],
+                    truths: Sequence[TruthPicture] | None = None) -> tuple[object, list]:
+    """The figure of :func:`trajectory_figure` and its scan labels."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9.0, 8.0), dpi=100)
     ax.plot(map_xy[:, 0], map_xy[:, 1], "-", color="0.7", lw=1.0, zorder=1)
     ax.scatter(map_xy[:, 0], map_xy[:, 1], s=12, c="0.45", label=f"map places ({len(map_xy)})", zorder=2)
-    ok = [r for r in results if r.success and r.T_world_scan is not None]
-    guesses = [r.best_guess for r in results if not r.success and r.best_guess is not None]
-    span = float(np.ptp(map_xy, axis=0).max()) if len(map_xy) > 1 else 10.0
-    length = max(1.0, 0.03 * span)
-    for i, r in enumerate(ok):
-        T = r.T_world_scan
-        yaw = math.atan2(T[1, 0], T[0, 0])
-        ax.arrow(T[0, 3], T[1, 3], length * math.cos(yaw), length * math.sin(yaw), width=0.15 * length,
-                 color="tab:green", length_includes_head=True, zorder=4, label="localized scans" if i == 0 else None)
+    ok = [i for i, r in enumerate(results) if r.success and r.T_world_scan is not None]
+    wrong = {i for i in ok if truths is not None and truths[i].right is False}
+    guesses = [i for i, r in enumerate(results) if not r.success and r.best_guess is not None]
+    drawn = [map_xy.reshape(-1, 2), np.array([[results[i].x_m, results[i].y_m] for i in ok]).reshape(-1, 2),
+             np.array([[results[i].best_guess.x_m, results[i].best_guess.y_m] for i in guesses]).reshape(-1, 2)]
+    if truths is not None:
+        drawn.append(np.array([t.T_world_lidar[:2, 3] for t in truths]).reshape(-1, 2))
+    every = np.vstack(drawn)
+    span = float(np.ptp(every, axis=0).max()) if len(every) > 1 else 0.0
+    length = max(0.3, 0.03 * span) if span > 0 else 1.0
+    if truths is not None:
+        t_xy = np.array([t.T_world_lidar[:2, 3] for t in truths]).reshape(-1, 2)
+        ax.scatter(t_xy[:, 0], t_xy[:, 1], s=40, facecolors="none", edgecolors=TRUTH_COLOUR, linewidths=1.0,
+                   zorder=3, label="ground truth")
+        for i in ok:
+            T = results[i].T_world_scan
+            ax.plot([t_xy[i, 0], T[0, 3]], [t_xy[i, 1], T[1, 3]], "-", color=TRUTH_COLOUR, lw=0.8, zorder=3)
+    _arrows(ax, [results[i].T_world_scan for i in ok if i not in wrong], length, "tab:green",
+            "localized" + (" right" if truths is not None else "") + " (pose and heading)")
+    _arrows(ax, [results[i].T_world_scan for i in sorted(wrong)], length, "tab:orange", "localized wrong", 5)
     if guesses:
-        g = np.array([[b.x_m, b.y_m] for b in guesses])
+        g = np.array([[results[i].best_guess.x_m, results[i].best_guess.y_m] for i in guesses])
         ax.plot(g[:, 0], g[:, 1], "x", color="tab:red", ms=8, mew=2, zorder=5,
                 label="not localized: ICP's best try (not verified)")
-    if len(ok) <= 12:
-        for name, r in zip(names, results):
-            if r.success and r.T_world_scan is not None:
-                ax.annotate(name, (r.x_m, r.y_m), xytext=(4, -10), textcoords="offset points", fontsize=7)
+    ax.margins(0.08)  # room for the names at the edges
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m] (map's world frame)")
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.3, alpha=0.5)
     _legend(ax, "best")
     n_fail = len(results) - len(ok)
-    ax.set_title(f"{title}\n{len(ok)} of {len(results)} scans localized, {n_fail} not", fontsize=10)
+    head = f"{title}\n{len(ok)} of {len(results)} scans localized, {n_fail} not"
+    if truths is not None:
+        head += f"; {len(ok) - len(wrong)} right, {len(wrong)} wrong ({truths[0].thresholds})" if truths else ""
     fig.tight_layout()
-    return _png(fig)
+    xy, texts, nowhere = _scan_labels(names, results, truths, ok, wrong)
+    if nowhere:
+        shown = ", ".join(nowhere[:8]) + (f" and {len(nowhere) - 8} more" if len(nowhere) > 8 else "")
+        head += f"\nnot localized, no pose to draw: {shown}"
+    ax.set_title(head, fontsize=10)
+    fig.tight_layout()
+    from oreos.plots.labels import place_labels
+
+    labels = place_labels(ax, xy, texts, fontsize=7, avoid=map_xy)
+    return fig, labels
+
+
+def _scan_labels(names: Sequence[str], results: Sequence[LocalizationResult], truths: Sequence[TruthPicture] | None,
+                 ok: list[int], wrong: set[int]) -> tuple[np.ndarray, list[str], list[str]]:
+    """Where each scan's name goes (its pose, a failure's best try, else its truth) and the names of the failures
+    that have nowhere to go. Beyond :data:`NAMED_SCANS` scans, only those not localized right are named."""
+    many = len(results) > NAMED_SCANS
+    xy, texts, nowhere = [], [], []
+    for i, (name, r) in enumerate(zip(names, results)):
+        good = i in ok and i not in wrong
+        if many and good:
+            continue
+        if i in ok:
+            xy.append((r.x_m, r.y_m))
+        elif r.best_guess is not None:
+            xy.append((r.best_guess.x_m, r.best_guess.y_m))
+        elif truths is not None:
+            xy.append(tuple(truths[i].T_world_lidar[:2, 3]))
+        else:
+            nowhere.append(name)
+            continue
+        texts.append(name if good else f"{name} (wrong)" if i in ok else f"{name} (not localized)")
+        if len(texts) >= NAMED_SCANS:
+            break
+    return np.array(xy, dtype=np.float64).reshape(-1, 2), texts, nowhere
 
 
 def place_picture(place_map, res: LocalizationResult) -> PlacePicture | None:
@@ -184,7 +306,7 @@ def place_picture(place_map, res: LocalizationResult) -> PlacePicture | None:
     cloud = np.zeros((0, 3), np.float32)
     if res.candidate >= 0:
         cloud = transform(place_map.cloud(res.candidate), place_map.poses[res.candidate])
-    return PlacePicture(cloud, xy, tuple(int(c.frame_id) for c in cands))
+    return PlacePicture(cloud, xy, tuple(int(c.index) for c in cands))
 
 
 def picture_name(i: int, name: str) -> str:
