@@ -259,7 +259,7 @@ def register(app: typer.Typer) -> None:
             for bag in bags.values():
                 bag.close()
         if not as_json:
-            console.print(_table(map_dir, loc, runs, results, judge))
+            _print_whole(_table(map_dir, loc, runs, results, judge))
             for q, res in zip(runs, results):
                 if res.status == "unreadable":  # the reader's message names the file
                     line = f"[yellow]unreadable:[/] {res.reason.removeprefix(UNREADABLE_PREFIX)}"
@@ -298,13 +298,12 @@ def register(app: typer.Typer) -> None:
 
 def _table(map_dir: Path, loc: Localizer, runs: list[Query], results: list[LocalizationResult], judge: RunJudge
            ) -> Any:
-    """The run's table: a row a scan, its name whole (folded onto a second line where the terminal is narrow)."""
+    """The run's table: a row a scan, no cell cut short (see :func:`_print_whole`)."""
     from rich.table import Table
 
     first, last = judge.columns()
     table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
-    longest = max((len(q.name) for q in runs), default=4)
-    table.add_column(TABLE_COLUMNS[0], overflow="fold", min_width=min(max(longest, 4), 32))  # never cut short
+    table.add_column(TABLE_COLUMNS[0], no_wrap=True)
     for col in [*first, *TABLE_COLUMNS[1:-1], *last, TABLE_COLUMNS[-1]]:
         table.add_column(col, justify="left" if col in ("status", "right") else "right", no_wrap=True,
                          min_width=len(col))
@@ -313,6 +312,20 @@ def _table(map_dir: Path, loc: Localizer, runs: list[Query], results: list[Local
         before, after = judge.cells(i, res)
         table.add_row(row[0], *before, *row[1:-1], *after, row[-1])
     return table
+
+
+def _print_whole(table: Any) -> None:
+    """Print ``table`` on stdout at the width its cells need: on a terminal narrower than that (or into a file,
+    which rich takes as 80 columns), its lines run longer rather than cut a name or a number short."""
+    from rich.console import Console
+
+    need = console.measure(table, options=console.options.update_width(100_000)).maximum
+    if need <= console.width:
+        console.print(table)
+        return
+    wide = Console(file=console.file, width=need, color_system=console.color_system, force_terminal=console.is_terminal,
+                   no_color=console.no_color, highlight=False, legacy_windows=False)
+    wide.print(table)
 
 
 def _sensor_hint(q: Query, loc: Localizer) -> str:
