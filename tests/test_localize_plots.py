@@ -86,3 +86,74 @@ def test_a_scan_of_another_sensor_gets_the_preset_that_fits(setup, shared_data):
     assert r.exit_code == 3, r.output
     assert "other sensor" in r.output
     assert "preset hdl32 fits (--sensor hdl32)" in r.output
+
+
+# --------------------------------------------------------------------------- pictures a user can read (issue 26)
+def _texts(fig) -> list[str]:
+    return [t.get_text() for ax in fig.axes for t in ax.texts]
+
+
+def test_candidates_are_named_as_places_and_their_labels_do_not_overlap():
+    from oreos.localization.result import LocalizationResult
+    from oreos.plots.labels import overlapping
+    from oreos.plots.localization import PlacePicture, TruthPicture, scan_plot
+
+    ok = LocalizationResult(True, "ok", x_m=1.0, y_m=0.0, yaw_deg=0.0, T_world_scan=np.eye(4), fitness=0.9,
+                            icp_tries=1, candidate=7)
+    xy = np.array([[0.0, 0.0], [0.4, 0.1], [0.8, 0.0], [1.2, -0.1], [12.0, 0.0]])  # four within 1.2 m
+    place = PlacePicture(np.zeros((0, 3), np.float32), xy, (7, 3, 12, 4, 9))
+    pts = np.random.default_rng(0).uniform(-20, 20, (500, 4)).astype(np.float32)
+    T_true = np.eye(4)
+    T_true[0, 3] = 0.3
+    truth = TruthPicture(T_true, 0.3, 0.0, True, "1 m, 5 deg")
+    fig, labels = scan_plot("q.bin", ok, pts, place, truth=truth, turn_deg=90.0)
+    assert [t.get_text() for t in labels] == ["1: place 7", "2: place 3", "3: place 12", "4: place 4", "5: place 9"]
+    assert overlapping(fig, labels) == []
+    assert not any("#" in t for t in _texts(fig))  # no frame ids: the table's and the reasons' "place N" only
+    title = fig.axes[0].get_title()
+    assert "q.bin (turned 90.0 deg): localized" in title and "error 0.30 m, 0.00 deg: right (1 m, 5 deg)" in title
+    assert "ground truth" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+
+
+def test_the_trajectory_names_every_scan_apart_failures_too():
+    from oreos.localization.result import BestGuess, LocalizationResult
+    from oreos.plots.labels import overlapping
+    from oreos.plots.localization import TruthPicture, trajectory_plot
+
+    def at(x: float) -> np.ndarray:
+        T = np.eye(4)
+        T[0, 3] = x
+        return T
+
+    results, names = [], []
+    for i in range(10):  # ten scans 0.5 m apart on a 100 m map: their names would cover each other
+        results.append(LocalizationResult(True, "ok", x_m=0.5 * i, y_m=0.0, yaw_deg=0.0, T_world_scan=at(0.5 * i)))
+        names.append(f"{i:06d}_r090.pcd")
+    guess = BestGuess(6.0, 0.5, 0.0, at(6.0), 0, 0, 0.0, 0.2)
+    results += [LocalizationResult(False, "no", status="not_verified", best_guess=guess),
+                LocalizationResult(False, "gone", status="unreadable")]
+    names += ["tried.bin", "gone.bin"]
+    map_xy = np.c_[np.linspace(0, 100, 30), np.zeros(30)]
+    fig, labels = trajectory_plot("m", map_xy, names, results)
+    assert [t.get_text() for t in labels] == [*names[:10], "tried.bin (not localized)"]
+    assert overlapping(fig, labels) == []
+    assert "not localized, no pose to draw: gone.bin" in fig.axes[0].get_title()
+    truths = [TruthPicture(at(0.5 * i), 0.0, 0.0, True, "1 m, 5 deg") for i in range(10)]
+    truths[3] = TruthPicture(at(5.0), 3.5, 0.0, False, "1 m, 5 deg")
+    truths += [TruthPicture(at(6.5), thresholds="1 m, 5 deg"), TruthPicture(at(7.0), thresholds="1 m, 5 deg")]
+    fig, labels = trajectory_plot("m", map_xy, names, results, truths)
+    texts = [t.get_text() for t in labels]
+    assert "000003_r090.pcd (wrong)" in texts and "gone.bin (not localized)" in texts  # at its truth
+    assert len(texts) == 12 and overlapping(fig, labels) == []
+    assert "10 of 12 scans localized, 2 not; 9 right, 1 wrong (1 m, 5 deg)" in fig.axes[0].get_title()
+
+
+def test_plot_with_ground_truth_writes_its_pictures(setup):
+    plot = setup["root"] / "pics_gt"
+    seq = setup["seq"]
+    r = runner.invoke(app, ["localize", str(setup["map"]), str(seq / "velodyne/000001.bin"),
+                            str(seq / "velodyne/000002.bin"), "--gt", "auto", "--rotate", "45", "--k", "4",
+                            "--plot", str(plot)])
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in plot.iterdir()) == [MARKER, "0000_000001.bin.png", "0001_000002.bin.png",
+                                                      "trajectory.png"]
