@@ -26,7 +26,7 @@ LEADER_PX = 12.0
 """A label farther than this from its point gets a line to it."""
 
 
-def _free(box: np.ndarray, placed: np.ndarray, points: np.ndarray, frame: np.ndarray) -> bool:
+def _free(box: np.ndarray, placed: np.ndarray, points: np.ndarray, frame: np.ndarray, point_px: float) -> bool:
     """Whether ``box`` (x0, y0, x1, y1) lies in ``frame`` and off every placed box and point square."""
     if box[0] < frame[0] or box[1] < frame[1] or box[2] > frame[2] or box[3] > frame[3]:
         return False
@@ -36,7 +36,7 @@ def _free(box: np.ndarray, placed: np.ndarray, points: np.ndarray, frame: np.nda
         if hit.any():
             return False
     if len(points):
-        r = POINT_PX + MARGIN_PX
+        r = point_px + MARGIN_PX
         hit = ((points[:, 0] > box[0] - r) & (points[:, 0] < box[2] + r)
                & (points[:, 1] > box[1] - r) & (points[:, 1] < box[3] + r))
         if hit.any():
@@ -44,8 +44,8 @@ def _free(box: np.ndarray, placed: np.ndarray, points: np.ndarray, frame: np.nda
     return True
 
 
-def _spot(p: np.ndarray, w: float, h: float, placed: np.ndarray, points: np.ndarray, frame: np.ndarray
-          ) -> np.ndarray | None:
+def _spot(p: np.ndarray, w: float, h: float, placed: np.ndarray, points: np.ndarray, frame: np.ndarray,
+          point_px: float) -> np.ndarray | None:
     """The first free box of size ``w`` x ``h`` around ``p`` (pixels), or None."""
     for r in RINGS_PX:
         for k in range(DIRECTIONS):
@@ -54,15 +54,16 @@ def _spot(p: np.ndarray, w: float, h: float, placed: np.ndarray, points: np.ndar
             cx = p[0] + dx * r + math.copysign(w / 2, dx) * (abs(dx) > 1e-9)
             cy = p[1] + dy * r + math.copysign(h / 2, dy) * (abs(dy) > 1e-9)
             box = np.array([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2])
-            if _free(box, placed, points, frame):
+            if _free(box, placed, points, frame, point_px):
                 return box
     return None
 
 
 def place_labels(ax, xy: np.ndarray, texts: Sequence[str], *, colour: str = "black", fontsize: float = 8.0,
-                 avoid: np.ndarray | None = None) -> list:
+                 avoid: np.ndarray | None = None, point_px: float = POINT_PX) -> list:
     """Write ``texts[i]`` near ``xy[i]`` (data coordinates) so that no two labels overlap and none covers a
-    point; returns the matplotlib ``Text`` objects. ``avoid``: more (n, 2) points the labels keep off. Call it
+    point; returns the matplotlib ``Text`` objects. ``avoid``: more (n, 2) points the labels keep off;
+    ``point_px``: half the size of a point's marker (pixels). Call it
     once the axes' limits and aspect are final (it draws the figure once to measure)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     labels = [ax.text(x, y, t, fontsize=fontsize, color=colour, zorder=8, ha="left", va="bottom",
@@ -82,7 +83,7 @@ def place_labels(ax, xy: np.ndarray, texts: Sequence[str], *, colour: str = "bla
     for label, p in zip(labels, targets):
         ext = label.get_window_extent(renderer)
         w, h = ext.width + 2, ext.height + 2
-        box = _spot(p, w, h, placed, points, frame)
+        box = _spot(p, w, h, placed, points, frame, point_px)
         if box is None:  # nowhere free: at its point, as before
             box = np.array([p[0] + 4, p[1] + 4, p[0] + 4 + w, p[1] + 4 + h])
         placed = np.vstack([placed, box])
@@ -90,7 +91,7 @@ def place_labels(ax, xy: np.ndarray, texts: Sequence[str], *, colour: str = "bla
         near = np.clip(p, box[:2], box[2:])
         if np.hypot(*(near - p)) > LEADER_PX:
             a, b = to_data.transform(p), to_data.transform(near)
-            ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="0.4", lw=0.6, zorder=7)
+            ax.plot([a[0], b[0]], [a[1], b[1]], "-", color=colour if colour != "black" else "0.3", lw=0.8, zorder=7)
     return labels
 
 

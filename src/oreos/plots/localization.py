@@ -200,7 +200,8 @@ def scan_plot(name: str, res: LocalizationResult, points: np.ndarray | None, pla
         xy = place.candidates_xy[:CANDIDATES_DRAWN]
         inside = (np.abs(xy - centre).max(axis=1) < half) if len(xy) else np.zeros(0, bool)
         texts = [f"{rank}: place {p}" for rank, p in enumerate(place.candidate_places[:CANDIDATES_DRAWN], 1)]
-        labels = place_labels(ax, xy[inside], [t for t, k in zip(texts, inside) if k], colour="tab:blue")
+        labels = place_labels(ax, xy[inside], [t for t, k in zip(texts, inside) if k], colour="tab:blue",
+                              point_px=7.0)
     return fig, labels
 
 
