@@ -7,6 +7,7 @@
   :mod:`~oreos.evaluation.benchmark_run` (retrieval and verified localization),
   :mod:`~oreos.evaluation.benchmark_pose`, :mod:`~oreos.evaluation.benchmark_real` (real frames),
   :mod:`~oreos.evaluation.benchmark_report` and :mod:`~oreos.evaluation.pages` (the pages);
+- a localization against its ground truth (``oreos localize --gt``): :mod:`~oreos.evaluation.truth`;
 - realism and calibration of the simulator: :mod:`~oreos.evaluation.realism`, :mod:`~oreos.evaluation.rig`,
   :mod:`~oreos.evaluation.loop_closure`.
 """
