@@ -204,8 +204,8 @@ def read_pose_topic(bag: Any, path: Path, topic: str) -> PoseTrack:
             ns = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
             try:
                 T = pose_of_message(msg)
-            except ValueError:
-                log.warning("%s: a %s message at %.3f s has a zero quaternion; left out", path, topic, (ns or t_ns) / 1e9)
+            except ValueError as exc:
+                log.warning("%s: a %s message at %.3f s: %s; left out", path, topic, (ns or t_ns) / 1e9, exc)
                 continue
             if not np.isfinite(T).all():
                 log.warning("%s: a %s message at %.3f s holds NaN or inf; left out", path, topic, (ns or t_ns) / 1e9)
