@@ -139,13 +139,16 @@ def test_the_trajectory_names_every_scan_apart_failures_too():
     assert overlapping(fig, labels) == []
     assert "not localized, no pose to draw: gone.bin" in fig.axes[0].get_title()
     truths = [TruthPicture(at(0.5 * i), 0.0, 0.0, True, "1 m, 5 deg") for i in range(10)]
-    truths[3] = TruthPicture(at(5.0), 3.5, 0.0, False, "1 m, 5 deg")
+    truths[3] = TruthPicture(at(5.0), 3.5, 1.5, False, "1 m, 5 deg")
+    truths[4] = TruthPicture(at(2.0), 0.2, 0.5, True, "1 m, 5 deg")
     truths += [TruthPicture(at(6.5), thresholds="1 m, 5 deg"), TruthPicture(at(7.0), thresholds="1 m, 5 deg")]
     fig, labels = trajectory_plot("m", map_xy, names, results, truths)
     texts = [t.get_text() for t in labels]
     assert "000003_r090.pcd (wrong)" in texts and "gone.bin (not localized)" in texts  # at its truth
     assert len(texts) == 12 and overlapping(fig, labels) == []
-    assert "10 of 12 scans localized, 2 not; 9 right, 1 wrong (1 m, 5 deg)" in fig.axes[0].get_title()
+    title = fig.axes[0].get_title()
+    assert "10 of 12 scans localized, 2 not; 9 right, 1 wrong (1 m, 5 deg)" in title
+    assert "error median 0.00 m, 0.00 deg, max 3.50 m, 1.50 deg" in title  # the localized ten's, not the failures'
 
 
 def test_plot_with_ground_truth_writes_its_pictures(setup):

@@ -257,8 +257,8 @@ def trajectory_plot(title: str, map_xy: np.ndarray, names: Sequence[str], result
     _legend(ax, "best")
     n_fail = len(results) - len(ok)
     head = f"{title}\n{len(ok)} of {len(results)} scans localized, {n_fail} not"
-    if truths is not None:
-        head += f"; {len(ok) - len(wrong)} right, {len(wrong)} wrong ({truths[0].thresholds})" if truths else ""
+    if truths:
+        head += f"; {len(ok) - len(wrong)} right, {len(wrong)} wrong ({truths[0].thresholds})" + _errors(truths)
     fig.tight_layout()
     xy, texts, nowhere = _scan_labels(names, results, truths, ok, wrong)
     if nowhere:
@@ -270,6 +270,17 @@ def trajectory_plot(title: str, map_xy: np.ndarray, names: Sequence[str], result
 
     labels = place_labels(ax, xy, texts, fontsize=7, avoid=map_xy)
     return fig, labels
+
+
+def _errors(truths: Sequence[TruthPicture]) -> str:
+    """``; error median 0.03 m, 0.02 deg, max 0.19 m, 0.24 deg`` of the localized scans (as the summary line
+    says it), ``""`` where none was localized."""
+    m = np.array([t.error_m for t in truths if t.right is not None], dtype=np.float64)
+    d = np.array([t.error_yaw_deg for t in truths if t.right is not None], dtype=np.float64)
+    if not len(m):
+        return ""
+    return (f"\nerror median {np.median(m):.2f} m, {np.median(d):.2f} deg, "
+            f"max {m.max():.2f} m, {d.max():.2f} deg")
 
 
 def _scan_labels(names: Sequence[str], results: Sequence[LocalizationResult], truths: Sequence[TruthPicture] | None,
