@@ -149,6 +149,11 @@ def test_the_trajectory_names_every_scan_apart_failures_too():
     title = fig.axes[0].get_title()
     assert "10 of 12 scans localized, 2 not; 9 right, 1 wrong (1 m, 5 deg)" in title
     assert "error median 0.00 m, 0.00 deg, max 3.50 m, 1.50 deg" in title  # the localized ten's, not the failures'
+    ax = fig.axes[0]
+    assert "ground truth" in [t.get_text() for t in ax.get_legend().get_texts()]
+    errors = [ln for ln in ax.lines if ln.get_color() == "black" and len(ln.get_xdata()) == 2]
+    assert len(errors) == 10  # a line from the truth to the pose, for each localized scan
+    assert max(abs(ln.get_xdata()[1] - ln.get_xdata()[0]) for ln in errors) == 3.5  # scan 3's, 3.5 m off
 
 
 def test_plot_with_ground_truth_writes_its_pictures(setup):
