@@ -146,6 +146,20 @@ def street_kitti_and_tiny_eq(root: Path) -> tuple[StreetDataset, Path, Path]:
     return ds, seq, weights
 
 
+def street_kitti_map(root: Path) -> tuple[StreetDataset, Path, Path]:
+    """:func:`street_kitti_and_tiny_eq` and its map, built by ``oreos build-map`` (every scan a place):
+    (the dataset, the sequence folder, the map folder)."""
+    from typer.testing import CliRunner
+
+    from oreos.cli.main import app
+
+    ds, seq, weights = street_kitti_and_tiny_eq(root)
+    out = root / "map"
+    r = CliRunner().invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    return ds, seq, out
+
+
 def street_map_with_queries(root: Path) -> dict[str, Path]:
     """A map of the street (tiny oreos-eq weights, built by ``oreos build-map``) and a folder of two queries:
     ``a_turned.bin`` (scan 2 turned by 90 deg) and ``b_broken.bin`` (not a scan)."""

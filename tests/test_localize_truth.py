@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from localize_helpers import StreetDataset, street_kitti_and_tiny_eq, street_world
+from localize_helpers import StreetDataset, street_kitti_map, street_world
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
@@ -85,10 +85,7 @@ def test_the_rotate_option():
 def street(tmp_path_factory):
     """A 4-place street map (KITTI layout with poses/00.txt and times.txt) and a scan of another street."""
     root = tmp_path_factory.mktemp("truth")
-    ds, seq, weights = street_kitti_and_tiny_eq(root)
-    out = root / "map"
-    r = runner.invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
-    assert r.exit_code == 0, r.output
+    ds, seq, out = street_kitti_map(root)
     elsewhere = root / "elsewhere.bin"
     StreetDataset(street_world(seed=5), n=3, step_m=15.0).read_points(1).astype(np.float32).tofile(elsewhere)
     scans = [seq / "velodyne" / f"{i:06d}.bin" for i in range(4)]

@@ -8,7 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
-from localize_helpers import street_kitti_and_tiny_eq
+from localize_helpers import street_kitti_map
 from typer.testing import CliRunner
 
 from oreos.cli.main import app
@@ -40,10 +40,7 @@ def cam_street(tmp_path_factory):
     """The street's map, and the same scans as a KITTI sequence whose poses are cam0's under a calib with an
     axis swap: a forgotten calib puts them metres off (and on other axes)."""
     root = tmp_path_factory.mktemp("camframe")
-    ds, seq, weights = street_kitti_and_tiny_eq(root)
-    out = root / "map"
-    r = runner.invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out", str(out)])
-    assert r.exit_code == 0, r.output
+    ds, seq, out = street_kitti_map(root)
     cam = root / "cam" / "sequences" / "00"
     shutil.copytree(seq / "velodyne", cam / "velodyne")
     shutil.copy(seq / "times.txt", cam / "times.txt")

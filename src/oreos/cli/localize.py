@@ -116,16 +116,19 @@ def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
 
 def poses_header(fmt: str, map_dir: Path, n_rows: int, n_scans: int, timed: bool) -> list[str]:
     """The comment lines of a --poses-out file: what a row is."""
-    lines = [f"oreos localize in the map {map_dir}: the {n_rows} localized scans of {n_scans} (failures have no row), "
-             "in scan order; each pose is T_world_lidar, the scan's LiDAR frame in the map's world frame"]
+    return [f"oreos localize in the map {map_dir}: the {n_rows} localized scans of {n_scans} (failures have no row), "
+            "in scan order; each pose is T_world_lidar, the scan's LiDAR frame in the map's world frame",
+            *format_lines(fmt, timed, "0-based, failures counted")]
+
+
+def format_lines(fmt: str, timed: bool, index: str = "0-based") -> list[str]:
+    """The comment lines that say a poses file's format and what its ``t`` is (``index``: how a scan's index
+    is counted where ``t`` is that)."""
     if fmt == "kitti":
-        lines.append("format KITTI: r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz (3x4 row-major), no time column")
-    else:
-        lines.append("format TUM: t x y z qx qy qz qw (m, unit quaternion, qw >= 0)")
-        lines.append("t: the scan's time in seconds (a bag message's header stamp, KITTI times.txt, an NCLT file name)"
-                     if timed else "t: the scan's index in the run (0-based, failures counted), not a time: "
-                     "not every scan's time is known")
-    return lines
+        return ["format KITTI: r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz (3x4 row-major), no time column"]
+    return ["format TUM: t x y z qx qy qz qw (m, unit quaternion, qw >= 0)",
+            "t: the scan's time in seconds (a bag message's header stamp, KITTI times.txt, an NCLT file name)"
+            if timed else f"t: the scan's index in the run ({index}), not a time: not every scan's time is known"]
 
 
 def _show_progress(n: int, as_json: bool) -> bool:

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from oreos.cli.common import err_console, handle_errors, on_interrupt
-from oreos.cli.localize import PosesFormat, poses_format_of
+from oreos.cli.localize import PosesFormat, format_lines, poses_format_of
 from oreos.cli.options import Gt, GtPoseTopic, Rotate, Topic, TurnSeed
 
 
@@ -18,16 +18,9 @@ def truth_header(fmt: str, n: int, source: str, timed: bool, rotate: float | str
         turned = f", each turned as --rotate random --seed {seed} turns it"
     elif rotate is not None:
         turned = f", each turned as --rotate {rotate:g} turns it"
-    lines = [f"oreos poses: the ground truth of {n} scans, in the order (and with the times) of oreos localize "
-             f"--poses-out, from {source}{turned}; each pose is T_world_lidar, the scan's LiDAR frame in its "
-             "dataset's world frame (that of a map built from it)"]
-    if fmt == "kitti":
-        lines.append("format KITTI: r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz (3x4 row-major), no time column")
-    else:
-        lines.append("format TUM: t x y z qx qy qz qw (m, unit quaternion, qw >= 0)")
-        lines.append("t: the scan's time in seconds (a bag message's header stamp, KITTI times.txt, an NCLT file name)"
-                     if timed else "t: the scan's index in the run (0-based), not a time: not every scan's time is known")
-    return lines
+    return [f"oreos poses: the ground truth of {n} scans, in the order (and with the times) of oreos localize "
+            f"--poses-out, from {source}{turned}; each pose is T_world_lidar, the scan's LiDAR frame in its "
+            "dataset's world frame (that of a map built from it)", *format_lines(fmt, timed)]
 
 
 def register(app: typer.Typer) -> None:
