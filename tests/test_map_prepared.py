@@ -30,6 +30,7 @@ from oreos.map.manifest import MANIFEST, MAP_LAYOUT, with_digest
 from oreos.map.ops import add_session, merge_maps, reindex, remove_session
 from oreos.map.place_map import PlaceMap
 from oreos.map.spectra import has_azimuth, spectra_shape, w_spectra
+from oreos.models import inference
 from oreos.models.base import ModelConfig
 from oreos.models.circular import normalize_orientation
 from oreos.models.registry import build_model
@@ -166,11 +167,12 @@ def test_reranking_from_stored_spectra_gives_the_same_order(tiny_eq):
         assert np.diff(ref.similarity).min() < 1e-3  # neighbours in the order closer than float16 spectra would keep
         np.testing.assert_allclose(got.similarity, ref.similarity, atol=1e-6)
         np.testing.assert_array_equal(got.delta_deg, ref.delta_deg)
-        np.testing.assert_allclose(got.correlation.numpy(), ref.correlation.numpy(), atol=1e-6)
-        d_ref, c_ref = tiny_eq.yaw_from_correlation(ref.correlation[:5])
-        d_got, c_got = tiny_eq.yaw_from_correlation(got.correlation[:5])
-        np.testing.assert_allclose(d_got.numpy(), d_ref.numpy(), atol=1e-3)
-        np.testing.assert_allclose(c_got.numpy(), c_ref.numpy(), atol=1e-4)
+        assert isinstance(got.correlation, np.ndarray)  # numpy, as from w: no torch in the query path
+        np.testing.assert_allclose(got.correlation, ref.correlation, atol=1e-6)
+        d_ref, c_ref = inference.yaw_from_correlation(tiny_eq, ref.correlation[:5])
+        d_got, c_got = inference.yaw_from_correlation(tiny_eq, got.correlation[:5])
+        np.testing.assert_allclose(d_got, d_ref, atol=1e-3)
+        np.testing.assert_allclose(c_got, c_ref, atol=1e-4)
 
 
 # ------------------------------------------------------------------ the target

@@ -66,12 +66,12 @@ class RunSummary:
 
 def summarize(results: list[LocalizationResult]) -> RunSummary:
     """The summary of a run from its results, in any order."""
-    import numpy as np
+    import statistics  # not numpy's median: it imports numpy.ma (tens of ms at the end of every run)
 
     status = Counter(r.status for r in results)
-    read = [r.timings_ms.get("total", 0.0) for r in results if r.status != "unreadable"]
+    read = [float(r.timings_ms.get("total", 0.0)) for r in results if r.status != "unreadable"]
     return RunSummary(len(results), status["ok"], status["unreadable"],
-                      float(np.median(read)) if read else float("nan"))
+                      float(statistics.median(read)) if read else float("nan"))
 
 
 def _cell(x: float, nd: int = 2) -> str:
@@ -205,13 +205,12 @@ def register(app: typer.Typer) -> None:
         localized; 1 some file could not be read (or the map or an option is
         bad: one 'error:' line); 2 a usage error of the command line.
         """
-        import torch
-
         from oreos.errors import ConfigError
         from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
         from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
+        from oreos.models.onnx_runtime import set_inference_threads
 
-        torch.set_num_threads(threads)
+        set_inference_threads(threads)  # torch is imported only for a model the ONNX runtime cannot run
         if poses_format is not None and poses_out is None and gt_out is None:
             raise ConfigError("--poses-format says the format of --poses-out; give --poses-out FILE")
         if gt_out is not None and gt is None and pose_topic is None:
@@ -229,6 +228,8 @@ def register(app: typer.Typer) -> None:
             check_output(plot, "plots", inputs=[map_dir, *scans], option="--plot")
         if rerun is not None:
             from oreos.plots.rerun_recording import require_rerun
+
+            from oreos.io.trajectory_writers import check_trajectory_out
 
             require_rerun()
             check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")

@@ -49,7 +49,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -73,8 +73,10 @@ from oreos.map.manifest import ARRAY_DTYPES, CLOUD_SCALE_M, check_arrays  # noqa
 from oreos.map.manifest import read_manifest as _read_manifest
 from oreos.map.spectra import spectra_shape
 from oreos.map.store import FileGuard, fd_path, one_version
-from oreos.models.base import DescriptorModel
 from oreos.sensors.presets import SensorPreset
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 log = logging.getLogger(__name__)
 
