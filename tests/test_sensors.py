@@ -26,7 +26,7 @@ from oreos.sim.world import World, WorldConfig
 runner = CliRunner()
 
 # name: rows, cols, beams, top beam, bottom beam (deg), from the datasheets / manuals cited in sensors.py
-PRESETS = {
+SPINNING = {
     "hdl64": (64, 900, 64, 2.0, -24.8),
     "hdl32": (32, 900, 32, 10.67, -30.67),
     "vlp16": (16, 900, 16, 15.0, -15.0),
@@ -37,6 +37,12 @@ PRESETS = {
     "os0-64": (64, 1024, 64, 45.0, -45.0),
     "overlapnet": (64, 900, 64, 2.0, -24.8),
 }
+# no rings (rows spread over the field of view): rows, cols, rows, top and bottom of the field of view (deg)
+NON_REPETITIVE = {
+    "avia": (154, 141, 154, 38.6, -38.6),
+    "mid360": (118, 720, 118, 52.0, -7.0),
+}
+PRESETS = SPINNING | NON_REPETITIVE
 
 
 def beam_points(sensor: SensorPreset, r: float = 20.0, n_az: int = 360) -> np.ndarray:
@@ -72,7 +78,7 @@ def test_preset_shape_and_beams(name):
 
 
 def test_field_of_view_from_the_elevations():
-    spans = {n: float(get_sensor(n).beam_elevations()[0] - get_sensor(n).beam_elevations()[-1]) for n in PRESETS}
+    spans = {n: float(get_sensor(n).beam_elevations()[0] - get_sensor(n).beam_elevations()[-1]) for n in SPINNING}
     assert spans["os0-64"] == pytest.approx(90.0, abs=1e-4)
     assert spans["os1-128"] == pytest.approx(45.0, abs=1e-4)
     assert spans["os1-64"] == pytest.approx(33.2, abs=1e-4)
@@ -322,7 +328,7 @@ def _on_beams(points: np.ndarray, params: LidarParams) -> np.ndarray:
     return np.where(err[np.arange(len(points)), best] < 0.01, best, -1)
 
 
-@pytest.mark.parametrize("name", list(PRESETS) + ["yaml"])
+@pytest.mark.parametrize("name", list(SPINNING) + ["yaml"])
 def test_simulated_scan_lies_on_the_sensors_beams(town, tmp_path, name):
     traj, cache = town
     sensor = str(write_yaml(tmp_path / "my.yaml", MY)) if name == "yaml" else name
@@ -374,3 +380,59 @@ def test_yaml_sensor_with_a_blocked_field_simulates_no_return_there(town, tmp_pa
     assert len(pts) > 0.2 * p.n_beams * AZ and not (np.abs(az) < 44.0).any()
     free = cast_scan(cache, traj.poses[2], dataclasses.replace(p, blocked_fov_deg=()), np.random.default_rng(0))
     assert (np.abs(np.degrees(np.arctan2(free[:, 1], free[:, 0]))) < 44.0).mean() > 0.1
+
+
+# ------------------------------------------------------------------ limited-field and non-repetitive LiDARs (issue 28)
+def _at(az_deg: float, el_deg: float, r: float = 10.0) -> np.ndarray:
+    a, e = np.radians(az_deg), np.radians(el_deg)
+    return np.array([[r * np.cos(e) * np.cos(a), r * np.cos(e) * np.sin(a), r * np.sin(e)]], np.float32)
+
+
+def test_the_avias_columns_span_its_own_field_of_view():
+    """70.4 deg over 141 columns (0.499 deg each), clockwise from its left edge like a spinning LiDAR's image;
+    a point beside the view is outside it (dropped), not squeezed into the edge column."""
+    avia = get_sensor("avia")
+    assert (avia.azimuth_min_deg, avia.azimuth_max_deg, avia.full_circle, avia.has_rings) == (-35.2, 35.2, False, False)
+    assert avia.deg_per_col == pytest.approx(70.4 / 141)
+
+    def col(az: float) -> int:
+        img = project(_at(az, 0.0), avia)
+        hit = np.argwhere(img != EMPTY)
+        return int(hit[0, 1]) if len(hit) else -1
+
+    assert col(0.1) == 70 and col(-0.1) == 70  # the axis: u = (35.2 - az) / 70.4 * 141 = 70.3 / 70.5
+    assert col(35.0) == 0 and col(-35.0) == 140
+    assert col(36.0) == -1 and col(90.0) == -1 and col(-120.0) == -1
+    # rows over +-38.6 deg: v = floor((1 - (el + 38.6) / 77.2) * 154): +38 deg in row 1, 0 deg in row 77
+    assert np.argwhere(project(_at(0.0, 38.0), avia) != EMPTY)[0, 0] == 1
+    assert np.argwhere(project(_at(0.0, 0.0), avia) != EMPTY)[0, 0] == 77
+
+
+def test_a_real_avia_keyframe_fills_its_columns(shared_data):
+    """Issue 28: in its own image an Avia scan is not mostly empty columns (in a 360 deg one it fills a fifth)."""
+    pts = read_scan(shared_data / "avia/hku_mb/scans/000200.pcd")
+    own = project(pts, "avia")
+    assert ((own != EMPTY).mean(axis=0) >= 0.02).mean() > 0.95 and rows_with_returns(own) > 0.9 * own.shape[0]
+    wide = project(pts, "os0-64")
+    assert ((wide != EMPTY).any(axis=0)).mean() < 0.25
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"scan_pattern": "rosette", "points_per_s": 240000}, "vertical_angles_deg: a rosette LiDAR has no rings"),
+    ({"scan_pattern": "spiral"}, "scan_pattern: Input should be 'spinning', 'rosette' or 'non-repetitive'"),
+    ({"azimuth_min_deg": 30.0, "azimuth_max_deg": -30.0}, "azimuth_max_deg: -30 must be above azimuth_min_deg 30"),
+])
+def test_malformed_pattern_fields_are_one_line(tmp_path, change, message):
+    path = write_yaml(tmp_path / "bad.yaml", MY | change)
+    with pytest.raises(SensorError, match=rf"^{path}: {message}"):
+        get_sensor(str(path))
+
+
+def test_a_rosette_sensor_file_without_its_point_rate_is_refused(tmp_path):
+    data = {k: v for k, v in MY.items() if k != "vertical_angles_deg"} | {
+        "fov_up_deg": 38.6, "fov_down_deg": -38.6, "scan_pattern": "rosette", "azimuth_min_deg": -35.2,
+        "azimuth_max_deg": 35.2}
+    with pytest.raises(SensorError, match="points_per_s: a rosette LiDAR needs its returns a second"):
+        get_sensor(str(write_yaml(tmp_path / "r.yaml", data)))
+    s = get_sensor(str(write_yaml(tmp_path / "ok.yaml", data | {"points_per_s": 100000})))
+    assert (s.scan_pattern, s.points_per_s, s.beam_elevations_deg, s.full_circle) == ("rosette", 100000, (), False)

@@ -99,3 +99,46 @@ def test_sensor_errors():
         LidarParams.from_sensor("hdl64", 3)
     with pytest.raises(SensorError, match="unknown sensor"):
         LidarParams.from_sensor("nope")
+
+
+# ------------------------------------------------------------------ LiDARs without rings (issue 28)
+@pytest.mark.parametrize(("name", "span_az"), [("avia", 70.4), ("mid360", 360.0)])
+def test_a_pattern_scan_lies_in_its_field_of_view_and_never_repeats(drive, name, span_az):
+    from oreos.sim.patterns import pattern_rays
+
+    traj, world = drive
+    s = get_sensor(name)
+    p = LidarParams.from_sensor(name)
+    assert p.pattern == s.scan_pattern and p.points_per_frame == round(s.points_per_s * s.frame_s)
+    a, _ = _scan(world, traj.poses[3], name, seed=0)
+    b, _ = _scan(world, traj.poses[3], name, seed=1)
+    for pts in (a, b):
+        r = np.linalg.norm(pts[:, :3], axis=1)
+        az = np.degrees(np.arctan2(pts[:, 1], pts[:, 0]))
+        el = np.degrees(np.arcsin(pts[:, 2] / r))
+        assert np.all((az >= s.azimuth_min_deg - 0.01) & (az <= s.azimuth_max_deg + 0.01))
+        assert np.all((el >= s.fov_down_deg - 0.5) & (el <= s.fov_up_deg + 0.5))  # (range noise moves a point)
+        assert 0.2 * p.points_per_frame < len(pts) < p.points_per_frame  # sky and dropout give no return
+        assert np.ptp(az) > 0.95 * span_az
+    # the same pose, another start on the pattern: no direction of one scan is another's
+    da = pattern_rays(p.pattern, 2000, p.points_per_s, p.pattern_fov_deg, 10.0)
+    db = pattern_rays(p.pattern, 2000, p.points_per_s, p.pattern_fov_deg, 10.0 + s.frame_s)
+    assert np.min(np.linalg.norm(da[:, None] - db[None, :2000:7], axis=-1)) > 1e-6
+    assert not np.array_equal(a[:100, :3], b[:100, :3])
+
+
+def test_a_longer_frame_covers_more_of_the_avias_field_of_view():
+    """The non-repetitive pattern accumulates: 4 frames' rays fill far more 0.2-deg cells of the view than one."""
+    from oreos.sim.patterns import pattern_rays
+
+    p = LidarParams.from_sensor("avia")
+
+    def cells(n: int) -> int:
+        d = pattern_rays(p.pattern, n, p.points_per_s, p.pattern_fov_deg, 3.0)
+        az = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+        el = np.degrees(np.arcsin(d[:, 2]))
+        return len(np.unique(np.floor(az / 0.2).astype(int) * 10_000 + np.floor(el / 0.2).astype(int)))
+
+    one, four = cells(p.points_per_frame), cells(4 * p.points_per_frame)
+    assert four > 1.8 * one
+    assert p.points_per_frame == 24_000  # 240,000 points/s at 10 Hz (the Avia's datasheet)

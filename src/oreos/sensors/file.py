@@ -19,6 +19,12 @@ The file holds one mapping::
     beam_z_offsets_m: [...]   # optional (simulator): each laser's height above the origin
     blocked_fov_deg: [[-30, 30, -90, 90]]   # optional (simulator): what the rig blocks, [azimuth from, to,
                               #   elevation from, to] in degrees (azimuth counter-clockwise from +x)
+    azimuth_min_deg: -35.2    # optional: a limited horizontal field of view (default -180..180); the
+    azimuth_max_deg: 35.2     #   image's columns span it only
+    scan_pattern: rosette     # optional: spinning (default; rings), rosette or non-repetitive (no rings:
+                              #   give fov_up_deg / fov_down_deg, not vertical_angles_deg)
+    points_per_s: 240000      # a rosette or non-repetitive LiDAR (simulator): returns a second
+    frame_s: 0.1              # optional: the time one scan accumulates
     description: "..."        # optional
 
 With ``vertical_angles_deg`` alone the image's field of view is centred on the
@@ -45,7 +51,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from oreos.errors import SensorError
-from oreos.sensors.presets import PLATFORMS, SENSORS, SensorPreset, rows_centred_fov
+from oreos.sensors.presets import PLATFORMS, SCAN_PATTERNS, SENSORS, SensorPreset, rows_centred_fov
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +76,11 @@ class SensorSpec(BaseModel):
     platform: Literal["car", "small", "none"] = "car"
     beam_z_offsets_m: list[float] | None = Field(None, max_length=2048)
     blocked_fov_deg: list[list[float]] | None = Field(None, max_length=64)
+    azimuth_min_deg: float = Field(-180.0, ge=-180.0, le=180.0)
+    azimuth_max_deg: float = Field(180.0, ge=-180.0, le=180.0)
+    scan_pattern: Literal["spinning", "rosette", "non-repetitive"] = "spinning"
+    points_per_s: int = Field(0, ge=0, le=100_000_000)
+    frame_s: float = Field(0.1, gt=0.0, le=10.0)
     description: str = Field("", max_length=200)
 
     @field_validator("name")
@@ -121,6 +132,16 @@ class SensorSpec(BaseModel):
             if beams and (beams[0] > up + 1e-6 or beams[-1] < down - 1e-6):
                 raise _FieldError("vertical_angles_deg", f"beams {beams[0]:g}..{beams[-1]:g} deg leave the "
                                                          f"field of view {down:g}..{up:g} deg")
+        if self.azimuth_min_deg >= self.azimuth_max_deg:
+            raise _FieldError("azimuth_max_deg", f"{self.azimuth_max_deg:g} must be above azimuth_min_deg "
+                                                 f"{self.azimuth_min_deg:g}")
+        if self.scan_pattern != "spinning":
+            if self.vertical_angles_deg is not None:
+                raise _FieldError("vertical_angles_deg", f"a {self.scan_pattern} LiDAR has no rings: give fov_up_deg "
+                                                         "and fov_down_deg instead")
+            if self.points_per_s < 1000:
+                raise _FieldError("points_per_s", f"a {self.scan_pattern} LiDAR needs its returns a second (1000 "
+                                                  f"or more), got {self.points_per_s}")
         if self.min_range_m >= self.max_range_m:
             raise _FieldError("min_range_m", f"{self.min_range_m:g} must be below max_range_m {self.max_range_m:g}")
         n = len(self.vertical_angles_deg) if self.vertical_angles_deg else self.rows
@@ -171,6 +192,8 @@ def sensor_from_dict(data: Any, where: str | Path) -> SensorPreset:
 def spec_to_preset(spec: SensorSpec) -> SensorPreset:
     if spec.vertical_angles_deg is not None:
         beams = tuple(float(a) for a in spec.vertical_angles_deg)
+    elif spec.scan_pattern != "spinning":
+        beams = ()  # no rings: rows spread over the field of view
     else:
         assert spec.fov_up_deg is not None and spec.fov_down_deg is not None
         beams = tuple(float(a) for a in _linspace(spec.fov_up_deg, spec.fov_down_deg, spec.rows))
@@ -185,6 +208,8 @@ def spec_to_preset(spec: SensorSpec) -> SensorPreset:
         mount_pitch_deg=float(spec.mount_pitch_deg), range_noise_m=float(spec.range_noise_m), description=spec.description,
         beam_z_offsets_m=tuple(float(z) for z in spec.beam_z_offsets_m or ()), platform=spec.platform,
         blocked_fov_deg=tuple(tuple(float(a) for a in b) for b in spec.blocked_fov_deg or ()),
+        azimuth_min_deg=float(spec.azimuth_min_deg), azimuth_max_deg=float(spec.azimuth_max_deg),
+        scan_pattern=spec.scan_pattern, points_per_s=int(spec.points_per_s), frame_s=float(spec.frame_s),
     )
 
 
@@ -194,7 +219,7 @@ def _linspace(a: float, b: float, n: int) -> list[float]:
 
 def sensor_record(sensor: SensorPreset) -> dict[str, Any]:
     """The whole definition of ``sensor`` as a JSON- and YAML-able dict (a sensor file's fields)."""
-    assert sensor.platform in PLATFORMS
+    assert sensor.platform in PLATFORMS and sensor.scan_pattern in SCAN_PATTERNS
     rec: dict[str, Any] = {
         "name": sensor.name, "rows": sensor.rows, "cols": sensor.cols,
         "vertical_angles_deg": [float(a) for a in sensor.beam_elevations_deg or sensor.beam_elevations()],
@@ -209,6 +234,12 @@ def sensor_record(sensor: SensorPreset) -> dict[str, Any]:
         rec["beam_z_offsets_m"] = [float(z) for z in sensor.beam_z_offsets_m]
     if sensor.blocked_fov_deg:
         rec["blocked_fov_deg"] = [[float(a) for a in b] for b in sensor.blocked_fov_deg]
+    if not sensor.full_circle:
+        rec["azimuth_min_deg"], rec["azimuth_max_deg"] = float(sensor.azimuth_min_deg), float(sensor.azimuth_max_deg)
+    if not sensor.has_rings:  # no rings: the field of view, not beams
+        del rec["vertical_angles_deg"]
+        rec.update(scan_pattern=sensor.scan_pattern, points_per_s=int(sensor.points_per_s),
+                   frame_s=float(sensor.frame_s))
     return rec
 
 

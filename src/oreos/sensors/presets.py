@@ -13,7 +13,11 @@ manual (63-9243, laser table), VLP-32C user manual (63-9325 Rev C, Table 9-6
 repeatability +-1.5 / 3 / 10 cm at SNR 250 / 100 / 12, vertical field of view
 +-16.6 deg for 64 beams and +-22.5 deg for 128, 512 / 1024 / 2048 columns) and
 the Ouster OS0 datasheet (90 deg vertical field of view, about 50 m at 80 %
-reflectivity). Mount heights are of the platforms, not of the sensors: KITTI's
+reflectivity), the Livox Avia user manual (v1.0 2020.10, Specifications: a non-repetitive scan of
+70.4 deg (horizontal) x 77.2 deg (vertical), 240,000 points/s first return, range precision 2 cm at
+20 m, 450 m at 80 % reflectivity) and the Livox Mid-360 user manual (v1.0 2023.01, Specifications:
+360 deg x -7..+52 deg, non-repetitive, 200,000 points/s, 70 m at 80 % / 40 m at 10 % reflectivity,
+0.1 m blind zone, range precision 2 cm at 10 m). Mount heights are of the platforms, not of the sensors: KITTI's
 1.73 m, and for the Ouster OS1-64 1.57 m, which puts the simulated scans' fitted
 road plane where the real MulRan scans have theirs (1.47 m under the sensor,
 ``scripts/realism.py``; the fit sits about 0.1 m above the simulated road, on its
@@ -27,9 +31,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from oreos.errors import SensorError
 
 PLATFORMS: tuple[str, ...] = ("car", "small", "none")
 """The ego vehicle the simulator puts under the sensor: a station wagon, a small robot, nothing."""
+
+SCAN_PATTERNS: tuple[str, ...] = ("spinning", "rosette", "non-repetitive")
+"""How a LiDAR's returns cover its field of view: ``spinning`` (rings: beams at fixed elevations turned
+about z), ``rosette`` (Livox Avia: two counter-rotating prisms trace rose petals over a limited field of
+view, never the same twice) or ``non-repetitive`` (Livox Mid-360: 360 deg, elevations that never repeat)."""
 
 
 @dataclass(frozen=True)
@@ -65,14 +75,48 @@ class SensorPreset:
     LiDAR, the roof ahead of it), as ``(azimuth_from, azimuth_to, elevation_from, elevation_to)`` in degrees
     (sensor frame, azimuth counter-clockwise from +x): the simulator gives no return there (the ``rig``
     realism effect)."""
+    azimuth_min_deg: float = -180.0
+    azimuth_max_deg: float = 180.0
+    """The horizontal field of view (sensor frame, counter-clockwise from +x): -180..180 for a spinning LiDAR.
+    A limited one's image columns span only this range (:mod:`oreos.sensors.projection`): what lies beside it
+    is outside the view, not a missing return."""
+    scan_pattern: str = "spinning"
+    """One of :data:`SCAN_PATTERNS`."""
+    points_per_s: int = 0
+    """Returns a second of a non-repetitive LiDAR (datasheet): the simulator casts ``points_per_s * frame_s``
+    rays a scan along its pattern (0 for a spinning one: ``beams * azimuth_samples``)."""
+    frame_s: float = 0.1
+    """The time one scan accumulates (10 Hz)."""
 
     @property
     def fov_deg(self) -> float:
         return abs(self.fov_up_deg) + abs(self.fov_down_deg)
 
+    def __post_init__(self) -> None:
+        if self.scan_pattern not in SCAN_PATTERNS:
+            raise SensorError(f"sensor {self.name!r}: scan_pattern {self.scan_pattern!r} unknown; choose one of: "
+                              f"{', '.join(SCAN_PATTERNS)}")
+        if not -180.0 <= self.azimuth_min_deg < self.azimuth_max_deg <= 180.0:
+            raise SensorError(f"sensor {self.name!r}: azimuth {self.azimuth_min_deg:g}..{self.azimuth_max_deg:g} deg "
+                              "must rise within -180..180 deg")
+
+    @property
+    def azimuth_span_deg(self) -> float:
+        return self.azimuth_max_deg - self.azimuth_min_deg
+
+    @property
+    def full_circle(self) -> bool:
+        """Whether the image's columns go all around (a yaw is then a roll of the columns)."""
+        return self.azimuth_span_deg >= 360.0
+
+    @property
+    def has_rings(self) -> bool:
+        """A spinning LiDAR: its returns lie on rings (beams at fixed elevations)."""
+        return self.scan_pattern == "spinning"
+
     @property
     def deg_per_col(self) -> float:
-        return 360.0 / self.cols
+        return self.azimuth_span_deg / self.cols
 
     @property
     def n_beams(self) -> int:
@@ -212,6 +256,22 @@ SENSORS: dict[str, SensorPreset] = {
         "os0-64", _uniform(45.0, -45.0, 64), 1024, max_range_m=50.0, min_range_m=0.3,
         azimuth_samples=1024, mount_height_m=1.73, range_noise_m=0.03,
         description="Ouster OS0-64 (ultra-wide), 1024 x 10 Hz",
+    ),
+    # Livox Avia (user manual v1.0, Specifications): non-repetitive rosette over 70.4 x 77.2 deg, 240,000 points/s,
+    # 2 cm at 20 m, 450 m at 80 % reflectivity; closer than 1 m dropped (FAST-LIO's Avia setting, as in the real
+    # keyframes of ../shared/data/avia). Image: 0.5 deg pixels over its own field of view only.
+    "avia": SensorPreset(
+        name="avia", rows=154, cols=141, fov_up_deg=38.6, fov_down_deg=-38.6, max_range_m=450.0, min_range_m=1.0,
+        azimuth_min_deg=-35.2, azimuth_max_deg=35.2, scan_pattern="rosette", points_per_s=240_000,
+        azimuth_samples=720, mount_height_m=1.3, range_noise_m=0.02, platform="small",
+        description="Livox Avia, 70.4 x 77.2 deg non-repetitive rosette, 10 Hz",
+    ),
+    # Livox Mid-360 (user manual v1.0, Specifications): 360 x -7..+52 deg non-repetitive, 200,000 points/s,
+    # 70 m at 80 % reflectivity, 0.1 m blind zone, 2 cm at 10 m. Image: 0.5 deg pixels.
+    "mid360": SensorPreset(
+        name="mid360", rows=118, cols=720, fov_up_deg=52.0, fov_down_deg=-7.0, max_range_m=70.0, min_range_m=0.1,
+        scan_pattern="non-repetitive", points_per_s=200_000, azimuth_samples=720, mount_height_m=0.6,
+        range_noise_m=0.02, platform="small", description="Livox Mid-360, 360 x 59 deg non-repetitive, 10 Hz",
     ),
     "overlapnet": SensorPreset(
         name="overlapnet", rows=64, cols=900, fov_up_deg=3.0, fov_down_deg=-25.0,

@@ -10,6 +10,11 @@ Convention (fixed, relied on everywhere):
   (+x) lands on column ``cols / 2``.
 * Both indices are clipped into the image; points with range outside
   ``(min_range_m, max_range_m)`` are dropped; the nearest point of a pixel wins.
+* A LiDAR with a limited horizontal field of view (the Livox Avia's 70.4 deg,
+  :attr:`~oreos.sensors.presets.SensorPreset.azimuth_min_deg`) has columns over
+  that field only, in the same direction: ``u = floor((azimuth_max - azimuth) /
+  (azimuth_max - azimuth_min) * cols)``; points beside it are outside the view
+  and dropped, so its image is not mostly empty columns.
 * Empty pixels hold :data:`EMPTY` (-1.0) in the range and intensity channels.
 
 This is PRBonn/OverlapNet's convention, and with it a yaw rotation of the scan
@@ -53,7 +58,13 @@ def _pixel_coordinates(
     with np.errstate(invalid="ignore", divide="ignore"):
         azimuth = -np.arctan2(y, x)
         elevation = np.arcsin(z / range_m)
-        col = np.floor(0.5 * (azimuth / math.pi + 1.0) * sensor.cols)
+        if sensor.full_circle:
+            col = np.floor(0.5 * (azimuth / math.pi + 1.0) * sensor.cols)
+        else:  # columns over the horizontal field of view only; beside it is outside the view
+            az_max, span = math.radians(sensor.azimuth_max_deg), math.radians(sensor.azimuth_span_deg)
+            u = (az_max + azimuth) / span  # azimuth is negated above
+            keep &= (u >= 0.0) & (u < 1.0)
+            col = np.floor(u * sensor.cols)
         row = np.floor((1.0 - (elevation + abs(fov_down)) / fov) * sensor.rows)
     all_kept = bool(keep.all())
     if not all_kept:

@@ -25,13 +25,15 @@ from oreos.sensors.presets import SENSORS, SensorPreset
 from oreos.sim.materials import MAT
 from oreos.sim.parts import TEMPLATES, MeshChunk
 
-SIM_SENSORS: tuple[str, ...] = tuple(n for n, s in SENSORS.items() if s.beam_elevations_deg and s.azimuth_samples)
-"""The presets the simulator can cast (besides any sensor file with a beam pattern)."""
+SIM_SENSORS: tuple[str, ...] = tuple(n for n, s in SENSORS.items() if (s.beam_elevations_deg and s.azimuth_samples)
+                                      or (not s.has_rings and s.points_per_s))
+"""The presets the simulator can cast (besides any sensor file with a beam pattern or a scan pattern)."""
 
 
 @dataclass(frozen=True)
 class LidarParams:
-    """A spinning LiDAR as simulated."""
+    """A LiDAR as simulated: spinning (beams x azimuths), or a scan pattern without rings
+    (:mod:`oreos.sim.patterns`: ``points_per_frame`` rays a scan within ``pattern_fov_deg``)."""
 
     name: str
     elevations_deg: tuple[float, ...]
@@ -56,11 +58,30 @@ class LidarParams:
     mount_roll_deg: float = 0.0
     attitude_jitter_deg: float = 0.0
     """Per-scan pitch and roll noise (suspension), standard deviation."""
+    pattern: str = "spinning"
+    """``spinning``, or the scan pattern of a LiDAR without rings (``rosette``, ``non-repetitive``)."""
+    points_per_frame: int = 0
+    """Rays a scan of a pattern (``points_per_s * frame_s``)."""
+    points_per_s: float = 0.0
+    pattern_fov_deg: tuple[float, float, float, float] = (-180.0, 180.0, -90.0, 90.0)
+    """The pattern's field of view: azimuth from, to, elevation from, to (degrees)."""
 
     @staticmethod
     def from_sensor(sensor: str | SensorPreset, azimuth_samples: int | None = None) -> LidarParams:
         """The simulated LiDAR of a preset or a sensor file: its beams, laser origins, platform, noise."""
         preset = get_sensor(sensor)
+        if not preset.has_rings and preset.points_per_s:  # a scan pattern: its rays of one frame
+            return LidarParams(preset.name, (), int(azimuth_samples or preset.azimuth_samples or preset.cols),
+                               float(preset.max_range_m), max(float(preset.min_range_m), 0.1),
+                               float(preset.mount_height_m), float(preset.range_noise_m),
+                               ego_boxes_m=ego_boxes(preset.platform, preset.mount_height_m),
+                               mount_pitch_deg=float(preset.mount_pitch_deg),
+                               blocked_fov_deg=tuple(tuple(float(a) for a in b) for b in preset.blocked_fov_deg),
+                               pattern=preset.scan_pattern,
+                               points_per_frame=int(round(preset.points_per_s * preset.frame_s)),
+                               points_per_s=float(preset.points_per_s),
+                               pattern_fov_deg=(float(preset.azimuth_min_deg), float(preset.azimuth_max_deg),
+                                                float(preset.fov_down_deg), float(preset.fov_up_deg)))
         if not preset.beam_elevations_deg or not preset.azimuth_samples:
             raise SensorError(f"sensor {preset.name!r} has no beam pattern to simulate")
         az = int(azimuth_samples or preset.azimuth_samples)
@@ -144,6 +165,15 @@ def base_rays(params: LidarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     for arr in (d, o):
         arr.setflags(write=False)
     return d, o, z
+
+
+def pattern_ego_mask(params: LidarParams, d_s: np.ndarray) -> np.ndarray:
+    """Rays of a scan pattern (directions ``d_s`` from the sensor's origin) that hit the ego vehicle or a blocked
+    part of the field of view (a pattern's rays change every scan: not cached)."""
+    m = _ego_hits(np.zeros_like(d_s), d_s, params, np.full(len(d_s), np.inf, np.float32))
+    if params.blocked_fov_deg:
+        m |= blocked_rays(d_s, params.blocked_fov_deg)
+    return m
 
 
 @functools.lru_cache(maxsize=8)

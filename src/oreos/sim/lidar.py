@@ -1,8 +1,10 @@
-"""One scan of the simulated spinning LiDAR: rays cast into the world and what comes back.
+"""One scan of the simulated LiDAR: rays cast into the world and what comes back.
 
 :func:`cast_scan` turns a sensor pose into a point cloud as the real sensor
 would: the beams of :class:`~oreos.sim.beams.LidarParams` turned by a
-per-scan random azimuth phase are cast against the scene around the sensor
+per-scan random azimuth phase (a LiDAR without rings: the rays of its scan
+pattern during one frame from a random start, :mod:`oreos.sim.patterns`, so no
+two scans share directions) are cast against the scene around the sensor
 (:mod:`oreos.sim.scenes`); rays pass through foliage, bushes and fences with
 a probability (:mod:`oreos.sim.materials`) and are cast again behind the hit;
 windows in facades and car glass swallow most rays and let some through;
@@ -21,9 +23,10 @@ import logging
 
 import numpy as np
 
-from oreos.sim.beams import LidarParams, base_rays, ego_mask
+from oreos.sim.beams import LidarParams, base_rays, ego_mask, pattern_ego_mask
 from oreos.sim.materials import LOSS, MAT, PASS_THROUGH
 from oreos.sim.parts import Parts, parts_to_mesh
+from oreos.sim.patterns import pattern_rays
 from oreos.sim.scenes import SceneCache, build_scene, first_hits
 
 log = logging.getLogger(__name__)
@@ -39,17 +42,25 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     R = T_world_sensor[:3, :3]
     o = T_world_sensor[:3, 3]
     phase = float(rng.uniform(0.0, 1.0))
-    dirs0, o_s, zoff_beam = base_rays(params)
-    a = phase * 2 * np.pi / params.azimuth_samples  # the azimuth phase is a rotation about z
-    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-    d_s = _rotate(dirs0, Rz)
-    d_w = _rotate(dirs0, R @ Rz)
+    spinning = params.pattern == "spinning"
+    if spinning:
+        dirs0, o_s, zoff_beam = base_rays(params)
+        a = phase * 2 * np.pi / params.azimuth_samples  # the azimuth phase is a rotation about z
+        Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        d_s = _rotate(dirs0, Rz)
+        d_w = _rotate(dirs0, R @ Rz)
+        origins = np.repeat((o + zoff_beam[:, None] * R[:, 2]).astype(np.float32), params.azimuth_samples, axis=0)
+    else:  # the pattern's rays of one frame, from a random start on it
+        d_s = pattern_rays(params.pattern, params.points_per_frame, params.points_per_s, params.pattern_fov_deg,
+                           phase * 1000.0)
+        d_w = _rotate(d_s, R)
+        o_s = np.zeros_like(d_s)
+        origins = np.tile(o.astype(np.float32), (len(d_s), 1))
     n = len(d_s)
     scene = cache.scene_at(o)
     pass_p = np.append(PASS_THROUGH, np.float32(0.0))  # index SKY: a miss passes nothing
     if foliage_pass is not None:
         pass_p[MAT["foliage"]] = foliage_pass
-    origins = np.repeat((o + zoff_beam[:, None] * R[:, 2]).astype(np.float32), params.azimuth_samples, axis=0)
     t, prim, ng = first_hits(scene, origins, d_w)
     t_acc = np.zeros(n, np.float32)
     lost = np.zeros(n, bool)
@@ -99,9 +110,13 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
     t_final = t_static
     if agents is not None and len(agents):
         dyn = parts_to_mesh(agents)
-        cols = _columns_covering(agents, T_world_sensor, params.azimuth_samples, phase)
-        if len(cols):
+        cols = _columns_covering(agents, T_world_sensor, params.azimuth_samples, phase if spinning else 0.0)
+        if len(cols) and spinning:
             ray_idx = (np.arange(params.n_beams)[:, None] * params.azimuth_samples + cols[None, :]).ravel()
+        elif len(cols):  # a pattern: the rays whose azimuth falls in a covered column
+            col = np.floor((np.arctan2(d_s[:, 1], d_s[:, 0]) + np.pi) / (2 * np.pi) * params.azimuth_samples)
+            ray_idx = np.flatnonzero(np.isin(col.astype(np.int64) % params.azimuth_samples, cols))
+        if len(cols):
             dsc = build_scene(dyn, o.copy())
             td, pd, nd = first_hits(dsc, origins[ray_idx], d_w[ray_idx])
             closer = td < t_static[ray_idx]
@@ -114,7 +129,7 @@ def cast_scan(cache: SceneCache, T_world_sensor: np.ndarray, params: LidarParams
             alb[ri] = dsc.albedo[pi]
             ng[ri] = nd[closer]
     # the ego vehicle (fixed in the sensor frame): rays that hit it give no point
-    on_ego = ego_mask(params)
+    on_ego = ego_mask(params) if spinning else pattern_ego_mask(params, d_s)
     # returns
     valid = np.isfinite(t_final) & ~lost & ~on_ego
     valid &= (t_final > params.min_range_m) & (t_final < params.max_range_m)
