@@ -120,10 +120,30 @@ def test_build_refuses_dataset_without_poses(street):
         PlaceMap.build(bad, ProfileModel())
 
 
-def test_build_refuses_sensor_the_model_cannot_read(street):
+def test_build_with_the_users_sensor_records_it_and_the_models_own_input(street, tmp_path):
+    """Issue 28: the user's sensor (16x900 here) is the map's; the model reads the scans through its own 64x900
+    projection (before, the build refused any sensor but the model's). Saved and loaded, both are kept."""
     _, ds = street
-    with pytest.raises(SensorError, match="expects 64x900 range images.*'vlp16' gives 16x900"):
-        PlaceMap.build(ds, ProfileModel(), sensor="vlp16")
+    pm = PlaceMap.build(ds, ProfileModel(), sensor="vlp16", every_m=None)
+    assert pm.sensor.name == "vlp16" and pm.input_sensor.name == "hdl64"
+    ref = PlaceMap.build(ds, ProfileModel(), every_m=None)  # the model's own sensor: the same descriptors
+    np.testing.assert_array_equal(pm.v, ref.v)
+    # the fit record is of the map's sensor: the street's HDL-64E-like scans in a VLP-16 (+-15 deg)
+    assert pm.info["median_outside_fov"] > ref.info["median_outside_fov"]
+    back = PlaceMap.load(pm.save(tmp_path / "map"))
+    assert (back.sensor, back.input_sensor) == (get_sensor("vlp16"), get_sensor("hdl64"))
+    manifest = json.loads((tmp_path / "map" / "manifest.json").read_text())
+    assert (manifest["sensor"]["name"], manifest["model_input"]["name"]) == ("vlp16", "hdl64")
+
+
+def test_a_model_whose_own_projection_is_unknown_is_refused_with_one_line(street):
+    from oreos.models.base import ModelConfig
+
+    _, ds = street
+    model = ProfileModel(ModelConfig(arch="oreos-eq", sensor="my-lidar", rows=32, cols=900, place_dim=128,
+                                     orient_dim=1))
+    with pytest.raises(SensorError, match="reads 32x900 range images of its sensor 'my-lidar', which is no preset"):
+        PlaceMap.build(ds, model, sensor="vlp16")
 
 
 def test_build_frames_selecting_nothing_is_an_error(street):
@@ -282,3 +302,23 @@ def test_model_mismatch_is_refused(tmp_path, street):
     with pytest.raises(MapError, match="built with other weights"):
         PlaceMap.load(out, other)
     assert model_identity(model) != model_identity(other)
+
+
+def test_a_map_built_before_the_model_input_was_recorded_still_loads_and_localizes(street, tmp_path):
+    """Old maps recorded the model's sensor as the map's and no model input: it is the map's sensor."""
+    from oreos.localization.localizer import Localizer
+    from oreos.map.manifest import with_digest
+
+    _, ds = street
+    model = ProfileModel()
+    pm = PlaceMap.build(ds, model, every_m=None)
+    pm.save(tmp_path / "map")
+    path = tmp_path / "map" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    assert manifest["model_input"]["name"] == manifest["sensor"]["name"] == "hdl64"
+    del manifest["model_input"]
+    path.write_text(json.dumps(with_digest({k: v for k, v in manifest.items() if k != "manifest_sha256"})))
+    old = PlaceMap.load(tmp_path / "map")
+    assert old.model_input is None and old.input_sensor == old.sensor == get_sensor("hdl64")
+    res = Localizer(old, model).localize(ds.read_points(2))
+    assert res.success and res.candidate == 2

@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 
 from oreos.errors import ConfigError, OreosError
-from oreos.map.build import build_record, place_cloud_cm, place_map_fields, plan_build
-from oreos.map.describe import describe_images, scan_fit, scan_to_input
+from oreos.map.build import build_record, describe_scan, place_cloud_cm, place_map_fields, plan_build
+from oreos.map.describe import SCAN_FIT_KEYS, describe_images, model_input_sensor
 from oreos.map.place_map import PlaceMap
 from oreos.models.base import DescriptorModel
 from oreos.sensors.presets import SensorPreset
@@ -118,6 +118,7 @@ class ScanDescriber:
         self.device = torch.device("cuda" if use_gpu and torch.cuda.is_available() else "cpu")
         self.model = model.to(self.device).eval()
         self.preset = preset
+        self.model_input = model_input_sensor(model, preset)  # the model reads every sensor's scans through it
         self.positions = positions
         self.max_range_m = float(model.config.max_range_m)
         self.cloud_voxel_m, self.cloud_max_range_m = cloud_voxel_m, cloud_max_range_m
@@ -133,14 +134,15 @@ class ScanDescriber:
         images, clouds, fits = [], [], []
         for row in rows:
             points = self.dataset.read_points(int(self.positions[row]))
-            images.append(scan_to_input(points, self.preset, self.max_range_m))
-            fits.append(scan_fit(points, images[-1], self.preset))
+            image, fit = describe_scan(points, self.preset, self.model_input, self.max_range_m)
+            images.append(image)
+            fits.append(fit)
             clouds.append(place_cloud_cm(points, self.cloud_voxel_m, self.cloud_max_range_m).tobytes())
         v, w = self._describe(np.stack(images))
         cloud_col = np.empty(len(clouds), dtype=object)
         cloud_col[:] = clouds
-        return {"i": rows, "v": v, "w": w.astype(np.float16), "fit": np.asarray(fits, np.float32).reshape(-1, 3),
-                "cloud": cloud_col}
+        return {"i": rows, "v": v, "w": w.astype(np.float16),
+                "fit": np.asarray(fits, np.float32).reshape(-1, len(SCAN_FIT_KEYS)), "cloud": cloud_col}
 
     def _describe(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.device.type == "cpu":

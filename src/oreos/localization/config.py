@@ -48,6 +48,9 @@ class LocalizerConfig:
     """The scan must fill at least this share of the image rows (2% of a row's pixels) that the map's scans fill
     (recorded at build; all for the sensor's own scans, 22 of 64 for HDL-32E scans in an HDL-64E image):
     else another sensor."""
+    min_col_share: float = 0.5
+    """The scan must fill at least this share of the image columns (2% of a column's pixels) of the map's sensor:
+    else another sensor (a limited-field LiDAR's scan, the Livox Avia's 70 deg, in a map of a spinning one)."""
     min_fill_ratio: float = 0.5
     """The scan must fill at least this share of the image pixels that the map's scans fill (median,
     recorded at build time): else another sensor. Real and simulated HDL-64E scans fill about 0.75-0.8

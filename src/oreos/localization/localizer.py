@@ -3,7 +3,9 @@
 Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 
 1. ``project``: check the scan (points, NaN, count, does it fit the map's
-   sensor), spherical projection, normalisation.
+   sensor: :mod:`oreos.localization.scan_checks`, in the map's sensor's own
+   image), the model's input made by the model's projection
+   (:attr:`~oreos.map.place_map.PlaceMap.input_sensor`), normalisation.
 2. ``describe``: the model's ``(v, w)`` of the scan.
 3. ``search``: the ``rerank`` nearest map places by ``v``; with a yaw-equivariant
    ``w`` (``oreos-eq``) they are re-ranked by the peak circular correlation of
@@ -58,6 +60,7 @@ from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
 from oreos.localization.result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
 from oreos.localization.config import LocalizerConfig
 from oreos.map.folder import check_model_matches
+from oreos.map.describe import reference_fit
 from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
@@ -72,6 +75,7 @@ from oreos.registration import (
     slide_ratio,
 )
 from oreos.localization.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
+from oreos.sensors.projection import project
 from oreos.localization.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
 
 log = logging.getLogger(__name__)
@@ -126,7 +130,8 @@ class Localizer:
                 f"the map was built with {place_map.model.get('arch')!r} weights "
                 f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
             )
-        check_model_sensor(model, place_map.sensor)
+        check_model_sensor(model, place_map.input_sensor)
+        self._own_image = place_map.input_sensor == place_map.sensor  # one projection serves the checks and the model
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
         self._target_bytes = 0
         self._index = place_map.index(self.config.index)
@@ -187,16 +192,16 @@ class Localizer:
         sensor = self.map.sensor
         self.map.check_files()  # a map file truncated or rewritten since the load: MapError, not garbage
 
-        built = self.map.info  # how the map's own scans fit its sensor (maps built before: the sensor's own scans)
-        checked = check_scan(points, sensor, cfg, float(built.get("median_outside_fov") or 0.0))
+        ref = reference_fit(self.map.info)  # how the map's own scans fit its sensor (maps built before: its own)
+        checked = check_scan(points, sensor, cfg, ref.outside_fov)
         pts, notes = checked.points, checked.notes
         if pts is None:
             timer.lap("project")
             return LocalizationResult(False, checked.reason, status=checked.status, notes=notes,
                                       timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
-        image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
-        misfit = check_image_fit(image, sensor, float(built.get("median_image_fill") or 0.0), cfg,
-                                 float(built.get("median_row_share") or 1.0))
+        image = scan_to_input(pts, self.map.input_sensor, float(self.model.config.max_range_m))
+        misfit = check_image_fit(image if self._own_image else project(pts, sensor), sensor, ref.fill, cfg,
+                                 ref.row_share, ref.col_share)
         if misfit:
             timer.lap("project")
             return LocalizationResult(False, misfit, status="other_sensor", notes=notes,

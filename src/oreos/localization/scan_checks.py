@@ -2,19 +2,24 @@
 
 Each refusal names the check that failed with its own numbers (the scan's and
 the threshold), and a status: ``bad_scan`` (empty, tiny, all NaN) or
-``other_sensor`` (the scan's vertical structure does not fit the map's sensor).
+``other_sensor``: the scan does not fit the map's sensor, the user's LiDAR the
+map was built with, decided by :func:`oreos.sensors.fit.misfit`, the function
+``oreos project`` and ``oreos sensor detect`` judge a scan with too (its field
+of view before projection, the image's rows, columns and fill after, in the
+map's sensor's own image). The map's record of how its own scans fit
+(:func:`oreos.map.describe.reference_fit`) relaxes a check only where those
+scans miss it too (old maps of another LiDAR in the HDL-64E projection).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from oreos.errors import LocalizationError
-from oreos.map.describe import image_fill, outside_fov_share, row_share
+from oreos.sensors.fit import FitLimits, ScanFit, col_share, image_fill, misfit, outside_fov_share, row_share
 from oreos.sensors.presets import SensorPreset
 
 if TYPE_CHECKING:
@@ -32,13 +37,19 @@ class CheckedScan:
     notes: list[str] = field(default_factory=list)
 
 
+def limits_of(config: LocalizerConfig) -> FitLimits:
+    """The thresholds of the sensor checks in ``config``."""
+    return FitLimits(config.max_outside_fov, config.min_row_share, config.min_col_share,
+                     config.min_fill_ratio)
+
+
 def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig,
                map_outside_fov: float = 0.0) -> CheckedScan:
     """Clean a query scan: drop non-finite rows; refuse an empty, tiny or all-NaN scan
-    (``bad_scan``) and one whose points lie far outside ``sensor``'s vertical field of
-    view (``other_sensor``): more than ``config.max_outside_fov`` beyond the share of the
-    map's own scans (``map_outside_fov``, its build record: a map of OS1-64 scans seen
-    through the model's HDL-64E projection has about a third of their points outside it).
+    (``bad_scan``) and one whose points lie far outside ``sensor``'s field of view
+    (``other_sensor``): more than ``config.max_outside_fov``, plus the share of the map's
+    own scans (``map_outside_fov``, its build record) where they miss it too (a map of
+    OS1-64 scans seen through an HDL-64E projection has about a third of their points outside).
     The image checks come after projection (:func:`check_image_fit`).
     """
     notes: list[str] = []
@@ -68,36 +79,29 @@ def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig
     if n_valid < config.min_points:
         return CheckedScan(None, "bad_scan", (f"tiny scan: {n_valid} points within {sensor.max_range_m:g} m, "
                                               f"fewer than the minimum of {config.min_points}"), notes)
-    outside = outside_fov_share(xyz, sensor)
-    allowed = config.max_outside_fov + map_outside_fov
-    if outside > allowed:
-        of_map = f"; the map's own scans have {100 * map_outside_fov:.0f}%" if map_outside_fov > 0 else ""
-        return CheckedScan(None, "other_sensor", (
-            f"scan does not fit the map's sensor {sensor.name!r}: {100 * outside:.0f}% of its points lie "
-            f"outside the vertical field of view {sensor.fov_down_deg:g}..{sensor.fov_up_deg:g} deg, more than "
-            f"the {100 * allowed:.0f}% allowed{of_map} (a scan of another LiDAR?)"), notes)
+    fit = ScanFit(outside_fov_share(xyz, sensor), 1.0, 1.0, 1.0)
+    _, why = misfit(fit, sensor, limits_of(config), ScanFit(map_outside_fov, 1.0, 1.0, 0.0), checks=("outside",))
+    if why:
+        return CheckedScan(None, "other_sensor", f"{HEAD.format(sensor.name)}{why}", notes)
     return CheckedScan(pts if pts.dtype == np.float32 else pts.astype(np.float32), notes=notes)
 
 
-def check_image_fit(image: np.ndarray, sensor: SensorPreset, map_fill: float, config: LocalizerConfig,
-                    map_row_share: float = 1.0) -> str:
-    """Why the projected query ``image`` does not fit the map's sensor (``""`` if it does).
+HEAD = "scan does not fit the map's sensor {!r}: "
+"""How a refusal of :func:`check_scan` and :func:`check_image_fit` starts (then :func:`oreos.sensors.fit.misfit`'s
+reason)."""
 
-    Two checks, each named with its own numbers: the image rows filled (at
-    least ``min_row_share`` of ``map_row_share``, the rows the map's scans fill:
-    all of them for the sensor's own scans, 22 of 64 for an HDL-32E seen through
-    an HDL-64E's projection), then the pixels filled (at least
-    ``min_fill_ratio`` of ``map_fill``, the map scans' median).
+
+def check_image_fit(image: np.ndarray, sensor: SensorPreset, map_fill: float, config: LocalizerConfig,
+                    map_row_share: float = 1.0, map_col_share: float = 1.0) -> str:
+    """Why the query's range ``image`` in the map's sensor does not fit it (``""`` if it does).
+
+    Three checks, each named with its own numbers: the image rows filled (at
+    least ``min_row_share``; of ``map_row_share`` where the map's scans fill
+    fewer than 90 %, 22 of 64 for HDL-32E scans in an HDL-64E image), the
+    columns likewise, then the pixels filled (at least ``min_fill_ratio`` of
+    ``map_fill``, the map scans' median).
     """
-    head = f"scan does not fit the map's sensor {sensor.name!r}: "
-    share = row_share(image)
-    need = config.min_row_share * map_row_share
-    if share < need:
-        return (f"{head}it fills only {round(share * sensor.rows)} of the {sensor.rows} image rows, fewer than the "
-                f"{math.ceil(need * sensor.rows)} required (a scan of another LiDAR?)")
-    fill = image_fill(image)
-    if fill < config.min_fill_ratio * map_fill:
-        return (f"{head}it fills {100 * fill:.0f}% of the image pixels, fewer than the "
-                f"{100 * config.min_fill_ratio * map_fill:.0f}% required ({config.min_fill_ratio:g} of the "
-                f"{100 * map_fill:.0f}% the map's scans fill; a scan of another LiDAR?)")
-    return ""
+    fit = ScanFit(0.0, row_share(image), col_share(image), image_fill(image))
+    reference = ScanFit(0.0, map_row_share, map_col_share, map_fill)
+    _, why = misfit(fit, sensor, limits_of(config), reference, checks=("rows", "columns", "fill"))
+    return f"{HEAD.format(sensor.name)}{why}" if why else ""

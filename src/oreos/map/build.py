@@ -7,6 +7,9 @@ shares the rest, so that both make the same map and the same record:
 
 - :func:`plan_build`: the checks of the dataset and options, the sensor and
   the positions of the places (:func:`~oreos.map.describe.select_frames`);
+- :func:`describe_scan`: one scan's network input, made by the model's own
+  projection (:func:`~oreos.map.describe.model_input_sensor`), and how it fits
+  the map's sensor, the user's LiDAR (the reference of the localizer's checks);
 - :func:`place_cloud_cm`: the cloud a place keeps for ICP (voxel grid, 1 cm
   ``int16``);
 - :func:`build_record`: the manifest's ``build`` entry (dataset, frames,
@@ -27,10 +30,10 @@ import numpy as np
 from oreos import __version__
 from oreos.errors import ConfigError, MapError
 from oreos.map.describe import (
-    check_model_sensor,
     describe_images,
     median_fit,
     model_identity,
+    model_input_sensor,
     scan_fit,
     scan_to_input,
     select_frames,
@@ -40,6 +43,7 @@ from oreos.models.base import DescriptorModel
 from oreos.registration import downsample
 from oreos.sensors.lookup import get_sensor
 from oreos.sensors.presets import SensorPreset
+from oreos.sensors.projection import project
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +67,8 @@ def plan_build(dataset: Any, model: DescriptorModel, *, sensor: str | SensorPres
                name: Any = None) -> tuple[SensorPreset, np.ndarray]:
     """``(sensor, positions of the places)`` of a build, after its checks (a MapError or ConfigError).
 
-    ``sensor`` defaults to the dataset's, then the model's, and must fit the model; ``name`` is what a dataset
+    ``sensor``, the LiDAR of the scans (any preset or sensor file), defaults to the dataset's, then the model's;
+    the model reads the scans through its own projection (:func:`describe_scan`). ``name`` is what a dataset
     without a ``name`` is called in the messages (default: the dataset itself).
     """
     if getattr(dataset, "poses", None) is None:
@@ -72,7 +77,7 @@ def plan_build(dataset: Any, model: DescriptorModel, *, sensor: str | SensorPres
     if cloud_voxel_m <= 0:
         raise ConfigError(f"cloud_voxel_m must be > 0, got {cloud_voxel_m}")
     preset = get_sensor(sensor or getattr(dataset, "sensor", None) or model.config.sensor)
-    check_model_sensor(model, preset)
+    model_input_sensor(model, preset)  # a model whose own projection is unknown here: one error, before any work
     positions = select_frames(dataset, frames, every_m)
     if len(positions) == 0:
         raise MapError(f"dataset {dataset.name!r} yields no places")
@@ -85,17 +90,27 @@ def place_cloud_cm(points: np.ndarray, cloud_voxel_m: float, cloud_max_range_m: 
     return np.round(cloud / CLOUD_SCALE_M).astype(np.int16)
 
 
+def describe_scan(points: np.ndarray, sensor: SensorPreset, model_input: SensorPreset,
+                  max_range_m: float) -> tuple[np.ndarray, tuple[float, ...]]:
+    """One scan's network input (through ``model_input``, the model's projection) and its
+    :func:`~oreos.map.describe.scan_fit` to ``sensor``, the map's sensor (one projection when they are one)."""
+    image = scan_to_input(points, model_input, max_range_m)
+    own = image if model_input == sensor else project(points, sensor)
+    return image, scan_fit(points, own, sensor)
+
+
 def describe_dataset(dataset: Any, model: DescriptorModel, preset: SensorPreset, positions: np.ndarray, *,
                      cloud_voxel_m: float, cloud_max_range_m: float, batch_size: int = 16,
                      on_progress: Callable[[int, int], None] | None = None) -> Described:
     """Read, project and describe the scans at ``positions`` in batches of ``batch_size`` (``model`` in eval
     mode); ``on_progress(done, total)`` after each batch."""
     max_range = float(model.config.max_range_m)
+    model_input = model_input_sensor(model, preset)
     vs: list[np.ndarray] = []
     ws: list[np.ndarray] = []
     clouds: list[np.ndarray] = []
     batch: list[np.ndarray] = []
-    fits: list[tuple[float, float, float]] = []
+    fits: list[tuple[float, ...]] = []
 
     def flush() -> None:
         if batch:
@@ -106,8 +121,9 @@ def describe_dataset(dataset: Any, model: DescriptorModel, preset: SensorPreset,
 
     for done, pos in enumerate(positions, 1):
         points = dataset.read_points(int(pos))
-        batch.append(scan_to_input(points, preset, max_range))
-        fits.append(scan_fit(points, batch[-1], preset))
+        image, fit = describe_scan(points, preset, model_input, max_range)
+        batch.append(image)
+        fits.append(fit)
         clouds.append(place_cloud_cm(points, cloud_voxel_m, cloud_max_range_m))
         if len(batch) >= batch_size:
             flush()
@@ -148,6 +164,7 @@ def place_map_fields(dataset: Any, model: DescriptorModel, preset: SensorPreset,
     offsets[1:] = np.cumsum([len(c) for c in clouds])
     return dict(
         sensor=preset,
+        model_input=model_input_sensor(model, preset),
         model=model_identity(model),
         poses=np.asarray(dataset.poses)[positions].astype(np.float64),
         frame_ids=np.asarray(dataset.frame_ids, dtype=np.int64)[positions],

@@ -7,7 +7,6 @@ describe scans the same way) and re-exported by :mod:`oreos.map.place_map`.
 from __future__ import annotations
 
 import hashlib
-import math
 import re
 from collections.abc import Sequence
 from typing import Any
@@ -17,6 +16,17 @@ import torch
 
 from oreos.errors import ConfigError, SensorError
 from oreos.models.base import DescriptorModel
+from oreos.sensors.fit import (  # noqa: F401 (image_fill, outside_fov_share, row_share re-exported: first defined here)
+    FOV_MARGIN_DEG,
+    OWN_OUTSIDE_SHARE,
+    OWN_SHARE,
+    ScanFit,
+    image_fill,
+    outside_fov_share,
+    row_share,
+)
+from oreos.sensors.fit import scan_fit as sensor_scan_fit
+from oreos.sensors.lookup import get_sensor
 from oreos.sensors.projection import normalize_range, project
 from oreos.sensors.presets import SensorPreset
 
@@ -52,66 +62,76 @@ def same_model(a: dict[str, Any], b: dict[str, Any]) -> bool:
 
 
 # --------------------------------------------------------------------------- describing scans
+def model_input_sensor(model: DescriptorModel, sensor: SensorPreset | None = None) -> SensorPreset:
+    """The projection the model reads its input through, whatever LiDAR the scans come from.
+
+    A model takes range images of one size, made by its own sensor's projection (the shipped models: the
+    64 x 900 HDL-64E image, ``docs/cross_sensor.md`` says why every sensor is projected into it). A model
+    whose config names a sensor that is no preset here (trained on a sensor file) reads ``sensor`` when
+    that has the model's image size.
+    """
+    cfg = model.config
+    try:
+        own: SensorPreset | None = get_sensor(cfg.sensor)
+    except SensorError:
+        own = None
+    if own is not None and (own.rows, own.cols) == (cfg.rows, cfg.cols):
+        return own
+    if sensor is not None and (sensor.rows, sensor.cols) == (cfg.rows, cfg.cols):
+        return sensor
+    raise SensorError(
+        f"the {cfg.arch!r} model reads {cfg.rows}x{cfg.cols} range images of its sensor {cfg.sensor!r}, which is no "
+        "preset here; give the sensor file it was trained with as --sensor")
+
+
 def check_model_sensor(model: DescriptorModel, sensor: SensorPreset) -> None:
-    """The sensor's range image must have the size the model was built for."""
+    """The model input's range image (``sensor``: a map's ``model_input``) must have the size the model takes."""
     cfg = model.config
     if (sensor.rows, sensor.cols) != (cfg.rows, cfg.cols):
         raise SensorError(
-            f"the {cfg.arch!r} model expects {cfg.rows}x{cfg.cols} range images (sensor {cfg.sensor!r}) "
-            f"but sensor {sensor.name!r} gives {sensor.rows}x{sensor.cols}; with sensor {cfg.sensor!r} the model "
-            "sees any LiDAR's scans through its own projection (docs/cross_sensor.md)"
+            f"the {cfg.arch!r} model reads {cfg.rows}x{cfg.cols} range images (sensor {cfg.sensor!r}) but the map's "
+            f"model input {sensor.name!r} is {sensor.rows}x{sensor.cols}: a map of another model"
         )
 
 
 def scan_to_input(points: np.ndarray, sensor: SensorPreset, max_range_m: float) -> np.ndarray:
-    """Points -> the normalised (rows, cols) float32 network input."""
+    """Points -> the normalised (rows, cols) float32 network input (``sensor``: the model's input projection)."""
     return normalize_range(project(points, sensor), max_range_m)
-
-
-def image_fill(image: np.ndarray) -> float:
-    """Share of the image's pixels that hold a return (the map records its scans' median)."""
-    return float((image > 0).mean())
-
-
-def row_share(image: np.ndarray) -> float:
-    """Share of the image's rows with at least 2% of their pixels filled (the map records its scans' median)."""
-    return float(((image > 0).mean(axis=1) >= 0.02).mean())
-
-
-FOV_MARGIN_DEG = 3.0
-"""A point is outside a sensor's vertical field of view when it lies more than this beyond it."""
-
-
-def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset, margin_deg: float = FOV_MARGIN_DEG) -> float:
-    """Share of the points within ``sensor``'s range (``(N, 3)``, beyond 0.5 m) whose elevation lies more than
-    ``margin_deg`` outside its vertical field of view; 0 for no such point."""
-    xyz = np.asarray(xyz[:, :3], dtype=np.float32)
-    r2 = np.einsum("ij,ij->i", xyz, xyz)
-    in_range = (r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)
-    if not in_range.any():
-        return 0.0
-    # elevation outside [fov_down - margin, fov_up + margin]  <=>  z / r outside [sin(lo), sin(hi)]
-    z, r = xyz[in_range, 2], np.sqrt(r2[in_range])
-    lo = math.sin(math.radians(max(sensor.fov_down_deg - margin_deg, -90.0)))
-    hi = math.sin(math.radians(min(sensor.fov_up_deg + margin_deg, 90.0)))
-    return float(((z > hi * r) | (z < lo * r)).mean())
 
 
 SCAN_FIT_KEYS: tuple[str, ...] = ("median_image_fill", "median_outside_fov", "median_row_share")
 """The map's build record of how its own scans fit its sensor (medians over the places), in the order of
-:func:`scan_fit`; the localizer's sensor checks compare a query with them (:mod:`oreos.localization.scan_checks`)."""
+:func:`scan_fit`; the localizer's sensor checks compare a query with them (:mod:`oreos.localization.scan_checks`,
+:mod:`oreos.sensors.fit`)."""
 
 
 def scan_fit(points: np.ndarray, image: np.ndarray, sensor: SensorPreset) -> tuple[float, float, float]:
-    """How one scan fits ``sensor``: its image's pixel fill, the share of its points outside the vertical field
-    of view (every 4th point: exact enough) and its image's row share."""
-    return image_fill(image), outside_fov_share(np.asarray(points)[::4], sensor), row_share(image)
+    """How one scan fits ``sensor`` (``image``: its range image in ``sensor``): pixel fill, the share of its
+    points outside the field of view and row share (:func:`oreos.sensors.fit.scan_fit`)."""
+    fit = sensor_scan_fit(points, sensor, image)
+    return fit.fill, fit.outside_fov, fit.row_share
 
 
 def median_fit(fits: Sequence[Sequence[float]]) -> dict[str, float]:
     """The build record of :data:`SCAN_FIT_KEYS` from the places' :func:`scan_fit`."""
     med = np.median(np.asarray(fits, dtype=np.float64).reshape(-1, len(SCAN_FIT_KEYS)), axis=0)
     return {key: round(float(m), 4) for key, m in zip(SCAN_FIT_KEYS, med)}
+
+
+def reference_fit(build: dict[str, Any]) -> ScanFit:
+    """How a map's own scans fit its sensor, from its build record (a map built before a key: the sensor's own).
+
+    The record holds no column share: a map of the sensor's own scans (few points outside its field of view,
+    nearly all rows filled) is held to the column check as ``project`` is; one of another LiDAR's scans
+    (the old maps of other LiDARs in the model's projection) is not, its scans' columns being unknown.
+    """
+    def get(key: str, default: float) -> float:
+        value = build.get(key)
+        return default if value is None else float(value)
+
+    outside, rows = get("median_outside_fov", 0.0), get("median_row_share", 1.0)
+    own = outside <= OWN_OUTSIDE_SHARE and rows >= OWN_SHARE
+    return ScanFit(outside, rows, 1.0 if own else 0.0, get("median_image_fill", 0.0))
 
 
 @torch.inference_mode()

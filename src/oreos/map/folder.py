@@ -49,7 +49,7 @@ def save_index(search: DescriptorIndex, folder: Path) -> dict[str, Any]:
 
 def write_map_folder(path: Path, arrays: dict[str, np.ndarray], search: DescriptorIndex, *, sensor: SensorPreset,
                      model: dict[str, Any], cloud_voxel_m: float, sessions: list[dict[str, Any]],
-                     build: dict[str, Any], force: bool = False) -> Path:
+                     build: dict[str, Any], force: bool = False, model_input: SensorPreset | None = None) -> Path:
     """Write a map folder at ``path``: ``arrays`` (name -> array, in the order written), the index and the manifest.
 
     An existing map at ``path`` is replaced (it may be the source of ``arrays``: the new folder is written beside
@@ -62,7 +62,7 @@ def write_map_folder(path: Path, arrays: dict[str, np.ndarray], search: Descript
                    for name, arr in arrays.items()}
         write_manifest(tmp, num_places=len(arrays["poses"]), sensor=sensor_record(sensor), model=model,
                        cloud_voxel_m=cloud_voxel_m, arrays=entries, sessions=sessions, index=save_index(search, tmp),
-                       build=build)
+                       build=build, model_input=None if model_input is None else sensor_record(model_input))
     return path
 
 
@@ -87,23 +87,30 @@ def open_map_folder(path: Path, manifest: dict[str, Any], model: DescriptorModel
         if problems:
             raise MapError(problems[0] + "; rebuild the map")
         check_arrays(rows, str(path))
-    sensor_info = manifest["sensor"]
-    try:
-        sensor = sensor_from_record(sensor_info, path / MANIFEST)
-    except OreosError:
-        raise MapError(f"{path / MANIFEST}: unknown sensor {sensor_info['name']!r}") from None
-    if (sensor.rows, sensor.cols) != (sensor_info["rows"], sensor_info["cols"]):
-        raise MapError(f"{path / MANIFEST}: sensor {sensor.name!r} is now {sensor.rows}x{sensor.cols}, "
-                       f"the map was built for {sensor_info['rows']}x{sensor_info['cols']}")
+    sensor = _recorded_sensor(manifest["sensor"], path)
+    # maps built before recorded the model's own sensor as the map's: their model input is the map's sensor
+    model_input = _recorded_sensor(manifest["model_input"], path) if manifest.get("model_input") else None
     # the bulk, w and the clouds, is read a few rows at a time; the per-place arrays (136 bytes a place)
     # and v are memory-mapped: numpy arrays, their pages read when touched
     arrays: dict[str, Any] = {name: rows[name] if name in ("w", "cloud_cm") else mapped(rows[name])
                               for name in ARRAY_DTYPES}
     extra = {name: mapped(rows[name]) for name in OPTIONAL_ARRAYS if name in rows}
-    return dict(sensor=sensor, model=manifest["model"], cloud_voxel_m=float(manifest["cloud"]["voxel_m"]),
-                info=dict(manifest.get("build", {}), path=str(path)), session=extra.get("session"),
+    return dict(sensor=sensor, model_input=model_input, model=manifest["model"],
+                cloud_voxel_m=float(manifest["cloud"]["voxel_m"]), info=dict(manifest.get("build", {}), path=str(path)), session=extra.get("session"),
                 sessions=list(manifest.get("sessions") or []), place_scan=extra.get("place_scan"),
                 index_entry=index_entry, path=path, _guards=guards, **arrays)
+
+
+def _recorded_sensor(record: dict[str, Any], path: Path) -> SensorPreset:
+    """A sensor of the manifest (the map's, or its model input): a preset of the same image size, or rebuilt."""
+    try:
+        sensor = sensor_from_record(record, path / MANIFEST)
+    except OreosError:
+        raise MapError(f"{path / MANIFEST}: unknown sensor {record['name']!r}") from None
+    if (sensor.rows, sensor.cols) != (record["rows"], record["cols"]):
+        raise MapError(f"{path / MANIFEST}: sensor {sensor.name!r} is now {sensor.rows}x{sensor.cols}, "
+                       f"the map was built for {record['rows']}x{record['cols']}")
+    return sensor
 
 
 def check_model_matches(manifest: dict[str, Any], model: DescriptorModel, path: Path | str) -> None:

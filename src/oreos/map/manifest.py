@@ -110,6 +110,9 @@ class Manifest(BaseModel):
     format_version: int
     num_places: Annotated[int, Field(ge=1, le=1 << 40)]
     sensor: SensorEntry
+    """The map's sensor: the LiDAR of its scans, against which queries are checked."""
+    model_input: SensorEntry | None = None
+    """The projection the model reads the scans through (absent in maps built before: the map's sensor)."""
     model: ModelEntry
     cloud: CloudEntry
     arrays: dict[str, ArrayEntry]
@@ -162,9 +165,11 @@ def with_digest(manifest: dict[str, Any]) -> dict[str, Any]:
 
 def write_manifest(folder: Path, *, num_places: int, sensor: dict[str, Any], model: dict[str, Any],
                    cloud_voxel_m: float, arrays: dict[str, Any], sessions: list[dict[str, Any]],
-                   index: dict[str, Any], build: dict[str, Any]) -> dict[str, Any]:
+                   index: dict[str, Any], build: dict[str, Any],
+                   model_input: dict[str, Any] | None = None) -> dict[str, Any]:
     """Write ``folder/manifest.json`` of a map folder being written (a saved map or a composed one), with its
-    digest; ``sensor`` is the sensor's record, ``arrays`` and ``index`` the written files' entries. Returns it."""
+    digest; ``sensor`` is the sensor's record (``model_input`` the model's input projection's, if not the
+    sensor), ``arrays`` and ``index`` the written files' entries. Returns it."""
     manifest = with_digest({
         "format": MAP_FORMAT,
         "format_version": FORMAT_VERSION,
@@ -172,6 +177,7 @@ def write_manifest(folder: Path, *, num_places: int, sensor: dict[str, Any], mod
         "oreos_version": __version__,
         "num_places": num_places,
         "sensor": sensor,
+        **({} if model_input is None else {"model_input": model_input}),
         "model": model,
         "cloud": {"voxel_m": cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
         "world_frame": WORLD_FRAME,

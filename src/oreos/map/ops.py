@@ -118,7 +118,8 @@ def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, An
         counts = np.bincount(np.concatenate(session_parts), minlength=max(s["id"] for s in sessions) + 1)
         sessions = [{**s, "num_places": int(counts[s["id"]])} for s in sessions if counts[s["id"]] > 0]
         write_manifest(tmp, num_places=n, sensor=sensor_record(first.sensor), model=first.model,
-                       cloud_voxel_m=first.cloud_voxel_m, arrays=arrays, sessions=sessions, index=entry, build=info)
+                       cloud_voxel_m=first.cloud_voxel_m, arrays=arrays, sessions=sessions, index=entry, build=info,
+                       model_input=sensor_record(first.input_sensor))
     return Path(path)
 
 
@@ -131,6 +132,9 @@ def check_compatible(a: PlaceMap, b: PlaceMap) -> None:
                        "models cannot be merged (their descriptors are not comparable)")
     if sensor_record(a.sensor) != sensor_record(b.sensor):
         raise MapError(f"{where}: sensor {b.sensor.name!r}, the map's is {a.sensor.name!r}")
+    if sensor_record(a.input_sensor) != sensor_record(b.input_sensor):
+        raise MapError(f"{where}: the model reads its scans through {b.input_sensor.name!r}, the map's through "
+                       f"{a.input_sensor.name!r}")
     if a.cloud_voxel_m != b.cloud_voxel_m or a.v.shape[1:] != b.v.shape[1:] or a.w.shape[1:] != b.w.shape[1:]:
         raise MapError(f"{where}: other cloud voxel or descriptor shapes than {a.path or 'the map'}")
 

@@ -3,9 +3,12 @@
 Per place: the 2-D/4x4 pose in the map's world frame (LiDAR frame, z up), the
 place descriptor ``v``, the orientation descriptor ``w`` (float16) and a
 downsampled point cloud for the metric refinement (voxel grid, centimetre
-``int16`` coordinates in the place's sensor frame). Plus the sensor preset,
-the model's identity (architecture, weights hash, config) and a format
-version.
+``int16`` coordinates in the place's sensor frame). Plus the sensor (the
+user's LiDAR, preset or sensor file, whose scans the map holds and against
+which queries are checked), the model's input projection (the range image the
+model reads every scan through: the shipped models' own 64 x 900 HDL-64E
+image), the model's identity (architecture, weights hash, config) and a
+format version.
 
 On disk a map is a folder::
 
@@ -91,6 +94,7 @@ class PlaceMap:
     """
 
     sensor: SensorPreset
+    """The map's sensor: the LiDAR of its scans (queries are checked against it)."""
     model: dict[str, Any]
     """:func:`model_identity` of the model that described the places."""
     poses: Any
@@ -113,6 +117,9 @@ class PlaceMap:
     """The manifest's ``index`` entry of a loaded map (kind, parameters, file)."""
     path: Path | None = None
     _guards: list[FileGuard] = field(default_factory=list, repr=False)
+    model_input: SensorPreset | None = None
+    """The projection the model reads the scans through (None: :attr:`sensor`, as maps built before recorded
+    the model's own sensor as the map's)."""
 
     def __post_init__(self) -> None:
         n = len(self.poses)
@@ -134,6 +141,11 @@ class PlaceMap:
 
     def __len__(self) -> int:
         return len(self.poses)
+
+    @property
+    def input_sensor(self) -> SensorPreset:
+        """The projection that makes the model's input from a scan's points."""
+        return self.model_input or self.sensor
 
     def _arrays(self) -> dict[str, Any]:
         out = {name: getattr(self, name) for name in ARRAYS}
@@ -256,7 +268,8 @@ class PlaceMap:
                                    search.kind == "exact" and len(self) >= AUTO_APPROX_MIN_PLACES):
             search = None  # another kind asked for, or an exact index in memory where auto wants IVF
         search = search or DescriptorIndex(self.v, index)
-        return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model=self.model,
+        return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model_input=self.model_input,
+                                model=self.model,
                                 cloud_voxel_m=self.cloud_voxel_m, sessions=self.sessions,
                                 build={k: v for k, v in self.info.items() if k != "path"}, force=force)
 
