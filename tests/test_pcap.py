@@ -135,3 +135,37 @@ def test_sensor_detect_reads_the_first_turn_of_a_pcap(capture, tmp_path):
     from oreos.sensors.file import load_sensor_file
 
     assert (load_sensor_file(out).rows, load_sensor_file(out).cols) == (16, 900)
+
+
+def test_a_vlp16_capture_maps_with_its_own_sensor_and_localizes_without_a_circle(capture, tmp_path):
+    """Issue 28: build-map --sensor vlp16 was refused (the model takes 64x900); with --sensor hdl64 the map built
+    and every turn was other_sensor with a hint to use --sensor vlp16. Now the map is the VLP-16's, its turns are
+    judged against it, and detection, the fit check and an HDL-64E map's refusal agree."""
+    from localize_helpers import street_kitti_and_tiny_eq
+
+    from oreos.sensors import SENSORS
+    from oreos.sensors.detect import detect_sensor, fitting_preset
+    from oreos.sensors.fit import does_not_fit
+
+    _ds, seq, weights = street_kitti_and_tiny_eq(tmp_path)
+    tum = tmp_path / "gt.tum"
+    tum.write_text("".join(f"{t:.6f} {0.01 * i:.2f} 0 0 0 0 0 1\n" for i, t in enumerate(np.arange(999.0, 1002.0, 0.05))))
+    r = runner.invoke(app, ["build-map", str(capture), "--sensor", "vlp16", "--poses", str(tum), "--every-m", "0",
+                            "--weights", str(weights), "--out", str(tmp_path / "vlp")])
+    assert r.exit_code == 0, r.output
+    manifest = json.loads((tmp_path / "vlp" / "manifest.json").read_text())
+    assert (manifest["sensor"]["name"], manifest["model_input"]["name"]) == ("vlp16", "hdl64")
+    r = runner.invoke(app, ["localize", str(tmp_path / "vlp"), str(capture), "--json"])
+    rows = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    assert rows and all(row["status"] != "other_sensor" for row in rows), [row["reason"] for row in rows]
+    # the same turn: detected as vlp16, fits it, does not fit hdl64; an HDL-64E map refuses it with that reason
+    pts = open_dataset(capture).read_points(1)
+    assert fitting_preset(pts, detect_sensor(pts)).name == "vlp16" and does_not_fit(pts, SENSORS["vlp16"]) == ("", "")
+    check, why = does_not_fit(pts, SENSORS["hdl64"])
+    assert check == "outside"
+    r = runner.invoke(app, ["build-map", str(seq), "--every-m", "0", "--weights", str(weights), "--out",
+                            str(tmp_path / "hdl64")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["localize", str(tmp_path / "hdl64"), str(capture), "--json"])
+    rows = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    assert rows[1]["status"] == "other_sensor" and rows[1]["reason"] == f"scan does not fit the map's sensor 'hdl64': {why}"

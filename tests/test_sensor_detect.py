@@ -132,3 +132,89 @@ def test_simulated_scans_of_presets(tmp_path, preset):
         assert det.rings == SENSORS[preset].n_beams and fit.unseen_beams == 0
     s = detected_sensor(det, "mine")
     assert (s.rows, s.cols) == (SENSORS[preset].rows, SENSORS[preset].cols)
+
+
+# ------------------------------------------------------------------ detect, project and localize agree (issue 28)
+# scan, its right preset, a clearly wrong one; all three judge it by oreos.sensors.fit.does_not_fit
+AGREE = [
+    ("kitti/sequences/00/velodyne/000000.bin", "hdl64", "vlp16"),
+    ("kitti/sequences/08/velodyne/001500.bin", "hdl64", "vlp16"),
+    ("nclt/2012-01-15/velodyne_sync/1326652795280148.bin", "hdl32", "mid360"),
+    ("hdl32_pair/251370668.pcd", "hdl32", "hdl64"),
+    ("hdl32_pair/251371071.pcd", "hdl32", "hdl64"),
+    ("mulran/KAIST03/Scans/000000.pcd", "os1-64-mulran", "hdl64"),
+    ("avia/hku_mb/scans/000000.pcd", "avia", "hdl64"),
+    ("avia/hku_mb/scans/000200.pcd", "avia", "hdl64"),
+    ("avia/hku_mb/scans/000456.pcd", "avia", "hdl64"),
+]
+
+
+class _OneScan:
+    """A one-place dataset of ``points`` (the map the localizer judges a query with)."""
+
+    def __init__(self, points):
+        self.name, self.sensor, self.frame_ids, self.points = "one", None, [0], points
+        self.poses = np.eye(4)[None]
+
+    def __len__(self):
+        return 1
+
+    def read_points(self, i):
+        return self.points
+
+
+def _map_of(points, sensor):
+    from localize_helpers import ProfileModel
+
+    from oreos.localization.localizer import Localizer
+    from oreos.map.place_map import PlaceMap
+
+    model = ProfileModel()
+    return Localizer(PlaceMap.build(_OneScan(points), model, sensor=sensor, every_m=None), model)
+
+
+@pytest.fixture(scope="module")
+def own_scans(shared_data):
+    """A scan of each wrong preset's own LiDAR for its map: KITTI for hdl64, simulated ones for vlp16, mid360."""
+    from oreos.sim.beams import LidarParams
+    from oreos.sim.lidar import cast_scan
+    from oreos.sim.scenes import SceneCache
+    from oreos.sim.trajectory import LoopSpec, loop
+    from oreos.sim.world import World, WorldConfig
+
+    traj = loop(LoopSpec(length_m=200, laps=1, n_poses=20), seed=4)
+    world = World(traj.route_xyz, WorldConfig(seed=5))
+    cache = SceneCache(world, world.static, 80.0)
+    scans = {n: cast_scan(cache, traj.poses[3], LidarParams.from_sensor(n), np.random.default_rng(0))
+             for n in ("vlp16", "mid360")}
+    scans["hdl64"] = read_scan(shared_data / "kitti/sequences/00/velodyne/000001.bin")
+    return scans
+
+
+@pytest.mark.parametrize(("rel", "right", "wrong"), AGREE, ids=[f"{r[0].split('/')[0]}-{r[0][-10:-4]}" for r in AGREE])
+def test_detect_project_and_localize_agree_on_every_real_scan(shared_data, own_scans, tmp_path, rel, right, wrong):
+    from oreos.sensors.detect import fitting_preset
+    from oreos.sensors.fit import does_not_fit
+    from oreos.cli.sensor import detect_points
+
+    path = shared_data / rel
+    points = read_scan(path, min_points=1)
+    # detection: the right preset is the best fit, and the scan fits it as --sensor; the wrong one it does not
+    det = detect_points(points, path)
+    assert fitting_preset(points, det).name == right
+    assert does_not_fit(points, SENSORS[right]) == ("", "")
+    check, why = does_not_fit(points, SENSORS[wrong])
+    assert check == "outside" and why
+    r = runner.invoke(app, ["sensor", "detect", str(path)])
+    assert r.exit_code == 0 and f"best fit: preset {right} (--sensor {right})" in r.output
+    # project: no warning with the right preset, the same reason with the wrong one
+    r = runner.invoke(app, ["project", str(path), "--sensor", right, "--out", str(tmp_path / "a.npy")])
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+    r = runner.invoke(app, ["project", str(path), "--sensor", wrong, "--out", str(tmp_path / "b.npy")])
+    said = " ".join(r.output.split())
+    assert r.exit_code == 0 and f"does not fit sensor '{wrong}': {why}" in said, said
+    assert f"not {wrong}: preset {right} fits (--sensor {right})" in said
+    # localize: a map of the right sensor takes the scan; a map of the wrong sensor's own scans refuses it, same reason
+    assert _map_of(points, right).localize(points).status != "other_sensor"
+    res = _map_of(own_scans[wrong], wrong).localize(points)
+    assert (res.status, res.reason) == ("other_sensor", f"scan does not fit the map's sensor '{wrong}': {why}")

@@ -255,7 +255,8 @@ def register(app: typer.Typer) -> None:
 
 
 def _sensor_hint(q: Query, loc: Localizer) -> str:
-    """For a scan of another sensor: which preset it fits (``""`` if none can be told)."""
+    """For a scan of another sensor than the map's: which preset it fits (``""`` if none can be told); the
+    file's laser ids tell its rings where it has them (``q.label`` is the file's path)."""
     from oreos.cli.sensor import fitting_preset_hint
     from oreos.errors import OreosError
 

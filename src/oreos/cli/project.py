@@ -113,12 +113,13 @@ def register(app: typer.Typer) -> None:
         console.print(f"wrote {out}: {rng.shape[0]}x{rng.shape[1]} {preset.name} range image, "
                       f"{len(points)} points, {filled:.1%} pixels filled, {rows_hit}/{rng.shape[0]} rows hold returns",
                       highlight=False, soft_wrap=True)
-        from oreos.map.describe import outside_fov_share
+        from oreos.sensors.fit import does_not_fit
 
-        if rows_hit < 0.9 * rng.shape[0] or outside_fov_share(points, preset, margin_deg=1.0) > 0.05:
+        _, why = does_not_fit(points, preset, image=rng)  # the decision of sensor detect and of the localizer
+        if why:
             from oreos.cli.sensor import fitting_preset_hint
 
             hint = fitting_preset_hint(points, preset, str(scan))
-            if hint:
-                err_console.print(f"[yellow]warning:[/] {hint}", highlight=False, soft_wrap=True)
-
+            err_console.print(f"[yellow]warning:[/] {scan} does not fit sensor {preset.name!r}: {why}"
+                              + (f"; it {hint.removeprefix(f'{scan} ')}" if hint else ""), highlight=False,
+                              soft_wrap=True)

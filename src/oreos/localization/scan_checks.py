@@ -19,7 +19,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from oreos.errors import LocalizationError
-from oreos.sensors.fit import FitLimits, ScanFit, col_share, image_fill, misfit, outside_fov_share, row_share
+from oreos.sensors.fit import (
+    FitLimits,
+    ScanFit,
+    col_share,
+    image_fill,
+    misfit,
+    outside_fov_share,
+    row_share,
+    stats_step,
+)
 from oreos.sensors.presets import SensorPreset
 
 if TYPE_CHECKING:
@@ -72,7 +81,7 @@ def check_scan(points: np.ndarray, sensor: SensorPreset, config: LocalizerConfig
         notes.append(f"dropped {n_bad} of {len(pts)} points with NaN or inf coordinates")
         pts = pts[finite]
     # the statistics are computed on every 4th point: exact enough, 4x cheaper
-    step = 4 if len(pts) >= 40 * config.min_points else 1
+    step = stats_step(len(pts))  # every 4th point of a large scan, as sensors.fit counts them
     xyz = np.ascontiguousarray(pts[::step, :3], dtype=np.float32)
     r2 = np.einsum("ij,ij->i", xyz, xyz)
     n_valid = int(((r2 > max(sensor.min_range_m, 0.5) ** 2) & (r2 < sensor.max_range_m**2)).sum()) * step

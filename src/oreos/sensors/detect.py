@@ -14,10 +14,18 @@ Three ways to tell which ring a point belongs to, the first that applies:
 Then each ring's elevation is its points' median (top ring first), the
 azimuth step is the most common gap between neighbouring azimuths of one ring
 (dropped returns only make some gaps wider), and the range is the scan's.
-:func:`rank_presets` scores every preset of :mod:`oreos.sensors` against the
-detection (ring count, then how far its beams lie from the detected ones) and
-:func:`detected_sensor` turns the detection into a sensor for a YAML file
-(:func:`oreos.sensors.file.write_sensor_file`).
+
+A scan whose elevation peaks are no rings (more than :data:`MAX_RINGS`, or a
+field of view narrower than half a turn: the Livox Avia's rosette) is told as
+a LiDAR without rings: its field of view, azimuth and elevation (the extent of
+its returns), is what tells it. :func:`rank_presets` scores every preset of
+:mod:`oreos.sensors` against the detection (ring count, then how far its
+beams lie from the detected ones; for no rings, how far its field of view's
+edges lie from the scan's), :func:`fitting_preset` takes the best that the
+scan also fits as ``--sensor`` (:mod:`oreos.sensors.fit`, the decision
+``project`` and the localizer make too), and :func:`detected_sensor` turns the
+detection into a sensor for a YAML file (:func:`oreos.sensors.file.write_sensor_file`);
+these live in :mod:`oreos.sensors.match`.
 """
 
 from __future__ import annotations
@@ -25,13 +33,20 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from oreos.errors import SensorError
-from oreos.sensors.presets import SENSORS, SensorPreset
+from oreos.sensors.detected import DetectedSensor
+from oreos.sensors.match import (  # noqa: F401 (re-exported: first defined here)
+    FOV_TOLERANCE_DEG,
+    PresetFit,
+    best_preset,
+    detected_sensor,
+    fitting_preset,
+    rank_presets,
+)
 
 log = logging.getLogger(__name__)
 
@@ -39,69 +54,10 @@ MIN_RANGE_M = 0.5
 """Returns closer than this (invalid returns at the origin, the vehicle) are left out of every statistic."""
 _BIN_DEG = 0.01
 _MIN_RING_POINTS = 8
-
-
-@dataclass(frozen=True)
-class DetectedSensor:
-    """What one scan tells of its LiDAR (angles in degrees, top ring first)."""
-
-    rings: int
-    ring_elevations_deg: tuple[float, ...]
-    ring_points: tuple[int, ...]
-    """Points seen by each ring (top first)."""
-    azimuth_step_deg: float
-    azimuth_samples: int
-    """Azimuth samples a turn (``360 / azimuth_step_deg``): the natural image columns."""
-    max_range_m: float
-    min_range_m: float
-    origin_height_m: float
-    """Height of the beams' origin above the scan frame's origin (0 for a scan in the sensor's frame)."""
-    ring_source: str
-    """How rings were told apart: ``laser ids``, ``point ordering`` or ``elevation histogram``."""
-    points: int
-
-    @property
-    def fov_up_deg(self) -> float:
-        return self.ring_elevations_deg[0]
-
-    @property
-    def fov_down_deg(self) -> float:
-        return self.ring_elevations_deg[-1]
-
-    def summary(self) -> str:
-        """One line for people."""
-        h = self.origin_height_m
-        origin = (f", the beams' origin {abs(h):.2f} m {'above' if h > 0 else 'below'} the scan frame's origin"
-                  if h else "")
-        return (f"{self.rings} rings {self.fov_up_deg:+.2f}..{self.fov_down_deg:+.2f} deg (from the {self.ring_source}), "
-                f"{self.azimuth_samples} azimuth samples a turn ({self.azimuth_step_deg:.3f} deg), "
-                f"ranges {self.min_range_m:.1f}..{self.max_range_m:.1f} m{origin}")
-
-
-@dataclass(frozen=True)
-class PresetFit:
-    """How well one preset explains a detection."""
-
-    name: str
-    beams: int
-    ring_difference: int
-    """Preset beams minus detected rings."""
-    elevation_error_deg: float
-    """Mean distance of each detected ring to the preset's nearest beam and of each beam to the nearest ring."""
-    azimuth_ratio: float
-    """Detected azimuth samples over the preset's (1: the same resolution)."""
-    ring_error_deg: float = 0.0
-    """Mean distance of each detected ring to the preset's nearest beam (one way)."""
-    unseen_beams: int = 0
-    """Preset beams above the top ring or below the bottom ring (beams that saw only sky, say)."""
-
-    @property
-    def fits(self) -> bool:
-        """Same ring count and beams within half a degree on average; or every ring on a beam (within
-        0.25 deg) and the beams without a ring all beyond the rings' span (no return in this scan)."""
-        if self.ring_difference == 0:
-            return self.elevation_error_deg < 0.5
-        return 0 < self.ring_difference == self.unseen_beams and self.ring_error_deg < 0.25
+MAX_RINGS = 128
+"""More elevation peaks than this (the most beams of a preset) are no rings: a non-repetitive pattern."""
+MIN_RING_COVERAGE_DEG = 180.0
+"""A scan whose returns span less azimuth than this is of a limited-field LiDAR, told by its field of view."""
 
 
 def ring_ids_of_file(path: str | Path) -> np.ndarray | None:
@@ -132,12 +88,15 @@ def detect_sensor(points: np.ndarray, ring_ids: np.ndarray | None = None) -> Det
     if len(xyz) < 100:
         raise SensorError(f"only {len(xyz)} points farther than {MIN_RANGE_M:g} m: too few to tell the sensor")
     az = np.degrees(np.arctan2(xyz[:, 1], xyz[:, 0]))
+    az_min, az_max = _azimuth_span(az)
     if ring_ids is not None:
         ring, source = np.unique(np.asarray(ring_ids)[keep], return_inverse=True)[1], "laser ids"
     else:
         ring, source = _rings_from_ordering(az), "point ordering"
         if ring is None:
             ring, source = None, "elevation histogram"
+    if ring is None and az_max - az_min < MIN_RING_COVERAGE_DEG:  # a limited field of view: no rings to tell
+        return _without_rings(xyz, rng, az_min, az_max)
     if ring is not None:
         dz = _best_origin_height(xyz, ring)
         el = _elevations(xyz, dz)
@@ -145,6 +104,8 @@ def detect_sensor(points: np.ndarray, ring_ids: np.ndarray | None = None) -> Det
         dz = _sharpest_origin_height(xyz)
         el = _elevations(xyz, dz)
         ring = _rings_from_histogram(el)
+        if len(np.unique(ring)) > MAX_RINGS:
+            return _without_rings(xyz, rng, az_min, az_max)
     elevations, counts = _ring_elevations(el, ring)
     order = np.argsort(-elevations, kind="stable")
     step = _azimuth_step(az, ring)
@@ -152,7 +113,37 @@ def detect_sensor(points: np.ndarray, ring_ids: np.ndarray | None = None) -> Det
         rings=len(elevations), ring_elevations_deg=tuple(round(float(e), 3) for e in elevations[order]),
         ring_points=tuple(int(c) for c in counts[order]), azimuth_step_deg=round(step, 5),
         azimuth_samples=int(round(360.0 / step)), max_range_m=round(float(rng.max()), 2),
-        min_range_m=round(float(rng.min()), 2), origin_height_m=round(dz, 2), ring_source=source, points=len(xyz))
+        min_range_m=round(float(rng.min()), 2), origin_height_m=round(dz, 2), ring_source=source, points=len(xyz),
+        azimuth_min_deg=az_min, azimuth_max_deg=az_max, **_elevation_span(xyz))
+    log.debug("detected %s", det.summary())
+    return det
+
+
+def _azimuth_span(az: np.ndarray) -> tuple[float, float]:
+    """The azimuths the returns span: -180..180 unless their widest gap is wider than 20 deg and lies behind
+    the sensor (a field ahead of it, the Livox Avia's); its edges then leave out 0.1 % of the points beyond
+    each. A gap elsewhere (a blocked sector ahead, MulRan's radar) is of a LiDAR that still turns all round."""
+    a = np.sort(az)
+    gaps = np.diff(np.r_[a, a[0] + 360.0])
+    i = int(gaps.argmax())
+    if gaps[i] <= 20.0 or i != len(a) - 1:
+        return -180.0, 180.0
+    lo, hi = np.percentile(a, [0.1, 99.9])
+    return round(float(lo), 2), round(float(hi), 2)
+
+
+def _elevation_span(xyz: np.ndarray) -> dict[str, float]:
+    el = np.degrees(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
+    lo, hi = np.percentile(el, [0.5, 99.5])
+    return {"elevation_max_deg": round(float(hi), 2), "elevation_min_deg": round(float(lo), 2)}
+
+
+def _without_rings(xyz: np.ndarray, rng: np.ndarray, az_min: float, az_max: float) -> DetectedSensor:
+    """A scan of a LiDAR without rings: its field of view and ranges."""
+    det = DetectedSensor(
+        rings=0, ring_elevations_deg=(), ring_points=(), azimuth_step_deg=0.0, azimuth_samples=0,
+        max_range_m=round(float(rng.max()), 2), min_range_m=round(float(rng.min()), 2), origin_height_m=0.0,
+        ring_source="none", points=len(xyz), azimuth_min_deg=az_min, azimuth_max_deg=az_max, **_elevation_span(xyz))
     log.debug("detected %s", det.summary())
     return det
 
@@ -272,60 +263,3 @@ def _azimuth_step(az: np.ndarray, ring: np.ndarray) -> float:
     return float(np.median(near)) if len(near) else float(mode)
 
 
-def rank_presets(det: DetectedSensor) -> list[PresetFit]:
-    """Every preset scored against ``det``, the best first (ring count, then elevation error; ties keep
-    the presets' order, so a sensor comes before a convention that copies its beams)."""
-    mine = np.asarray(det.ring_elevations_deg)
-    fits = []
-    for name, p in SENSORS.items():
-        beams = p.beam_elevations().astype(np.float64)
-        ring_err = float(np.abs(mine[:, None] - beams[None]).min(axis=1).mean())
-        err = 0.5 * (ring_err + np.abs(beams[:, None] - mine[None]).min(axis=1).mean())
-        unseen = int(((beams > mine.max() + 0.3) | (beams < mine.min() - 0.3)).sum())
-        samples = p.azimuth_samples or p.cols
-        fits.append(PresetFit(name, len(beams), len(beams) - det.rings, round(float(err), 3),
-                              round(det.azimuth_samples / samples, 3), round(ring_err, 3), unseen))
-    return sorted(fits, key=lambda f: (not f.fits, f.ring_difference != 0, round(f.elevation_error_deg, 2)))
-
-
-def best_preset(det: DetectedSensor) -> PresetFit | None:
-    """The preset that fits ``det`` (see :attr:`PresetFit.fits`), if any."""
-    best = rank_presets(det)[0]
-    return best if best.fits else None
-
-
-def detected_sensor(det: DetectedSensor, name: str, *, cols: int | None = None, source: str = "") -> SensorPreset:
-    """A sensor with the detected rings (one image row each), for a YAML sensor file.
-
-    ``cols`` defaults to the fitting preset's image columns, else the detected azimuth samples. The
-    maximum range is the scan's farthest return rounded up to 10 m; a beams' origin off the scan frame's
-    is kept as every beam's ``beam_z_offsets_m``.
-    """
-    from oreos.sensors.presets import rows_centred_fov
-
-    fit = best_preset(det)
-    width = cols or (SENSORS[fit.name].cols if fit is not None else det.azimuth_samples)
-    beams = _strictly_decreasing(det.ring_elevations_deg)
-    like = f", like preset {fit.name}" if fit is not None else ""
-    if fit is not None and fit.unseen_beams:  # the preset's beams, those this scan's returns did not show included
-        beams = tuple(float(b) for b in SENSORS[fit.name].beam_elevations())
-        like += f" ({fit.unseen_beams} of its beams had no return in the scan)"
-    up, down = rows_centred_fov(beams, len(beams))
-    where = f" of {source}" if source else ""
-    return SensorPreset(
-        name=name, rows=len(beams), cols=int(width), fov_up_deg=up, fov_down_deg=down,
-        max_range_m=float(10 * math.ceil(det.max_range_m / 10.0)), min_range_m=0.0, beam_elevations_deg=beams,
-        azimuth_samples=det.azimuth_samples,
-        description=f"detected by oreos sensor detect from one scan{where}{like}"[:200],
-        platform="car" if fit is None else SENSORS[fit.name].platform,
-        mount_height_m=SENSORS[fit.name].mount_height_m if fit is not None else 1.73,
-        beam_z_offsets_m=(float(det.origin_height_m),) * len(beams) if det.origin_height_m else (),
-    )
-
-
-def _strictly_decreasing(values: tuple[float, ...]) -> tuple[float, ...]:
-    """Top first, each at least 0.001 deg below the one above (a sensor file refuses equal beams)."""
-    out: list[float] = []
-    for v in sorted(values, reverse=True):
-        out.append(round(min(v, out[-1] - 0.001), 3) if out else v)
-    return tuple(out)

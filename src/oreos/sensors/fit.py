@@ -44,6 +44,14 @@ OWN_OUTSIDE_SHARE = 0.05
 OWN_SHARE = 0.9
 """A reference filling at least this share of the rows (columns) is the sensor's own: it relaxes nothing."""
 CHECKS: tuple[str, ...] = ("outside", "rows", "columns", "fill")
+STATS_STEP_MIN_POINTS = 40_000
+"""A scan of this many points or more has its outside share counted on every 4th point (exact enough, 4x
+cheaper); the localizer counts the same points, so both give the same numbers."""
+
+
+def stats_step(n_points: int) -> int:
+    """Every how many points the outside share is counted (see :data:`STATS_STEP_MIN_POINTS`)."""
+    return 4 if n_points >= STATS_STEP_MIN_POINTS else 1
 
 
 @dataclass(frozen=True)
@@ -105,13 +113,14 @@ def outside_fov_share(xyz: np.ndarray, sensor: SensorPreset, margin_deg: float =
 
 
 def scan_fit(points: np.ndarray, sensor: SensorPreset, image: np.ndarray | None = None) -> ScanFit:
-    """How ``points`` fit ``sensor``: the outside share on every 4th point (exact enough), the image shares on
-    ``image``, the points' range image in ``sensor`` (projected here when not given)."""
+    """How ``points`` fit ``sensor``: the outside share (on every :func:`stats_step`-th point), the image shares
+    on ``image``, the points' range image in ``sensor`` (projected here when not given)."""
     if image is None:
         from oreos.sensors.projection import project
 
         image = project(points, sensor)
-    return ScanFit(outside_fov_share(np.asarray(points)[::4], sensor), row_share(image), col_share(image),
+    pts = np.asarray(points)
+    return ScanFit(outside_fov_share(pts[::stats_step(len(pts))], sensor), row_share(image), col_share(image),
                    image_fill(image))
 
 
