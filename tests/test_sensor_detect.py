@@ -218,3 +218,31 @@ def test_detect_project_and_localize_agree_on_every_real_scan(shared_data, own_s
     assert _map_of(points, right).localize(points).status != "other_sensor"
     res = _map_of(own_scans[wrong], wrong).localize(points)
     assert (res.status, res.reason) == ("other_sensor", f"scan does not fit the map's sensor '{wrong}': {why}")
+
+
+def test_the_sensor_file_detect_writes_is_taken_by_project_build_map_and_localize(shared_data, tmp_path):
+    """Issue 28's NCLT circle: detect wrote a 32-ring file, project and localize called the scan 39 rings and
+    sent the user back to write the file. Now the file is the map's sensor and its scan is localized."""
+    nclt = shared_data / REAL[4][0]
+    yaml_file = tmp_path / "nclt.yaml"
+    r = runner.invoke(app, ["sensor", "detect", str(nclt), "--out", str(yaml_file), "--name", "segway32"])
+    assert r.exit_code == 0 and "best fit: preset hdl32" in r.output
+    r = runner.invoke(app, ["project", str(nclt), "--sensor", str(yaml_file), "--out", str(tmp_path / "x.npy")])
+    assert r.exit_code == 0 and "warning" not in r.output and "rings" not in r.output.split("wrote")[0]
+    from oreos.io.writers import write_pcd
+
+    src = tmp_path / "src"
+    src.mkdir()
+    write_pcd(src / "000000.pcd", read_scan(nclt))  # a folder of the one NCLT scan, with its pose
+    (src / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    r = runner.invoke(app, ["build-map", str(src), "--sensor", str(yaml_file), "--every-m", "0", "--out",
+                            str(tmp_path / "map")])
+    assert r.exit_code == 0, r.output
+    manifest = (tmp_path / "map" / "manifest.json").read_text()
+    assert '"name": "segway32"' in manifest and '"model_input"' in manifest
+    import json
+
+    yaml_file.unlink()  # the map keeps the whole sensor
+    r = runner.invoke(app, ["localize", str(tmp_path / "map"), str(nclt), "--json"])
+    row = json.loads(r.stdout.splitlines()[0])
+    assert row["success"] and row["status"] == "ok" and "hint" not in r.output, row["reason"]
