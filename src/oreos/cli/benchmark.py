@@ -30,6 +30,9 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(2, "--workers", "-j", help="Processes simulating the worlds."),
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
         force: bool = typer.Option(False, "--force", help="Replace another kind of oreos output at --out."),
+        sensor: str = typer.Option(None, "--sensor", "-s", help="Your LiDAR (preset or sensor .yaml file): the worlds "
+                                   "are simulated with it, the models see it through their own projection "
+                                   "(default: the HDL-64E)."),
     ) -> None:
         """Simulate held-out worlds, damage the queries, rank the map with every model, its random control, LocNet,
         LocNet++ and Scan Context; poses from the true place (with FPFH + RANSAC); the real frames."""
@@ -43,6 +46,11 @@ def register(app: typer.Typer) -> None:
         from oreos.storage.outputs import check_output, output_dir
 
         torch.set_num_threads(1)
+        if sensor is not None:
+            from oreos.sensors.lookup import get_sensor
+            from oreos.sim.beams import LidarParams
+
+            LidarParams.from_sensor(get_sensor(sensor))  # one error line unless the simulator can cast it
         check_output(out, "benchmark", force=force, inputs=[data])
         if docs is not None:
             check_docs_page(docs)
@@ -69,7 +77,7 @@ def register(app: typer.Typer) -> None:
 
             result = run_benchmark(mode, data, models, shared=shared if shared.is_dir() else None,
                                    conditions=conditions.split(",") if conditions else None, workers=workers,
-                                   localize=not no_localize, progress=cb, baselines=baselines)
+                                   localize=not no_localize, progress=cb, baselines=baselines, sensor=sensor)
         result["commit"] = commit
         result["load_average_end"] = list(os.getloadavg())
         command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])

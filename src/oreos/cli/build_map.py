@@ -69,16 +69,19 @@ def register(app: typer.Typer) -> None:
 
 
 def other_scans_note(build: dict[str, Any], sensor: Any) -> str:
-    """For a map whose scans are not its sensor's (another LiDAR seen through the model's projection): how they
-    fit it, and that queries are checked against them (``""`` for the sensor's own scans)."""
-    outside = float(build.get("median_outside_fov") or 0.0)
-    rows = float(build.get("median_row_share") or 1.0)
-    if outside <= 0.05 and rows >= 0.9:
+    """For a map whose scans do not fit its sensor (judged as a query is, :mod:`oreos.sensors.fit`, on the scans'
+    medians): how they fit it, and that queries are checked against them (``""`` when they fit)."""
+    from oreos.map.describe import reference_fit
+    from oreos.sensors.fit import ScanFit, misfit
+
+    ref = reference_fit(build)
+    _, why = misfit(ScanFit(ref.outside_fov, ref.row_share, 1.0, 0.0), sensor, checks=("outside", "rows"))
+    if not why:
         return ""
-    return (f"these scans are not {sensor.name}'s: {100 * outside:.0f}% of their points lie outside its vertical "
-            f"field of view and they fill {round(rows * sensor.rows)} of its {sensor.rows} image rows (median); "
-            "the model sees them through this projection and queries are checked against these scans "
-            "(docs/cross_sensor.md)")
+    return (f"these scans are not {sensor.name}'s: {100 * ref.outside_fov:.0f}% of their points lie outside its field "
+            f"of view and they fill {round(ref.row_share * sensor.rows)} of its {sensor.rows} image rows (median); "
+            "queries are checked against these scans. If they are another LiDAR's, give it with --sensor (a preset, "
+            "or the file `oreos sensor detect SCAN --out my_lidar.yaml` writes) (docs/cross_sensor.md)")
 
 
 def _data_or_cloud(data: Path | None, from_cloud: Path | None, poses: Path | None) -> Path:

@@ -156,6 +156,8 @@ def register(app: typer.Typer) -> None:
         rerun: Path = typer.Option(None, "--rerun", help="Write a Rerun recording (.rrd: the map's places, each scan "
                                    "on the map by its pose, the localized path) for the rerun viewer; needs "
                                    "pip install 'oreos\\[rerun]'. An existing file only with --force."),
+        sensor: str = typer.Option(None, "--sensor", "-s", help="Your scans' LiDAR (preset or sensor .yaml file), if "
+                                   "not the map's: they are checked against it (default: the map's sensor)."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
@@ -199,7 +201,7 @@ def register(app: typer.Typer) -> None:
             require_rerun()
             check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")
             on_interrupt(f"--rerun {rerun} was not written (nothing half-written is kept)")
-        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
+        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights, sensor=sensor)
         bags = open_bags(scans, topic)
         try:
             from oreos.cli.localize_rerun import with_recording
@@ -261,7 +263,7 @@ def _sensor_hint(q: Query, loc: Localizer) -> str:
     from oreos.errors import OreosError
 
     try:
-        return fitting_preset_hint(q.read(), loc.map.sensor, q.label)
+        return fitting_preset_hint(q.read(), loc.sensor, q.label)
     except OreosError:
         return ""
 

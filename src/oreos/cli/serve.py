@@ -36,6 +36,8 @@ def register(app: typer.Typer) -> None:
                                        help="One child process a worker (own localizer and place cache; the "
                                             "default: the localizer holds the GIL, so threads add no throughput), or "
                                             "--threads: worker threads in one process (less memory, quicker start)."),
+        sensor: str = typer.Option(None, "--sensor", "-s", help="The queries' LiDAR (preset or sensor .yaml file), if "
+                                   "not the map's: they are checked against it (default: the map's sensor)."),
     ) -> None:
         """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
         JSON line of `oreos localize --json`), GET /health (200 once loaded) and GET /map.
@@ -57,8 +59,12 @@ def register(app: typer.Typer) -> None:
 
         config = ServiceConfig(map_dir=map_dir, host=host, port=port, workers=workers, queue=queue,
                                timeout_s=timeout_s, token=token, k=k, max_mb=max_mb, weights=weights, index=index,
-                               processes=processes, cache_mb=cache_mb, preload=preload)
+                               processes=processes, cache_mb=cache_mb, preload=preload, sensor=sensor)
         PlaceMap.read_manifest(map_dir)  # a wrong folder fails here, before the port is taken
+        if sensor is not None:
+            from oreos.sensors.lookup import get_sensor
+
+            get_sensor(sensor)  # an unknown preset or a bad sensor file: one error line, before the port is taken
         sock = bind(host, port)
         url = url_of(sock)
         on_interrupt(f"stopped serving {url}; nothing to keep")

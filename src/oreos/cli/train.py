@@ -41,6 +41,9 @@ def register(app: typer.Typer) -> None:
         pose_topic: str = typer.Option(None, "--pose-topic", help="Bag --data: the LiDAR's poses from a nav_msgs/Odometry "
                                        "or geometry_msgs/PoseStamped topic, matched to the scans by header stamp."),
         poses: Path = typer.Option(None, "--poses", help="Bag --data: a poses file (KITTI or TUM) matched by time."),
+        sensor: str = typer.Option(None, "--sensor", "-s", help="Your data's LiDAR (preset or sensor .yaml file); the "
+                                   "model sees it through its own projection, the config's sensor (default: each "
+                                   "dataset's own)."),
     ) -> None:
         """Train with the triplet (or contrastive) loss plus the yaw loss; validate each epoch on --val, or on a
         validation split of --data when --val is not given."""
@@ -54,6 +57,10 @@ def register(app: typer.Typer) -> None:
         torch.set_num_threads(cfg.threads)
         if out.exists() and not out.is_dir():
             raise ConfigError(f"--out {out}: exists and is not a folder")
+        if sensor is not None:
+            from oreos.sensors.lookup import get_sensor
+
+            get_sensor(sensor)  # an unknown preset or a bad sensor file: one error line before anything is written
         from oreos.cli.build_map import dataset_options
 
         source = None
@@ -64,11 +71,11 @@ def register(app: typer.Typer) -> None:
         check_output(out, "train", force=force, inputs=inputs)
         with claim(out, "train", force=force, inputs=inputs):
             on_interrupt(f"the run in {out} is kept up to its last checkpoint; run the same command to resume it")
-            _train(cfg, data, val, out, cache or out / "cache", init, source)
+            _train(cfg, data, val, out, cache or out / "cache", init, source, sensor)
 
 
 def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_dir: Path, init: Path | None,
-           source: dict[str, Any] | None = None) -> None:
+           source: dict[str, Any] | None = None, sensor: str | None = None) -> None:
     """Cache the worlds, then train (resuming a run in ``out``), with progress bars."""
     from oreos.training.data import load_worlds
     from oreos.training.batches import TrainingSet
@@ -80,9 +87,13 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
         def cb(label: str, done: int, total: int) -> None:
             bar.update(task, total=total, completed=done, info=label)
 
-        train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb, source=source)
-        val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb)
+        train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb, source=source, data_sensor=sensor)
+        val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb, data_sensor=sensor)
     info: dict[str, Any] = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
+    if sensor:
+        from oreos.sensors.lookup import get_sensor
+
+        info["data_sensor"] = get_sensor(sensor).name
     if not val:
         train_seqs, val_seqs, info["validation_split"] = _split(train_seqs, train_info, out)
     train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs])

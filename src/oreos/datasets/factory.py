@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.errors import DatasetError
@@ -63,7 +64,7 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
     if fmt == "kitti":
         from oreos.datasets.kitti import KittiSequence
 
-        return KittiSequence(path, sensor=sensor or "hdl64", **kwargs)
+        return KittiSequence(path, sensor=sensor or simulated_sensor(path) or "hdl64", **kwargs)
     if fmt == "nclt":
         from oreos.datasets.nclt import NcltSession
 
@@ -73,3 +74,26 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
 
         return FolderDataset(path, sensor=sensor, **kwargs)
     raise DatasetError(f"unknown dataset format {fmt!r}; choose one of {', '.join(DATASET_FORMATS)}")
+
+
+def simulated_sensor(seq: Path) -> Any:
+    """The LiDAR a simulated sequence (``ROOT/sequences/NN``) was made with, from its root's ``simulation.json``:
+    the preset's name, or the whole sensor of a sensor file; None for a sequence that is not simulated."""
+    import json
+
+    from oreos.errors import OreosError
+    from oreos.sensors.file import sensor_from_record
+    from oreos.sensors.presets import SENSORS
+
+    meta = Path(seq).parent.parent / "simulation.json"
+    try:
+        record = json.loads(meta.read_text(encoding="utf-8")).get("sensor_definition")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(record, dict):
+        return None
+    try:
+        sensor = sensor_from_record(record, meta)
+    except OreosError:
+        return None
+    return sensor.name if SENSORS.get(sensor.name) == sensor else sensor

@@ -13,6 +13,7 @@ with the same damage at four headings. It returns one JSON-ready dict;
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import platform
@@ -156,9 +157,12 @@ def git_commit(repo: Path) -> str | None:
 
 def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared: Path | None = None,
                   conditions: list[str] | None = None, workers: int = 2, localize: bool = True,
-                  progress: Progress | None = None, baselines: dict[str, Any] | None = None) -> dict[str, Any]:
+                  progress: Progress | None = None, baselines: dict[str, Any] | None = None,
+                  sensor: str | None = None) -> dict[str, Any]:
     """Every number of one benchmark run (see the module docstring); ``models``: label -> shipped model (the
-    first is the default), ``baselines``: label -> a learned baseline (a row without random controls)."""
+    first is the default), ``baselines``: label -> a learned baseline (a row without random controls);
+    ``sensor``: the LiDAR the worlds are simulated with (default: each world's, the HDL-64E), which the models
+    see through their own projection and the maps record as theirs."""
     import torch
 
     torch.set_num_threads(1)
@@ -187,7 +191,10 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
         "pose_subset": {"queries": spec.pose_queries, "conditions": list(spec.pose_conditions), "fpfh": with_fpfh},
         "worlds": {}, "retrieval": {}, "poses": {}, "localization": {}, "real": {},
     }
-    for w in spec.worlds:
+    worlds = spec.worlds if sensor is None else tuple(dataclasses.replace(w, sensor=sensor) for w in spec.worlds)
+    if sensor is not None:
+        result["sensor"] = sensor
+    for w in worlds:
         t0 = time.time()
         path, info = ensure_world(w, data_root, workers=workers,
                                   progress=(lambda d, t, _n=w.name: progress(f"simulate {_n}", d, t)) if progress else None)

@@ -56,13 +56,16 @@ class WorldSpec:
     loop_laps: int = 2
     density: float | None = None
     max_frames: int | None = None
+    sensor: str = "hdl64"
+    """The simulated LiDAR (``oreos benchmark --sensor``: the user's); the models see it through their own
+    projection."""
 
     def simulate_kwargs(self) -> dict[str, Any]:
         from oreos.sim.trajectory import LoopSpec
 
         return dict(trajectory=self.trajectory, sessions=self.sessions, every=self.every, seed=self.seed,
                     change=self.change, loop_spec=LoopSpec(length_m=self.loop_length_m, laps=self.loop_laps),
-                    density=self.density, max_frames=self.max_frames)
+                    density=self.density, max_frames=self.max_frames, sensor=self.sensor)
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,10 @@ MODES: dict[str, ModeSpec] = {
 
 
 def _world_record(spec: WorldSpec) -> dict[str, Any]:
-    return {"spec": asdict(spec), "simulator_sha256": simulator_digest()}
+    rec = asdict(spec)
+    if spec.sensor == "hdl64":  # as worlds were recorded before the sensor could be chosen: they are reused
+        del rec["sensor"]
+    return {"spec": rec, "simulator_sha256": simulator_digest()}
 
 
 def ensure_world(spec: WorldSpec, root: Path, *, workers: int = 2,

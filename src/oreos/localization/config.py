@@ -120,6 +120,9 @@ class LocalizerConfig:
     """kNN index over ``v``: ``exact`` (numpy), ``hnsw`` / ``ivf`` (faiss, approximate, for maps of
     hundreds of thousands of places), ``auto`` (exact below 50,000 places; a map saved with an index uses it)."""
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    sensor: str | None = None
+    """The queries' LiDAR (a preset name or a sensor file) when it is not the map's (``oreos localize --sensor``,
+    ``oreos serve --sensor``): queries are checked against it; None: the map's sensor."""
 
     def __post_init__(self) -> None:
         from oreos.errors import ConfigError

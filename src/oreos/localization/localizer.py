@@ -75,6 +75,8 @@ from oreos.registration import (
     slide_ratio,
 )
 from oreos.localization.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
+from oreos.sensors.lookup import get_sensor
+from oreos.sensors.presets import SensorPreset
 from oreos.sensors.projection import project
 from oreos.localization.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
 
@@ -116,10 +118,14 @@ class Localizer:
 
     ``Localizer.load(map_dir)`` reads the map and the model it was built with
     (shipped weights, or the weights file the map names); pass ``model=`` to
-    use a model in memory (it must be the map's model).
+    use a model in memory (it must be the map's model). ``sensor``: the
+    queries' LiDAR when it is not the map's (``oreos localize --sensor``): they
+    are checked against it, and the model reads them through the map's input
+    projection as it read the map's scans.
     """
 
-    def __init__(self, place_map: PlaceMap, model: DescriptorModel, config: LocalizerConfig | None = None) -> None:
+    def __init__(self, place_map: PlaceMap, model: DescriptorModel, config: LocalizerConfig | None = None,
+                 sensor: SensorPreset | None = None) -> None:
         from oreos.map.place_map import check_model_sensor, model_identity, same_model
 
         self.map = place_map
@@ -131,7 +137,13 @@ class Localizer:
                 f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
             )
         check_model_sensor(model, place_map.input_sensor)
-        self._own_image = place_map.input_sensor == place_map.sensor  # one projection serves the checks and the model
+        if sensor is None and self.config.sensor is not None:
+            sensor = get_sensor(self.config.sensor)
+        self.sensor = place_map.sensor if sensor is None else sensor
+        """The queries' sensor, against which they are checked (the map's unless given)."""
+        self._own_image = place_map.input_sensor == self.sensor  # one projection serves the checks and the model
+        # how the map's own scans fit its sensor (maps built before: its own); queries of another sensor: no reference
+        self._reference = reference_fit(place_map.info if self.sensor == place_map.sensor else {})
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
         self._target_bytes = 0
         self._index = place_map.index(self.config.index)
@@ -151,13 +163,14 @@ class Localizer:
     # ---------------------------------------------------------------- construction
     @classmethod
     def load(cls, map_dir: str | Path, model: DescriptorModel | None = None, config: LocalizerConfig | None = None,
-             *, weights: str | Path | None = None) -> Localizer:
-        """Read ``map_dir`` and its model; ``weights`` overrides where the model comes from."""
+             *, weights: str | Path | None = None, sensor: str | SensorPreset | None = None) -> Localizer:
+        """Read ``map_dir`` and its model; ``weights`` overrides where the model comes from; ``sensor`` (a preset,
+        a sensor file): the queries' LiDAR, if not the map's."""
         manifest = PlaceMap.read_manifest(map_dir)
         if model is None:
             model = load_map_model(manifest, map_dir, weights)
         check_model_matches(manifest, model, map_dir)
-        return cls(PlaceMap.load(map_dir), model, config)
+        return cls(PlaceMap.load(map_dir), model, config, sensor=None if sensor is None else get_sensor(sensor))
 
     def _target(self, i: int, pending: dict[int, Any] | None = None) -> PreparedTarget:
         """Place ``i`` prepared for registration: from the cache, else read from the map and prepared (or
@@ -189,10 +202,10 @@ class Localizer:
         cfg = self.config
         k = max(1, min(int(k or cfg.k), len(self.map)))
         timer = _Timer()
-        sensor = self.map.sensor
+        sensor = self.sensor
         self.map.check_files()  # a map file truncated or rewritten since the load: MapError, not garbage
 
-        ref = reference_fit(self.map.info)  # how the map's own scans fit its sensor (maps built before: its own)
+        ref = self._reference
         checked = check_scan(points, sensor, cfg, ref.outside_fov)
         pts, notes = checked.points, checked.notes
         if pts is None:

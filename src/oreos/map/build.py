@@ -101,11 +101,13 @@ def describe_scan(points: np.ndarray, sensor: SensorPreset, model_input: SensorP
 
 def describe_dataset(dataset: Any, model: DescriptorModel, preset: SensorPreset, positions: np.ndarray, *,
                      cloud_voxel_m: float, cloud_max_range_m: float, batch_size: int = 16,
-                     on_progress: Callable[[int, int], None] | None = None) -> Described:
+                     on_progress: Callable[[int, int], None] | None = None,
+                     model_input: SensorPreset | None = None) -> Described:
     """Read, project and describe the scans at ``positions`` in batches of ``batch_size`` (``model`` in eval
-    mode); ``on_progress(done, total)`` after each batch."""
+    mode); ``on_progress(done, total)`` after each batch. ``model_input``: the projection the model reads
+    (default :func:`~oreos.map.describe.model_input_sensor`)."""
     max_range = float(model.config.max_range_m)
-    model_input = model_input_sensor(model, preset)
+    model_input = model_input or model_input_sensor(model, preset)
     vs: list[np.ndarray] = []
     ws: list[np.ndarray] = []
     clouds: list[np.ndarray] = []
@@ -158,13 +160,13 @@ def build_record(dataset: Any, *, frames: str | Sequence[int] | None, every_m: f
 
 def place_map_fields(dataset: Any, model: DescriptorModel, preset: SensorPreset, positions: np.ndarray, *,
                      v: np.ndarray, w: np.ndarray, clouds: Sequence[np.ndarray], cloud_voxel_m: float,
-                     info: dict[str, Any]) -> dict[str, Any]:
+                     info: dict[str, Any], model_input: SensorPreset | None = None) -> dict[str, Any]:
     """The fields of the :class:`~oreos.map.place_map.PlaceMap` of the described places (one session)."""
     offsets = np.zeros(len(clouds) + 1, np.int64)
     offsets[1:] = np.cumsum([len(c) for c in clouds])
     return dict(
         sensor=preset,
-        model_input=model_input_sensor(model, preset),
+        model_input=model_input or model_input_sensor(model, preset),
         model=model_identity(model),
         poses=np.asarray(dataset.poses)[positions].astype(np.float64),
         frame_ids=np.asarray(dataset.frame_ids, dtype=np.int64)[positions],

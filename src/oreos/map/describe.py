@@ -84,6 +84,18 @@ def model_input_sensor(model: DescriptorModel, sensor: SensorPreset | None = Non
         "preset here; give the sensor file it was trained with as --sensor")
 
 
+def sensor_rows_view(sensor: SensorPreset, model: DescriptorModel) -> SensorPreset:
+    """The other way a model could see ``sensor``: an image of the model's size over the sensor's own field of
+    view (its vertical field, and its columns for a limited one), instead of the model's own projection. Kept
+    to measure the choice (``benchmarks/cross_sensor.py``, ``docs/cross_sensor.md``); maps record it whole."""
+    from dataclasses import replace
+
+    cfg = model.config
+    return replace(sensor, name=f"{sensor.name}-view{cfg.rows}x{cfg.cols}", rows=cfg.rows, cols=cfg.cols,
+                   beam_elevations_deg=(), beam_z_offsets_m=(), max_range_m=float(cfg.max_range_m),
+                   description=f"{sensor.name}'s field of view in the {cfg.arch} model's {cfg.rows}x{cfg.cols} image")
+
+
 def check_model_sensor(model: DescriptorModel, sensor: SensorPreset) -> None:
     """The model input's range image (``sensor``: a map's ``model_input``) must have the size the model takes."""
     cfg = model.config

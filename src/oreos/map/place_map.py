@@ -224,28 +224,34 @@ class PlaceMap:
         cloud_max_range_m: float = 80.0,
         batch_size: int = 16,
         on_progress: Callable[[int, int], None] | None = None,
+        model_input: SensorPreset | None = None,
     ) -> PlaceMap:
         """Describe the chosen frames of a dataset with poses (see :mod:`oreos.map.build`).
 
         ``frames``: frame numbers (a spec string, see :func:`parse_frames`, or
         a list); ``every_m``: keep a frame only if it is at least this far from
         every place kept before (``None`` or 0 keeps all). ``sensor`` defaults
-        to the dataset's, then the model's. ``on_progress(done, total)`` is
-        called after each batch.
+        to the dataset's, then the model's: the LiDAR of the scans, any preset or sensor file. The model reads
+        them through ``model_input``, by default its own projection
+        (:func:`~oreos.map.describe.model_input_sensor`; :func:`~oreos.map.describe.sensor_rows_view` is the
+        alternative measured in ``docs/cross_sensor.md``). ``on_progress(done, total)`` is called after each batch.
         """
         preset, positions = plan_build(dataset, model, sensor=sensor, frames=frames, every_m=every_m,
                                        cloud_voxel_m=cloud_voxel_m)
+        if model_input is not None:
+            check_model_sensor(model, model_input)
         model.eval()
         t0 = time.perf_counter()
         described = describe_dataset(dataset, model, preset, positions, cloud_voxel_m=cloud_voxel_m,
                                      cloud_max_range_m=cloud_max_range_m, batch_size=batch_size,
-                                     on_progress=on_progress)
+                                     on_progress=on_progress, model_input=model_input)
         elapsed = time.perf_counter() - t0
         info = build_record(dataset, frames=frames, every_m=every_m, cloud_max_range_m=cloud_max_range_m,
                             fits=described.fits, places=len(positions), elapsed_s=elapsed)
         log.info("described %d places in %.1f s (%.1f scans/s)", len(positions), elapsed, len(positions) / max(elapsed, 1e-9))
         return cls(**place_map_fields(dataset, model, preset, positions, v=described.v, w=described.w,
-                                      clouds=described.clouds, cloud_voxel_m=cloud_voxel_m, info=info))
+                                      clouds=described.clouds, cloud_voxel_m=cloud_voxel_m, info=info,
+                                      model_input=model_input))
 
     # ---------------------------------------------------------------- save / load
     def save(self, path: str | Path, *, force: bool = False, index: str = "auto") -> Path:

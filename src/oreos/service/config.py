@@ -63,6 +63,8 @@ class ServiceConfig:
     of a simulated HDL-64E map, once a worker."""
     preload: int = 0
     """Map places prepared at start (within ``cache_mb``)."""
+    sensor: str | None = None
+    """The queries' LiDAR (preset or sensor file) if not the map's (``LocalizerConfig.sensor``)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -98,7 +100,7 @@ class ServiceConfig:
         from oreos.localization.localizer import LocalizerConfig
 
         extra = {} if self.cache_mb is None else {"cache_mb": float(self.cache_mb)}
-        return LocalizerConfig(k=self.k, index=self.index, preload=self.preload, **extra)
+        return LocalizerConfig(k=self.k, index=self.index, preload=self.preload, sensor=self.sensor, **extra)
 
     @property
     def max_bytes(self) -> int:

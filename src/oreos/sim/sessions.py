@@ -37,6 +37,8 @@ from oreos import __version__
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.errors import ConfigError
 from oreos.storage.outputs import check_output, output_dir
+from oreos.sensors.file import sensor_record
+from oreos.sensors.lookup import get_sensor
 from oreos.sim.beams import LidarParams
 from oreos.sim.lidar import cast_scan
 from oreos.sim.parts import Parts, PartsBuilder
@@ -301,7 +303,8 @@ def simulate(out_dir: str | Path, trajectory: str = "kitti00", sessions: int = 2
             atomic_write_json(root / "simulation.json", {
                 "format_version": FORMAT_VERSION, "oreos_version": __version__, "kind": "oreos-sim",
                 "seed": seed, "route_seed": rseed, "trajectory": trajectory, "sessions": sessions,
-                "sensor": sensor, "every": every, "change": change, "world": world.summary(),
+                "sensor": sensor, "sensor_definition": sensor_record(get_sensor(sensor)),  # datasets open it as theirs
+                "every": every, "change": change, "world": world.summary(),
                 "sequences": names, "frames": [len(s.poses) for s in specs], "realism": realism.as_dict(),
             })
     finally:

@@ -63,17 +63,24 @@ def load_worlds(
     cache_dir: str | Path | None,
     progress: ProgressFn | None = None,
     source: dict[str, Any] | None = None,
+    data_sensor: str | None = None,
 ) -> tuple[list[tuple[CachedSequence, int]], list[dict[str, Any]]]:
     """Cache every session of every world; returns ``[(sequence, world id)]`` and the worlds' info.
 
-    ``source``: see :func:`open_world` (applies to the worlds that are one dataset, such as a bag).
+    ``sensor``: the projection the model reads (its config's); ``data_sensor``: the LiDAR of the data, the user's
+    (``oreos train --sensor``; default: each dataset's own, else ``sensor``), which the model sees through
+    ``sensor``'s projection as the map builder and the localizer do. ``source``: see :func:`open_world`
+    (applies to the worlds that are one dataset, such as a bag).
     """
     preset = get_sensor(sensor)
     out: list[tuple[CachedSequence, int]] = []
     infos = []
     for g, p in enumerate(paths):
-        datasets = open_world(p, sensor=preset.name, source=source)
-        infos.append(world_info(p, datasets))
+        datasets = open_world(p, sensor=data_sensor or preset.name, source=source)
+        info = world_info(p, datasets)
+        if data_sensor:
+            info["sensor"] = get_sensor(data_sensor).name
+        infos.append(info)
         for ds in datasets:
             label = f"{Path(p).name}/{ds.name}"
 
