@@ -9,7 +9,8 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 2. ``describe``: the model's ``(v, w)`` of the scan.
 3. ``search``: the ``rerank`` nearest map places by ``v``; with a yaw-equivariant
    ``w`` (``oreos-eq``) they are re-ranked by the peak circular correlation of
-   ``w`` (:mod:`oreos.localization.retrieval`) and the first ``k`` are kept, else the
+   ``w`` (:mod:`oreos.localization.retrieval`; from the spectra the map stores,
+   :mod:`oreos.localization.rerank_stored`) and the first ``k`` are kept, else the
    ``k`` nearest by ``v``.
 4. ``yaw``: the model's yaw of the query in each candidate's frame
    (``estimate_yaw``; convention of :mod:`oreos.sensors.projection`).
@@ -34,7 +35,7 @@ did not wander more than ``max_correction_m`` from the candidate, the pose
 is finite, does not slide (``max_slide_ratio``) and no alignment at a pose
 far from it fits nearly as well (``min_distinctness``, the ambiguity check
 of :mod:`oreos.localization.verification`; after a sure fit, ``rival_tries`` more ICP
-tries to find out); otherwise ``success=False`` with the reason, no pose,
+tries to find out, on far candidates that look like the accepted one, ``rival_max_gap``); otherwise ``success=False`` with the reason, no pose,
 and ICP's best alignment only under ``best_guess``. Bad scans (empty, too few points,
 only NaN, another sensor than the map's) and unreadable files give
 ``success=False`` with a reason and never a pose (result types:
@@ -64,6 +65,7 @@ from oreos.map.describe import reference_fit
 from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
 from oreos.models.base import DescriptorModel
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
+from oreos.localization.rerank_stored import rerank_spectra
 from oreos.localization.retrieval import can_rerank, rerank
 from oreos.registration import (
     PreparedTarget,
@@ -148,6 +150,9 @@ class Localizer:
         self._target_bytes = 0
         self._index = place_map.index(self.config.index)
         self._rerank = self.config.rerank > 1 and can_rerank(model)
+        if self._rerank and place_map.w_rfft is None and place_map.path is not None:
+            log.info("%s: the map stores no spectra of w (made before layout 3): re-ranking computes them for "
+                     "every query; `oreos map index %s` or a rebuild adds them", place_map.path, place_map.path)
         t0 = time.perf_counter()
         for i in range(min(len(place_map), self.config.preload, self.config.cache_size)):
             self._target(i)
@@ -227,7 +232,9 @@ class Localizer:
         ranked = None
         if self._rerank:
             pool, _ = self._index.search(v[0], max(k, min(cfg.rerank, len(self.map))))
-            ranked = rerank(self.model, w[0], pool, self.map.w_places)
+            spectra = self.map.spectra_of(pool)  # stored with the map (layout 3): the map side's FFTs done
+            ranked = (rerank(self.model, w[0], pool, self.map.w_places) if spectra is None
+                      else rerank_spectra(self.model, w[0], pool, spectra))
             keep = ranked.similarity[:k] >= ranked.similarity[0] - cfg.max_similarity_gap
             keep[0] = True
             idx, dist = ranked.indices[:k][keep], ranked.distances[:k][keep]
@@ -316,9 +323,12 @@ class Localizer:
                    pending: dict[int, Any]) -> tuple[str, int]:
         """Why the accepted alignment ``aligned[best_i]`` is ambiguous (``""``: it is not) and the extra ICP
         tries made to tell: first each untried candidate whose place lies more than ``rival_m`` from the
-        accepted pose, at its yaw estimate (at most ``rival_tries``)."""
+        accepted pose and whose descriptor distance is within ``rival_max_gap`` of the accepted candidate's
+        (a look-alike place, or the same place mapped twice), at its yaw estimate (at most ``rival_tries``)."""
         cfg, best = self.config, aligned[best_i]
+        accepted = min((c.descriptor_distance for c in cands if c.index == best.place), default=-math.inf)
         far = [c for c in cands if not math.isfinite(c.fitness)
+               and c.descriptor_distance - accepted <= cfg.rival_max_gap
                and np.hypot(*(np.asarray(self.map.poses[c.index])[:2, 3] - best.T_world[:2, 3])) > cfg.rival_m]
         far = far[:cfg.rival_tries]
         for cand in far:

@@ -23,9 +23,11 @@ import logging
 import os
 import secrets
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+
+from oreos.errors import OutputError
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +41,8 @@ OLD_TAG = "oreos-old"
 
 _DEFERRED: set[str] = set()
 """Temp folders being built: files in them are fsynced once, by :func:`fsync_tree` before the swap."""
+_RECORDERS: dict[str, Callable[[Path], None]] = {}
+"""Folders whose atomic writes are reported before they happen (:func:`recording`), by resolved path."""
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
 _NO_EXCHANGE = {errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV}
@@ -77,9 +81,72 @@ def _deferred(path: Path) -> bool:
     return any(text.startswith(root + os.sep) for root in _DEFERRED)
 
 
+@contextlib.contextmanager
+def recording(root: str | Path, record: Callable[[Path], None]) -> Iterator[None]:
+    """Call ``record(path)`` (resolved) before each atomic write of a file under ``root`` starts.
+
+    An output written in place (a training run) lists what it writes this
+    way, the list first: a kill at any moment never leaves a file it does not name.
+    """
+    key = os.path.realpath(root)
+    _RECORDERS[key] = record
+    try:
+        yield
+    finally:
+        _RECORDERS.pop(key, None)
+
+
+def _record(path: Path) -> None:
+    full = os.path.realpath(path)
+    for root, record in list(_RECORDERS.items()):
+        if full.startswith(root + os.sep):
+            record(Path(full))
+
+
+_REASONS = {
+    errno.EROFS: "the filesystem is read-only",
+    errno.EBUSY: "it is in use, a mount point maybe, and cannot be replaced",
+    errno.EISDIR: "it is a folder; give a file name",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "the disk quota is exceeded",
+}
+
+
+def write_failure(path: str | Path, exc: OSError, what: str = "write it") -> OutputError:
+    """The :class:`OutputError` of an ``OSError`` while writing the output ``path``: one line naming it and
+    the reason in words (a read-only filesystem, a mount point, a folder, permissions, a full disk)."""
+    reason = _REASONS.get(exc.errno or 0) or exc.strerror or type(exc).__name__
+    return OutputError(f"{path}: cannot {what} ({reason})")
+
+
+def check_writable(folder: str | Path, what: str) -> None:
+    """Create and remove a temp file in ``folder``: where nothing can be written (a read-only filesystem,
+    no permission) an :class:`OutputError` naming ``what`` now, before the work whose result would be lost."""
+    probe = Path(folder) / f".oreos-probe-{os.getpid()}-{secrets.token_hex(4)}.tmp"
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        os.unlink(probe)
+    except OSError as exc:
+        raise write_failure(what, exc) from None
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename."""
+    """Write ``data`` to ``path`` through a temp file in the same folder, fsync and a rename; an OSError
+    (a read-only filesystem, ``path`` a folder or a mount point) is an :class:`OutputError` naming ``path``,
+    and ``path`` keeps what it held."""
     path = Path(path)
+    if _RECORDERS:
+        _record(path)
+    try:
+        _write_bytes(path, data)
+    except OSError as exc:
+        raise write_failure(path, exc) from None
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     sync = not _deferred(path)
@@ -134,19 +201,22 @@ def exchange(a: str | Path, b: str | Path) -> bool:
     raise OSError(err, os.strerror(err), str(a), None, str(b))
 
 
-def swap_in(tmp: Path, path: Path) -> None:
-    """Put the finished folder ``tmp`` at ``path``; an old folder there is removed after the swap."""
+def _remove_tree(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def swap_in(tmp: Path, path: Path) -> Path | None:
+    """Put the finished folder ``tmp`` at ``path``; returns where the old folder there now is (None: none was)."""
     if not os.path.lexists(path):
         os.rename(tmp, path)
-    elif exchange(tmp, path):
-        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old folder
-    else:
-        log.warning("%s: this filesystem cannot swap folders atomically; replacing with two renames", path)
-        old = sibling_name(path, OLD_TAG)
-        os.rename(path, old)
-        os.rename(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
-    fsync_dir(path.parent)
+        return None
+    if exchange(tmp, path):
+        return tmp  # tmp now holds the old folder
+    log.warning("%s: this filesystem cannot swap folders atomically; replacing with two renames", path)
+    old = sibling_name(path, OLD_TAG)
+    os.rename(path, old)
+    os.rename(tmp, path)
+    return old
 
 
 def make_temp_dir(path: Path) -> Path:
@@ -162,27 +232,40 @@ def make_temp_dir(path: Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_directory(path: str | Path) -> Iterator[Path]:
+def atomic_directory(path: str | Path, discard: Callable[[Path], None] | None = None) -> Iterator[Path]:
     """Build a folder in a temp sibling and swap it into place at the end.
 
     Yields the temp folder to write into. On success every file and folder is
-    fsynced and an existing ``path`` is replaced in one atomic exchange; on
+    fsynced and an existing ``path`` is replaced in one atomic exchange, then
+    ``discard(old)`` disposes of the old folder (default: removed whole); on
     an exception the temp folder is removed and ``path`` is left as it was.
     Use :func:`oreos.storage.outputs.output_dir` for a user's ``--out``: it also
-    refuses folders oreos did not make and locks out a second writer.
+    refuses folders oreos did not make, locks out a second writer, and removes
+    of the old folder only the files oreos wrote. An OSError of the temp folder
+    or the swap (a read-only filesystem, ``path`` a mount point) is an
+    :class:`OutputError` naming ``path``.
     """
     path = Path(path)
-    tmp = make_temp_dir(path)
+    try:
+        tmp = make_temp_dir(path)
+    except OSError as exc:
+        raise write_failure(path, exc, "write it (a temp folder beside it)") from None
     _DEFERRED.add(str(tmp))
     try:
         yield tmp
-        fsync_tree(tmp)
-        swap_in(tmp, path)
+        try:
+            fsync_tree(tmp)
+            old = swap_in(tmp, path)
+        except OSError as exc:  # what the caller wrote into tmp failing is the caller's; this is the swap's
+            raise write_failure(path, exc, "put the new folder in its place") from None
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)  # before the swap: tmp is the new folder
         raise
     finally:
         _DEFERRED.discard(str(tmp))
+    fsync_dir(path.parent)
+    if old is not None:
+        (discard or _remove_tree)(old)
 
 
 def is_within(child: Path, parent: Path) -> bool:
