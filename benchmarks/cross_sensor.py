@@ -4,11 +4,11 @@ Real scans of ``../shared/data`` (or ``$OREOS_SHARED_DATA``), maps made by
 ``oreos build-map`` and queries localized by ``oreos localize --json``, as a
 user runs them:
 
-- ``mulran-kaist03`` (Ouster OS1-64): a map of the even keyframes 0..20, the
+- ``mulran-kaist03`` (Ouster OS1-64, ``--sensor os1-64``): a map of the even keyframes 0..20, the
   odd ones as queries, each turned to headings 0, 90, 180, 270 deg (the points
   rotated about z, the reference pose turned with them). Reference: the
   SC-A-LOAM poses of ``poses.txt`` (SLAM, about 0.1 m).
-- ``hdl32-pair`` (Velodyne HDL-32E): a one-place map of each scan of the pair,
+- ``hdl32-pair`` (Velodyne HDL-32E, ``--sensor hdl32``): a one-place map of each scan of the pair,
   the other scan as the query at the 4 headings. Reference: ``relative.txt``
   (a registration result).
 - ``wrong map``: each data set's queries in the other's maps (another city, the
@@ -65,6 +65,8 @@ class Case:
     sensor: str
     preset: str
     """The preset whose beams ``rings_half`` removes."""
+    user_sensor: str
+    """``oreos build-map --sensor``: the LiDAR as its user names it."""
     map_src: Path
     work: Path
     refs: dict[str, np.ndarray | None] = field(default_factory=dict)
@@ -127,7 +129,7 @@ def _mulran(data: Path, work: Path, conditions: list[str]) -> Case:
     d = data / "mulran" / "KAIST03"
     poses = [np.vstack([p.reshape(3, 4), [0, 0, 0, 1]]) for p in np.loadtxt(d / "poses.txt")]
     scans = sorted((d / "Scans").glob("*.pcd"))
-    case = Case("mulran-kaist03", "Ouster OS1-64", "os1-64-mulran",
+    case = Case("mulran-kaist03", "Ouster OS1-64", "os1-64-mulran", "os1-64",
                 _map_source(work / "mulran_src", scans[0::2], poses[0::2]), work / "mulran")
     for i in range(1, len(scans), 2):
         _turned_queries(case, scans[i], poses[i], conditions)
@@ -140,7 +142,7 @@ def _hdl32(data: Path, work: Path, conditions: list[str]) -> list[Case]:
     rel = np.loadtxt(d / "relative.txt")  # points of b into the frame of a
     cases = []
     for place, query, T in ((a, b, rel), (b, a, np.linalg.inv(rel))):
-        case = Case(f"hdl32-pair ({place.stem} map)", "Velodyne HDL-32E", "hdl32",
+        case = Case(f"hdl32-pair ({place.stem} map)", "Velodyne HDL-32E", "hdl32", "hdl32",
                     _map_source(work / f"hdl32_src_{place.stem}", [place], [np.eye(4)]), work / f"hdl32_{place.stem}")
         _turned_queries(case, query, T, conditions)
         cases.append(case)
@@ -236,7 +238,8 @@ def main() -> None:
         maps: dict[str, Path] = {}
         for case in cases:
             maps[case.name] = work / f"map_{len(maps)}"
-            _run(["build-map", str(case.map_src), "--out", str(maps[case.name]), "--every-m", "0"])
+            _run(["build-map", str(case.map_src), "--out", str(maps[case.name]), "--every-m", "0",
+                  "--sensor", case.user_sensor])
         # by condition: each case's own queries, and (wrong map) the other data set's, absent from the map
         by_cond: dict[str, list[tuple[str, str, Tally]]] = {}
         for cond in conditions:
@@ -254,7 +257,8 @@ def main() -> None:
     elapsed = time.perf_counter() - t0
     rows = by_cond["clean"]
     lines = [
-        f"Shipped default weights (`oreos-eq`), maps by `oreos build-map FOLDER --every-m 0`, queries by "
+        f"Shipped default weights (`oreos-eq`), maps by `oreos build-map FOLDER --every-m 0 --sensor S` (S: "
+        f"{', '.join(sorted({f'`{c.user_sensor}` for {c.sensor}' for c in cases}))}), queries by "
         f"`oreos localize MAP QUERIES --json`; right = success within {MAX_ERROR_M} m and {MAX_ERROR_DEG:g} deg of "
         f"the reference, at headings {', '.join(map(str, HEADINGS_DEG))} deg.",
         "",

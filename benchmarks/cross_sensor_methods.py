@@ -16,7 +16,16 @@ Context; the shipped model also through the other input it could take,
 The Avia walk's localizer (:func:`avia_localization`): a query's map is the
 keyframes more than 30 s older than it (the loop-closure protocol), so a
 query is never found by its own neighbours in time; each query is localized
-by :class:`oreos.localization.localizer.Localizer` as ``oreos localize`` does.
+by :class:`oreos.localization.localizer.Localizer` as ``oreos localize`` does,
+the map's sensor ``avia`` (as ``oreos build-map --sensor avia``), for the
+shipped model and its random initialisation.
+
+Writes its tables between the markers of ``docs/cross_sensor.md``::
+
+    .venv/bin/python benchmarks/cross_sensor_methods.py [--data ../shared/data] [--docs docs/cross_sensor.md]
+
+Only the cases named above are used: the data README's cases kept back for
+checking are not read.
 """
 
 from __future__ import annotations
@@ -262,4 +271,84 @@ def _subset(pm, places: np.ndarray):
     offsets[1:] = np.cumsum([len(c) for c in clouds])
     return dataclasses.replace(pm, poses=pm.poses[places], frame_ids=pm.frame_ids[places], v=pm.v[places],
                                w=pm.w[places], cloud_offsets=offsets, cloud_cm=np.concatenate(clouds), _index=None,
-                               sessions=[], session=None, place_scan=None)
+                               sessions=[], session=None, place_scan=None, w_rfft=None)
+
+
+# --------------------------------------------------------------------------- the page
+BEGIN, END = "<!-- cross_sensor_methods.py: begin -->", "<!-- cross_sensor_methods.py: end -->"
+RANDOM_SEED = 0
+
+
+def _median(values: list[float], nd: int) -> str:
+    return "-" if not values else f"{np.median(values):.{nd}f}"
+
+
+def main() -> None:
+    import argparse
+    import os
+    import sys
+    import time
+
+    import torch
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from common import machine_line, write_between_markers
+    from cross_sensor import HEADINGS_DEG, ROOT, _commit
+
+    from oreos.evaluation.benchmark import random_control
+    from oreos.models.loading import load_model
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=Path(os.environ.get("OREOS_SHARED_DATA", ROOT.parent / "shared" /
+                                                                     "data")), help="the shared real data")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "cross_sensor.md", help="page to write the tables in")
+    args = ap.parse_args()
+    for need in ("mulran/KAIST03", "hdl32_pair", "avia/hku_mb"):
+        if not (args.data / need).is_dir():
+            raise SystemExit(f"{args.data}: no {need} (the shared real data)")
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    shipped = load_model(arch="oreos-eq")
+    random_init = random_control(shipped, RANDOM_SEED)
+    config = RegistrationConfig()
+    cases = [mulran_case(args.data, HEADINGS_DEG), *hdl32_cases(args.data, HEADINGS_DEG), avia_case(args.data)]
+    lines = [
+        "Every method on the same queries (one run): top-1 right = the best map place is a right one (MulRan: one "
+        "of the query's two nearest keyframes; the Avia walk: an older keyframe within 5 m that looked the same way "
+        "(60 deg), among those more than 30 s older; the HDL-32E pair: a one-place map, always right); pose right = "
+        f"ICP from the method's yaw at its top-1 place within {MAX_ERROR_M} m and {MAX_ERROR_DEG:g} deg of the "
+        "reference, pose wrong = the others (no verification here; the localizer's verdicts are the other tables). "
+        f"Headings {', '.join(map(str, HEADINGS_DEG))} deg for MulRan and the pair; random init: seed {RANDOM_SEED}.",
+        "",
+        "| case | sensor | method | queries | top-1 right | pose right | pose wrong | error median [m] "
+        "| yaw error median [deg] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for case in cases:
+        for label, method in methods_for(case, shipped, random_init).items():
+            t = run_method(method, case, config)
+            top1 = "- (one place)" if case.retrieval_trivial else str(t.top1)
+            lines.append(f"| {case.name} | {case.sensor} | {label} | {t.trials} | {top1} | {t.pose} | "
+                         f"**{t.trials - t.pose}** | {_median(t.err_m, 3)} | {_median(t.err_deg, 2)} |")
+    lines += ["", "The Avia walk through the localizer (`Localizer`, as `oreos localize` runs it; the map's sensor "
+              "`avia`): each keyframe in the map of the keyframes more than 30 s older; right = a success within "
+              f"{MAX_ERROR_M} m and {MAX_ERROR_DEG:g} deg of its pose, wrong = any other success.", "",
+              "| model | queries | trials | right | failed (success: false) | wrong success |", "|---|---|---|---|---|---|"]
+    wrong_lines: list[str] = []
+    for label, model in ((f"{shipped.config.arch} (shipped)", shipped), (f"{shipped.config.arch} random init",
+                                                                          random_init)):
+        for kind, t in avia_localization(args.data, model).items():
+            lines.append(f"| {label} | {kind} | {t.trials} | {t.right} | {t.failed} | **{t.wrong}** |")
+            wrong_lines += [f"{label}: {w}" for w in t.wrong_lines]
+    elapsed = time.perf_counter() - t0
+    lines += ["", "Wrong successes: " + ("none." if not wrong_lines else "; ".join(wrong_lines)), "",
+              f"Command: `.venv/bin/python benchmarks/cross_sensor_methods.py` ({elapsed:.0f} s), commit "
+              f"{_commit(args.docs)}, {time.strftime('%Y-%m-%d', time.gmtime())}; {machine_line()}, load average "
+              f"{os.getloadavg()[0]:.1f}."]
+    text = "\n".join(lines)
+    print(text)
+    write_between_markers(args.docs, BEGIN, END, text)
+
+
+if __name__ == "__main__":
+    main()
