@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors, on_interrupt
-from oreos.cli.options import K, Index, MapWeights, Threads, Topic
+from oreos.cli.options import K, Index, MapWeights, QuerySensor, Threads, Topic
 from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
 
 if TYPE_CHECKING:
@@ -156,8 +156,7 @@ def register(app: typer.Typer) -> None:
         rerun: Path = typer.Option(None, "--rerun", help="Write a Rerun recording (.rrd: the map's places, each scan "
                                    "on the map by its pose, the localized path) for the rerun viewer; needs "
                                    "pip install 'oreos\\[rerun]'. An existing file only with --force."),
-        sensor: str = typer.Option(None, "--sensor", "-s", help="Your scans' LiDAR (preset or sensor .yaml file), if "
-                                   "not the map's: they are checked against it (default: the map's sensor)."),
+        sensor: QuerySensor = None,
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 

@@ -145,8 +145,14 @@ MapWeights = Annotated[Path, typer.Option(..., "--weights", "-w", help="Weights 
 """The weights of a map's model (localize, serve, map add)."""
 Arch = Annotated[str, typer.Option(..., "--arch", help="Shipped model to use when no --weights: oreos-eq (default) "
                                    "or oreos.")]
-DataSensor = Annotated[str, typer.Option(..., "--sensor", "-s", help="Sensor preset (default: the dataset's).")]
-"""The sensor of a dataset that is read (build-map, evaluate)."""
+_YOURS = (f"a preset ({', '.join(SENSORS)}) or a sensor .yaml file, such as the one `oreos sensor detect SCAN "
+          "--out my_lidar.yaml` writes; the model sees it through its own projection")
+DataSensor = Annotated[str, typer.Option(..., "--sensor", "-s", help=f"Your LiDAR: {_YOURS} (default: the "
+                                         "dataset's).")]
+"""The user's sensor of a dataset that is read (build-map, evaluate, train)."""
+QuerySensor = Annotated[str, typer.Option(..., "--sensor", "-s", help=f"Your scans' LiDAR if not the map's: {_YOURS}; "
+                                          "scans are checked against it (default: the map's sensor).")]
+"""The user's sensor of the scans to localize (localize, serve)."""
 RenderSensor = Annotated[str, typer.Option(..., "--sensor", "-s", help=f"Sensor preset ({', '.join(SENSORS)}) or a "
                                            "sensor .yaml file.")]
 """The sensor that scans are rendered or projected with (simulate, project)."""

@@ -10,7 +10,7 @@ from types import FrameType
 import typer
 
 from oreos.cli.common import err_console, handle_errors, on_interrupt
-from oreos.cli.options import K, Index, MapWeights, float_option, int_option
+from oreos.cli.options import K, Index, MapWeights, QuerySensor, float_option, int_option
 from oreos.service.config import MAX_WORKERS
 
 
@@ -45,8 +45,7 @@ def register(app: typer.Typer) -> None:
                                        help="One child process a worker (own localizer and place cache; the "
                                             "default: the localizer holds the GIL, so threads add no throughput), or "
                                             "--threads: worker threads in one process (less memory, quicker start)."),
-        sensor: str = typer.Option(None, "--sensor", "-s", help="The queries' LiDAR (preset or sensor .yaml file), if "
-                                   "not the map's: they are checked against it (default: the map's sensor)."),
+        sensor: QuerySensor = None,
     ) -> None:
         """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
         JSON line of `oreos localize --json`; ?k=N overrides --k), GET /health (200 once loaded) and GET /map.

@@ -9,7 +9,7 @@ from typing import Any
 import typer
 
 from oreos.cli.common import console, handle_errors, on_interrupt, progress
-from oreos.cli.options import MAX_THREADS, ForceOutput, PoseTopic, Topic, int_option
+from oreos.cli.options import MAX_THREADS, DataSensor, ForceOutput, PoseTopic, Topic, int_option
 from oreos.errors import ConfigError
 
 
@@ -42,9 +42,7 @@ def register(app: typer.Typer) -> None:
         topic: Topic = None,
         pose_topic: PoseTopic = None,
         poses: Path = typer.Option(None, "--poses", help="Bag --data: a poses file (KITTI or TUM) matched by time."),
-        sensor: str = typer.Option(None, "--sensor", "-s", help="Your data's LiDAR (preset or sensor .yaml file); the "
-                                   "model sees it through its own projection, the config's sensor (default: each "
-                                   "dataset's own)."),
+        sensor: DataSensor = None,
     ) -> None:
         """Train with the triplet (or contrastive) loss plus the yaw loss; validate each epoch on --val, or on a
         validation split of --data when --val is not given."""
