@@ -69,6 +69,8 @@ class MethodTally:
     trials: int = 0
     top1: int = 0
     pose: int = 0
+    candidates: list[int] = field(default_factory=list)
+    """Map places each query was ranked among."""
     err_m: list[float] = field(default_factory=list)
     err_deg: list[float] = field(default_factory=list)
 
@@ -167,6 +169,7 @@ def run_method(method, case: RealCase, config: RegistrationConfig) -> MethodTall
         d = method.describe(pts)
         allowed = np.arange(len(case.map_points)) if case.candidates is None else case.candidates(q)
         ranked = method.retrieve(d, len(case.map_points))
+        tally.candidates.append(len(allowed))
         order = [int(i) for i in ranked.indices if int(i) in set(allowed.tolist())]
         if not order:
             continue
@@ -320,15 +323,17 @@ def main() -> None:
         "reference, pose wrong = the others (no verification here; the localizer's verdicts are the other tables). "
         f"Headings {', '.join(map(str, HEADINGS_DEG))} deg for MulRan and the pair; random init: seed {RANDOM_SEED}.",
         "",
-        "| case | sensor | method | queries | top-1 right | pose right | pose wrong | error median [m] "
-        "| yaw error median [deg] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| case | sensor | method | queries | map places a query min / median / max | top-1 right | pose right "
+        "| pose wrong | error median [m] | yaw error median [deg] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in cases:
         for label, method in methods_for(case, shipped, random_init).items():
             t = run_method(method, case, config)
             top1 = "- (one place)" if case.retrieval_trivial else str(t.top1)
-            lines.append(f"| {case.name} | {case.sensor} | {label} | {t.trials} | {top1} | {t.pose} | "
+            n = t.candidates or [0]
+            lines.append(f"| {case.name} | {case.sensor} | {label} | {t.trials} | {min(n)} / {np.median(n):g} / "
+                         f"{max(n)} | {top1} | {t.pose} | "
                          f"**{t.trials - t.pose}** | {_median(t.err_m, 3)} | {_median(t.err_deg, 2)} |")
     lines += ["", "The Avia walk through the localizer (`Localizer`, as `oreos localize` runs it; the map's sensor "
               "`avia`): each keyframe in the map of the keyframes more than 30 s older; right = a success within "
