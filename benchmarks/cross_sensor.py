@@ -280,13 +280,18 @@ def main() -> None:
             failed, wrong_n = sum(t.failed for _, _, t in other), sum(t.wrong for _, _, t in other)
             lines.append(f"| {cond} | " + " | ".join(cells) + f" | - / {failed} / **{wrong_n}** |")
     wrong = [f"{cond}: {w}" for cond, rows_c in by_cond.items() for _, _, t in rows_c for w in t.wrong_lines]
-    lines += ["", "Wrong successes: " + ("none." if not wrong else "; ".join(wrong)), "",
-              f"Command: `.venv/bin/python benchmarks/cross_sensor.py` ({elapsed:.0f} s), commit {_commit(args.docs)}, "
-              f"{time.strftime('%Y-%m-%d', time.gmtime())}; {machine_line()}, load average "
-              f"{os.getloadavg()[0]:.1f}."]
+    write_page(args.docs, (BEGIN, END), lines, wrong, "benchmarks/cross_sensor.py", elapsed)
+
+
+def write_page(page: Path, markers: tuple[str, str], lines: list[str], wrong: list[str], script: str,
+               elapsed_s: float) -> None:
+    """The tables ``lines``, the wrong successes and the command's line, printed and written between ``markers``."""
+    lines = [*lines, "", "Wrong successes: " + ("none." if not wrong else "; ".join(wrong)), "",
+             f"Command: `.venv/bin/python {script}` ({elapsed_s:.0f} s), commit {_commit(page)}, "
+             f"{time.strftime('%Y-%m-%d', time.gmtime())}; {machine_line()}, load average {os.getloadavg()[0]:.1f}."]
     text = "\n".join(lines)
     print(text)
-    write_between_markers(args.docs, BEGIN, END, text)
+    write_between_markers(page, *markers, text)
 
 
 if __name__ == "__main__":

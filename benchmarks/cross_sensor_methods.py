@@ -295,8 +295,7 @@ def main() -> None:
     import torch
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from common import machine_line, write_between_markers
-    from cross_sensor import HEADINGS_DEG, ROOT, _commit
+    from cross_sensor import HEADINGS_DEG, ROOT, write_page
 
     from oreos.evaluation.benchmark import random_control
     from oreos.models.loading import load_model
@@ -345,14 +344,8 @@ def main() -> None:
         for kind, t in avia_localization(args.data, model).items():
             lines.append(f"| {label} | {kind} | {t.trials} | {t.right} | {t.failed} | **{t.wrong}** |")
             wrong_lines += [f"{label}: {w}" for w in t.wrong_lines]
-    elapsed = time.perf_counter() - t0
-    lines += ["", "Wrong successes: " + ("none." if not wrong_lines else "; ".join(wrong_lines)), "",
-              f"Command: `.venv/bin/python benchmarks/cross_sensor_methods.py` ({elapsed:.0f} s), commit "
-              f"{_commit(args.docs)}, {time.strftime('%Y-%m-%d', time.gmtime())}; {machine_line()}, load average "
-              f"{os.getloadavg()[0]:.1f}."]
-    text = "\n".join(lines)
-    print(text)
-    write_between_markers(args.docs, BEGIN, END, text)
+    write_page(args.docs, (BEGIN, END), lines, wrong_lines, "benchmarks/cross_sensor_methods.py",
+               time.perf_counter() - t0)
 
 
 if __name__ == "__main__":
