@@ -161,6 +161,12 @@ def _run(args: list[str]) -> subprocess.CompletedProcess[str]:
     return res
 
 
+def pose_error(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
+    """Horizontal distance [m] and absolute yaw difference [deg] of pose ``T`` from the reference ``T_ref``."""
+    return (float(np.hypot(*(T[:2, 3] - T_ref[:2, 3]))),
+            abs(float(wrap_deg(yaw_deg_of(T) - yaw_deg_of(T_ref)))))
+
+
 def _localize(map_dir: Path, queries: Path, refs: dict[str, np.ndarray | None], tally: Tally) -> None:
     res = _run(["localize", str(map_dir), str(queries), "--json"])
     for line in res.stdout.splitlines():
@@ -177,9 +183,7 @@ def _localize(map_dir: Path, queries: Path, refs: dict[str, np.ndarray | None], 
             tally.wrong += 1
             tally.wrong_lines.append(f"{name} in {map_dir.name}: a success where the place is not in the map")
             continue
-        T = np.asarray(row["T_world_scan"], dtype=np.float64)
-        err_m = float(np.hypot(*(T[:2, 3] - T_ref[:2, 3])))
-        err_deg = abs(float(wrap_deg(yaw_deg_of(T) - yaw_deg_of(T_ref))))
+        err_m, err_deg = pose_error(np.asarray(row["T_world_scan"], dtype=np.float64), T_ref)
         if err_m <= MAX_ERROR_M and err_deg <= MAX_ERROR_DEG:
             tally.right += 1
             tally.err_m.append(err_m)

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cross_sensor import pose_error
 from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
 from oreos.io.readers import read_scan
 from oreos.registration import RegistrationConfig, prepare_source, prepare_target, register
@@ -182,9 +183,7 @@ def run_method(method, case: RealCase, config: RegistrationConfig) -> MethodTall
         if top not in targets:
             targets[top] = prepare_target(case.map_points[top], config)
         res = register(targets[top], prepare_source(pts, config), rot_z(float(yaw)), config)
-        T = case.map_poses[top] @ res.T_target_source
-        err_m = float(np.hypot(*(T[:2, 3] - T_ref[:2, 3])))
-        err_deg = abs(float(wrap_deg(yaw_deg_of(T) - yaw_deg_of(T_ref))))
+        err_m, err_deg = pose_error(case.map_poses[top] @ res.T_target_source, T_ref)
         if err_m <= MAX_ERROR_M and err_deg <= MAX_ERROR_DEG:
             tally.pose += 1
             tally.err_m.append(err_m)
@@ -256,9 +255,7 @@ def avia_localization(data: Path, model, sensor: str = "avia") -> dict[str, LocT
         if not res.success:
             tally.failed += 1
             continue
-        T = res.T_world_scan
-        err_m = float(np.hypot(*(T[:2, 3] - poses[i][:2, 3])))
-        err_deg = abs(float(wrap_deg(yaw_deg_of(T) - yaw_deg_of(poses[i]))))
+        err_m, err_deg = pose_error(res.T_world_scan, poses[i])
         if err_m <= MAX_ERROR_M and err_deg <= MAX_ERROR_DEG:
             tally.right += 1
         else:
