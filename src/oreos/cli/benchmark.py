@@ -32,6 +32,9 @@ def register(app: typer.Typer) -> None:
                                   "worlds."),
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
         force: ForceOutput = False,
+        sensor: str = typer.Option(None, "--sensor", "-s", help="Your LiDAR (preset or sensor .yaml file): the worlds "
+                                   "are simulated with it, the models see it through their own projection "
+                                   "(default: the HDL-64E)."),
     ) -> None:
         """Simulate held-out worlds, damage the queries, rank the map with every model, its random control, LocNet,
         LocNet++ and Scan Context; poses from the true place (with FPFH + RANSAC); the real frames."""
@@ -46,6 +49,11 @@ def register(app: typer.Typer) -> None:
         from oreos.storage.outputs import check_output, output_dir
 
         torch.set_num_threads(1)
+        if sensor is not None:
+            from oreos.sensors.lookup import get_sensor
+            from oreos.sim.beams import LidarParams
+
+            LidarParams.from_sensor(get_sensor(sensor))  # one error line unless the simulator can cast it
         check_output(out, "benchmark", force=force, inputs=[data])
         check_world_folders(mode, data)
         if docs is not None:
@@ -73,7 +81,7 @@ def register(app: typer.Typer) -> None:
 
             result = run_benchmark(mode, data, models, shared=shared if shared.is_dir() else None,
                                    conditions=conditions.split(",") if conditions else None, workers=workers,
-                                   localize=not no_localize, progress=cb, baselines=baselines)
+                                   localize=not no_localize, progress=cb, baselines=baselines, sensor=sensor)
         result["commit"] = commit
         result["load_average_end"] = list(os.getloadavg())
         command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])

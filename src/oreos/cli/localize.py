@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from oreos.cli.common import console, err_console, handle_errors, on_interrupt
-from oreos.cli.options import K, Gt, GtPoseTopic, Index, MapWeights, Rotate, Threads, Topic, TurnSeed, float_option
+from oreos.cli.options import (K, Gt, GtPoseTopic, Index, MapWeights, QuerySensor, Rotate, Threads, Topic, TurnSeed,
+                               float_option)
 from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
 
 from oreos.evaluation.truth import RIGHT_DEG, RIGHT_M
@@ -184,6 +185,7 @@ def register(app: typer.Typer) -> None:
         rerun: Path = typer.Option(None, "--rerun", help="Write a Rerun recording (.rrd: the map's places, each scan "
                                    "on the map by its pose, the localized path) for the rerun viewer; needs "
                                    "pip install 'oreos\\[rerun]'. An existing file only with --force."),
+        sensor: QuerySensor = None,
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
@@ -234,7 +236,7 @@ def register(app: typer.Typer) -> None:
             require_rerun()
             check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")
             on_interrupt(f"--rerun {rerun} was not written (nothing half-written is kept)")
-        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
+        loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights, sensor=sensor)
         bags = open_bags(scans, topic)
         try:
             from oreos.cli.localize_rerun import with_recording
@@ -333,12 +335,13 @@ def _print_whole(table: Any) -> None:
 
 
 def _sensor_hint(q: Query, loc: Localizer) -> str:
-    """For a scan of another sensor: which preset it fits (``""`` if none can be told)."""
+    """For a scan of another sensor than the map's: which preset it fits (``""`` if none can be told); the
+    file's laser ids tell its rings where it has them (``q.label`` is the file's path)."""
     from oreos.cli.sensor import fitting_preset_hint
     from oreos.errors import OreosError
 
     try:
-        return fitting_preset_hint(q.read(), loc.map.sensor, q.label)
+        return fitting_preset_hint(q.read(), loc.sensor, q.label)
     except OreosError:
         return ""
 

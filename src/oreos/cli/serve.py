@@ -10,7 +10,7 @@ from types import FrameType
 import typer
 
 from oreos.cli.common import err_console, handle_errors, on_interrupt
-from oreos.cli.options import K, Index, MapWeights, float_option, int_option
+from oreos.cli.options import K, Index, MapWeights, QuerySensor, float_option, int_option
 from oreos.service.config import MAX_WORKERS
 
 
@@ -45,6 +45,7 @@ def register(app: typer.Typer) -> None:
                                        help="One child process a worker (own localizer and place cache; the "
                                             "default: the localizer holds the GIL, so threads add no throughput), or "
                                             "--threads: worker threads in one process (less memory, quicker start)."),
+        sensor: QuerySensor = None,
     ) -> None:
         """Serve POST /localize (a scan's bytes with an X-Filename header, or a multipart upload; answers the
         JSON line of `oreos localize --json`; ?k=N overrides --k), GET /health (200 once loaded) and GET /map.
@@ -66,8 +67,12 @@ def register(app: typer.Typer) -> None:
 
         config = ServiceConfig(map_dir=map_dir, host=host, port=port, workers=workers, queue=queue,
                                timeout_s=timeout_s, token=token, k=k, max_mb=max_mb, weights=weights, index=index,
-                               processes=processes, cache_mb=cache_mb, preload=preload)
+                               processes=processes, cache_mb=cache_mb, preload=preload, sensor=sensor)
         PlaceMap.read_manifest(map_dir)  # a wrong folder fails here, before the port is taken
+        if sensor is not None:
+            from oreos.sensors.lookup import get_sensor
+
+            get_sensor(sensor)  # an unknown preset or a bad sensor file: one error line, before the port is taken
         sock = bind(host, port)
         url = url_of(sock)
         on_interrupt(f"stopped serving {url}; nothing to keep")

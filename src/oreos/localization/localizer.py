@@ -3,7 +3,9 @@
 Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
 
 1. ``project``: check the scan (points, NaN, count, does it fit the map's
-   sensor), spherical projection, normalisation.
+   sensor: :mod:`oreos.localization.scan_checks`, in the map's sensor's own
+   image), the model's input made by the model's projection
+   (:attr:`~oreos.map.place_map.PlaceMap.input_sensor`), normalisation.
 2. ``describe``: the model's ``(v, w)`` of the scan.
 3. ``search``: the ``rerank`` nearest map places by ``v``; with a yaw-equivariant
    ``w`` (``oreos-eq``) they are re-ranked by the peak circular correlation of
@@ -58,6 +60,7 @@ from oreos.geometry import rot_z, wrap_deg, yaw_deg_of
 from oreos.localization.result import STATUSES, BestGuess, Candidate, LocalizationResult  # noqa: F401 (re-exported)
 from oreos.localization.config import LocalizerConfig
 from oreos.map.folder import check_model_matches
+from oreos.map.describe import reference_fit
 from oreos.map.place_map import PlaceMap, describe_images, scan_to_input
 from oreos.models import inference
 from oreos.models.loading import load_map_model, load_model  # noqa: F401 (re-exported)
@@ -73,6 +76,9 @@ from oreos.registration import (
     slide_ratio,
 )
 from oreos.localization.scan_checks import CheckedScan, check_image_fit, check_scan  # noqa: F401 (re-exported)
+from oreos.sensors.lookup import get_sensor
+from oreos.sensors.presets import SensorPreset
+from oreos.sensors.projection import project
 from oreos.localization.verification import Alignment, ambiguity_reason, judge_alignment, strongest_rival
 
 if TYPE_CHECKING:
@@ -116,10 +122,14 @@ class Localizer:
 
     ``Localizer.load(map_dir)`` reads the map and the model it was built with
     (shipped weights, or the weights file the map names); pass ``model=`` to
-    use a model in memory (it must be the map's model).
+    use a model in memory (it must be the map's model). ``sensor``: the
+    queries' LiDAR when it is not the map's (``oreos localize --sensor``): they
+    are checked against it, and the model reads them through the map's input
+    projection as it read the map's scans.
     """
 
-    def __init__(self, place_map: PlaceMap, model: DescriptorModel, config: LocalizerConfig | None = None) -> None:
+    def __init__(self, place_map: PlaceMap, model: DescriptorModel, config: LocalizerConfig | None = None,
+                 sensor: SensorPreset | None = None) -> None:
         from oreos.map.place_map import check_model_sensor, model_identity, same_model
 
         self.map = place_map
@@ -130,7 +140,14 @@ class Localizer:
                 f"the map was built with {place_map.model.get('arch')!r} weights "
                 f"{str(place_map.model.get('weights_sha256'))[:18]}..., not with the given model"
             )
-        check_model_sensor(model, place_map.sensor)
+        check_model_sensor(model, place_map.input_sensor)
+        if sensor is None and self.config.sensor is not None:
+            sensor = get_sensor(self.config.sensor)
+        self.sensor = place_map.sensor if sensor is None else sensor
+        """The queries' sensor, against which they are checked (the map's unless given)."""
+        self._own_image = place_map.input_sensor == self.sensor  # one projection serves the checks and the model
+        # how the map's own scans fit its sensor (maps built before: its own); queries of another sensor: no reference
+        self._reference = reference_fit(place_map.info if self.sensor == place_map.sensor else {})
         self._targets: OrderedDict[int, PreparedTarget] = OrderedDict()
         self._target_bytes = 0
         self._index = place_map.index(self.config.index)
@@ -153,16 +170,18 @@ class Localizer:
     # ---------------------------------------------------------------- construction
     @classmethod
     def load(cls, map_dir: str | Path, model: DescriptorModel | None = None, config: LocalizerConfig | None = None,
-             *, weights: str | Path | None = None, runtime: str | None = None) -> Localizer:
+             *, weights: str | Path | None = None, runtime: str | None = None,
+             sensor: str | SensorPreset | None = None) -> Localizer:
         """Read ``map_dir`` and its model; ``weights`` overrides where the model comes from. The model runs in
         the torch-free ONNX runtime where its weights have a checked export (the shipped models), else in
         torch; ``runtime`` (default ``$OREOS_RUNTIME``, else ``auto``) forces ``onnx`` or ``torch``
-        (:func:`oreos.models.loading.load_inference_model`)."""
+        (:func:`oreos.models.loading.load_inference_model`). ``sensor`` (a preset, a sensor file): the
+        queries' LiDAR, if not the map's."""
         manifest = PlaceMap.read_manifest(map_dir)
         if model is None:
             model = load_map_model(manifest, map_dir, weights, runtime)
         check_model_matches(manifest, model, map_dir)
-        return cls(PlaceMap.load(map_dir), model, config)
+        return cls(PlaceMap.load(map_dir), model, config, sensor=None if sensor is None else get_sensor(sensor))
 
     def _target(self, i: int, pending: dict[int, Any] | None = None) -> PreparedTarget:
         """Place ``i`` prepared for registration: from the cache, else read from the map and prepared (or
@@ -194,19 +213,19 @@ class Localizer:
         cfg = self.config
         k = max(1, min(int(k or cfg.k), len(self.map)))
         timer = _Timer()
-        sensor = self.map.sensor
+        sensor = self.sensor
         self.map.check_files()  # a map file truncated or rewritten since the load: MapError, not garbage
 
-        built = self.map.info  # how the map's own scans fit its sensor (maps built before: the sensor's own scans)
-        checked = check_scan(points, sensor, cfg, float(built.get("median_outside_fov") or 0.0))
+        ref = self._reference
+        checked = check_scan(points, sensor, cfg, ref.outside_fov)
         pts, notes = checked.points, checked.notes
         if pts is None:
             timer.lap("project")
             return LocalizationResult(False, checked.reason, status=checked.status, notes=notes,
                                       timings_ms=timer.done(), cpu_ms=timer.cpu_ms)
-        image = scan_to_input(pts, sensor, float(self.model.config.max_range_m))
-        misfit = check_image_fit(image, sensor, float(built.get("median_image_fill") or 0.0), cfg,
-                                 float(built.get("median_row_share") or 1.0))
+        image = scan_to_input(pts, self.map.input_sensor, float(self.model.config.max_range_m))
+        misfit = check_image_fit(image if self._own_image else project(pts, sensor), sensor, ref.fill, cfg,
+                                 ref.row_share, ref.col_share)
         if misfit:
             timer.lap("project")
             return LocalizationResult(False, misfit, status="other_sensor", notes=notes,

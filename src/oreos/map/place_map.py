@@ -3,9 +3,12 @@
 Per place: the 2-D/4x4 pose in the map's world frame (LiDAR frame, z up), the
 place descriptor ``v``, the orientation descriptor ``w`` (float16) and a
 downsampled point cloud for the metric refinement (voxel grid, centimetre
-``int16`` coordinates in the place's sensor frame). Plus the sensor preset,
-the model's identity (architecture, weights hash, config) and a format
-version.
+``int16`` coordinates in the place's sensor frame). Plus the sensor (the
+user's LiDAR, preset or sensor file, whose scans the map holds and against
+which queries are checked), the model's input projection (the range image the
+model reads every scan through: the shipped models' own 64 x 900 HDL-64E
+image), the model's identity (architecture, weights hash, config) and a
+format version.
 
 On disk a map is a folder::
 
@@ -96,6 +99,7 @@ class PlaceMap:
     """
 
     sensor: SensorPreset
+    """The map's sensor: the LiDAR of its scans (queries are checked against it)."""
     model: dict[str, Any]
     """:func:`model_identity` of the model that described the places."""
     poses: Any
@@ -121,6 +125,9 @@ class PlaceMap:
     """The manifest's ``index`` entry of a loaded map (kind, parameters, file)."""
     path: Path | None = None
     _guards: list[FileGuard] = field(default_factory=list, repr=False)
+    model_input: SensorPreset | None = None
+    """The projection the model reads the scans through (None: :attr:`sensor`, as maps built before recorded
+    the model's own sensor as the map's)."""
 
     def __post_init__(self) -> None:
         n = len(self.poses)
@@ -143,6 +150,11 @@ class PlaceMap:
 
     def __len__(self) -> int:
         return len(self.poses)
+
+    @property
+    def input_sensor(self) -> SensorPreset:
+        """The projection that makes the model's input from a scan's points."""
+        return self.model_input or self.sensor
 
     def _arrays(self) -> dict[str, Any]:
         out = {name: getattr(self, name) for name in ARRAYS}
@@ -233,28 +245,34 @@ class PlaceMap:
         cloud_max_range_m: float = 80.0,
         batch_size: int = 16,
         on_progress: Callable[[int, int], None] | None = None,
+        model_input: SensorPreset | None = None,
     ) -> PlaceMap:
         """Describe the chosen frames of a dataset with poses (see :mod:`oreos.map.build`).
 
         ``frames``: frame numbers (a spec string, see :func:`parse_frames`, or
         a list); ``every_m``: keep a frame only if it is at least this far from
         every place kept before (``None`` or 0 keeps all). ``sensor`` defaults
-        to the dataset's, then the model's. ``on_progress(done, total)`` is
-        called after each batch.
+        to the dataset's, then the model's: the LiDAR of the scans, any preset or sensor file. The model reads
+        them through ``model_input``, by default its own projection
+        (:func:`~oreos.map.describe.model_input_sensor`; :func:`~oreos.map.describe.sensor_rows_view` is the
+        alternative measured in ``docs/cross_sensor.md``). ``on_progress(done, total)`` is called after each batch.
         """
         preset, positions = plan_build(dataset, model, sensor=sensor, frames=frames, every_m=every_m,
                                        cloud_voxel_m=cloud_voxel_m)
+        if model_input is not None:
+            check_model_sensor(model, model_input)
         model.eval()
         t0 = time.perf_counter()
         described = describe_dataset(dataset, model, preset, positions, cloud_voxel_m=cloud_voxel_m,
                                      cloud_max_range_m=cloud_max_range_m, batch_size=batch_size,
-                                     on_progress=on_progress)
+                                     on_progress=on_progress, model_input=model_input)
         elapsed = time.perf_counter() - t0
         info = build_record(dataset, frames=frames, every_m=every_m, cloud_max_range_m=cloud_max_range_m,
                             fits=described.fits, places=len(positions), elapsed_s=elapsed)
         log.info("described %d places in %.1f s (%.1f scans/s)", len(positions), elapsed, len(positions) / max(elapsed, 1e-9))
         return cls(**place_map_fields(dataset, model, preset, positions, v=described.v, w=described.w,
-                                      clouds=described.clouds, cloud_voxel_m=cloud_voxel_m, info=info))
+                                      clouds=described.clouds, cloud_voxel_m=cloud_voxel_m, info=info,
+                                      model_input=model_input))
 
     # ---------------------------------------------------------------- save / load
     def save(self, path: str | Path, *, force: bool = False, index: str = "auto") -> Path:
@@ -277,7 +295,8 @@ class PlaceMap:
                                    search.kind == "exact" and len(self) >= AUTO_APPROX_MIN_PLACES):
             search = None  # another kind asked for, or an exact index in memory where auto wants IVF
         search = search or DescriptorIndex(self.v, index)
-        return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model=self.model,
+        return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model_input=self.model_input,
+                                model=self.model,
                                 cloud_voxel_m=self.cloud_voxel_m, sessions=self.sessions,
                                 build={k: v for k, v in self.info.items() if k != "path"}, force=force)
 

@@ -77,6 +77,8 @@ class ServiceConfig:
     (uvicorn's ``limit_concurrency``). Admission (``workers + queue``) bounds the work; this bounds the sockets."""
     max_header_kb: int = 16
     """Largest request line and headers, in KiB (h11's ``max_incomplete_event_size``): more is a 400."""
+    sensor: str | None = None
+    """The queries' LiDAR (preset or sensor file) if not the map's (``LocalizerConfig.sensor``)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -120,7 +122,7 @@ class ServiceConfig:
         from oreos.localization.localizer import LocalizerConfig
 
         extra = {} if self.cache_mb is None else {"cache_mb": float(self.cache_mb)}
-        return LocalizerConfig(k=self.k, index=self.index, preload=self.preload, **extra)
+        return LocalizerConfig(k=self.k, index=self.index, preload=self.preload, sensor=self.sensor, **extra)
 
     @property
     def max_bytes(self) -> int:
