@@ -3,6 +3,8 @@ capitals in usage; `oreos project` of something that is not a scan says what it 
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import typer
@@ -57,3 +59,35 @@ def test_project_of_what_is_not_a_scan_says_what_it_is(tmp_path):
         r = runner.invoke(app, ["project", str(path), "--out", str(tmp_path / "o.npy")])
         assert r.exit_code == 1 and "error:" in r.output and says in r.output, r.output
         assert "Traceback" not in r.output and not (tmp_path / "o.npy").exists()
+
+
+def _walk(cmd, words=()):
+    yield list(words), cmd
+    for name, sub in getattr(cmd, "commands", {}).items():
+        yield from _walk(sub, (*words, name))
+
+
+BRACKETED = re.compile(r"\\?\[([^\[\]\s]+)\]")
+"""A bracketed word of a help text as written in the source (``oreos[pcap]``; a backslash before it escaped rich)."""
+
+
+def test_every_bracketed_word_of_the_help_texts_is_shown():
+    """Rich markup took ``[pcap]`` for a style: ``localize -h`` said ``pip install 'oreos'`` (issue 26)."""
+    checked = 0
+    for words, cmd in _walk(typer.main.get_command(app)):
+        texts = [cmd.help or ""] + [getattr(p, "help", None) or "" for p in cmd.params]
+        wanted = {m.group(0).lstrip("\\") for t in texts for m in BRACKETED.finditer(t)}
+        if not wanted:
+            continue
+        shown = runner.invoke(app, [*words, "--help"], terminal_width=200).output
+        for word in wanted:
+            assert word in shown, f"oreos {' '.join(words)} --help lost {word!r}:\n{shown}"
+            checked += 1
+    assert checked >= 4  # the pcap, ros, rerun and distributed extras at least
+
+
+def test_localize_help_names_the_pcap_extra():
+    shown = runner.invoke(app, ["localize", "-h"], terminal_width=200).output
+    assert "'oreos[pcap]'" in shown and "'oreos[rerun]'" in shown and "pip install 'oreos'" not in shown
+    shown = runner.invoke(app, ["build-map", "-h"], terminal_width=200).output
+    assert "'oreos[ros]'" in shown and "'oreos[distributed]'" in shown

@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
                                         "a whole area, in the frame of --poses): each pose's scan is rendered from it "
                                         "(the same as giving the cloud as DATA)."),
         engine: str = typer.Option("local", "--engine", help="local (this process) or ray (a Ray Data pipeline: "
-                                   "pip install 'oreos\\[distributed]'); both write the same map."),
+                                   "pip install 'oreos[distributed]'); both write the same map."),
         address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
                                     "`ray start --head`, ray://HEAD:10001, or auto); default: a local Ray here."),
         ray_cpus: int = int_option(None, "--ray-cpus", lo=1, hi=4096, help="--engine ray without --address: CPUs "

@@ -88,12 +88,23 @@ def progress() -> Progress:
 
 
 def tidy_help() -> None:
-    """Help as users type commands: no ``<bool>`` after a flag, arguments as ``SCAN`` / ``[SCAN]`` in usage.
+    """Help as users type commands: no ``<bool>`` after a flag, arguments as ``SCAN`` / ``[SCAN]`` in usage,
+    help texts as written.
 
     typer (0.2x) prints a type after every option, a flag's ``<bool>`` included, and a required
-    argument as ``{scan}``; both are patched once here, where typer has those methods.
+    argument as ``{scan}``; both are patched once here, where typer has those methods. It also reads
+    every help text as rich markup, which ate ``[pcap]`` of ``pip install 'oreos[pcap]'``: oreos' help
+    texts are plain text, escaped here once for all (no help text needs a backslash before a bracket).
     """
-    from typer import core
+    from typer import core, rich_utils
+
+    make_text = getattr(rich_utils, "_make_rich_text", None)
+    if make_text is not None and not getattr(make_text, "_oreos", False):
+        def _make_rich_text(*, text: str, style: str = "", markup_mode: Any) -> Any:
+            return make_text(text=escape(text) if markup_mode == "rich" else text, style=style, markup_mode=markup_mode)
+
+        _make_rich_text._oreos = True  # type: ignore[attr-defined]
+        rich_utils._make_rich_text = _make_rich_text  # type: ignore[assignment]
 
     option_type = getattr(core.TyperOption, "display_type_rich", None)
     if option_type is not None and not getattr(option_type, "_oreos", False):

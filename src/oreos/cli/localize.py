@@ -155,7 +155,7 @@ def register(app: typer.Typer) -> None:
                                   "trajectory.png, the localized poses on the map."),
         rerun: Path = typer.Option(None, "--rerun", help="Write a Rerun recording (.rrd: the map's places, each scan "
                                    "on the map by its pose, the localized path) for the rerun viewer; needs "
-                                   "pip install 'oreos\\[rerun]'. An existing file only with --force."),
+                                   "pip install 'oreos[rerun]'. An existing file only with --force."),
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
 
