@@ -485,6 +485,35 @@ def test_the_token(street, server):
     assert not is_loopback("0.0.0.0") and not is_loopback("10.1.2.3")
 
 
+def _option_help(command: str, option: str) -> str:
+    import typer
+
+    cmd = typer.main.get_command(app).commands[command]
+    return next(p.help for p in cmd.params if option in getattr(p, "opts", ()))
+
+
+def test_the_serve_help_says_what_the_token_protects_and_that_workers_are_processes(street, server):
+    """--token's help named /localize and /map; the token also guards /openapi.json (and turns off /docs and
+    /redoc); --workers was called threads, and processes are the default (issue 26)."""
+    from oreos.service.app import create_app
+
+    routes = {r.path for r in create_app(LocalizationService(_config(street))).routes
+              if not r.path.startswith("/docs/")}  # /docs/oauth2-redirect: a part of /docs
+    assert {"/health", "/map", "/localize", "/openapi.json", "/docs", "/redoc"} <= routes
+    said = _option_help("serve", "--token")
+    named = set(re.findall(r"(/[a-z][a-z.]*)", said))
+    assert named == routes, said  # every route is named, and says what the token does to it
+    for path in routes:
+        got = (_post(server.url, SMALL, "q.bin", token=None) if path == "/localize"
+               else httpx.get(server.url + path)).status_code
+        guarded, off = got == 401, got == 404
+        assert guarded == (f"{path}" in said.split("guards", 1)[1].split(";", 1)[0]), (path, got, said)
+        assert off == (path in ("/docs", "/redoc")), (path, got)
+    assert httpx.get(server.url + "/health").status_code == 200 and "/health stays open" in said
+    workers = _option_help("serve", "--workers")
+    assert "processes" in workers and "--threads" in workers and "Threads running" not in workers
+
+
 def test_the_api_pages_need_the_token_and_map_shows_no_path(street, server):
     for page in ("/docs", "/redoc"):  # a browser cannot send the token: off when there is one
         assert httpx.get(server.url + page).status_code == 404

@@ -22,14 +22,16 @@ def register(app: typer.Typer) -> None:
         host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on; anything but loopback needs --token."),
         port: int = int_option(8765, "--port", "-p", lo=0, hi=65535, help="TCP port (0: any free port; the URL "
                                "printed names it)."),
-        workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_WORKERS, help="Threads running the localizer "
-                                  "(torch at 1 thread each)."),
+        workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_WORKERS, help="Workers running the localizer: "
+                                  "processes by default, threads with --threads (torch at 1 thread each)."),
         queue: int = int_option(8, "--queue", lo=0, hi=100_000, help="Requests that may wait for a worker; more get "
                                 "503 + Retry-After."),
         timeout_s: float = float_option(10.0, "--timeout-s", lo=0.0, lo_open=True, hi=86_400.0, unit="s",
                                         help="Deadline of a request, queue wait included (504 after it)."),
         token: str = typer.Option(None, "--token", envvar="OREOS_SERVE_TOKEN",
-                                  help="Require 'Authorization: Bearer TOKEN' (16+ characters) on /localize and /map."),
+                                  help="Require 'Authorization: Bearer TOKEN' (16+ characters): the token guards "
+                                  "POST /localize, GET /map and GET /openapi.json; /docs and /redoc are off (a "
+                                  "browser cannot send it); /health stays open."),
         k: K = 5,
         max_mb: float = float_option(64.0, "--max-mb", lo=0.0, lo_open=True, hi=4096.0, unit="MiB",
                                      help="Largest scan accepted, in MiB (413 above)."),
