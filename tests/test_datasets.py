@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -138,3 +140,82 @@ def test_split_by_time_and_nearest():
     assert m.tolist() == list(range(17)) and q[0] == 17
     j = nearest_within(np.array([[0.0, 1.4], [0.0, 1.6]]), np.array([[0.0, 0.0], [10.0, 0.0]]), 1.5)
     assert j.tolist() == [0, -1]
+
+
+# ------------------------------------------------------------------ frame access: by position or by frame number
+def test_kitti00_frames_by_their_number_and_out_of_range_is_one_clear_error(shared_data):
+    """The README says frames are indexed by file name; read_points(95) was an IndexError traceback (issue 26)."""
+    from oreos.errors import OreosError
+    from oreos.io.readers import read_scan
+
+    seq = shared_data / "kitti/sequences/00"
+    ds = open_dataset(seq)
+    np.testing.assert_array_equal(ds.read_frame(95), read_scan(seq / "velodyne" / "000095.bin"))
+    fr = ds.by_frame(95)
+    assert (fr.index, fr.frame_id, fr.path.name) == (8, 95, "000095.bin")
+    np.testing.assert_array_equal(fr.pose, ds.poses[8])
+    assert fr.time_s == float(np.loadtxt(seq / "times.txt")[95])
+    assert ds.position_of(199) == 10 and ds.by_frame(0).index == 0
+    with pytest.raises(OreosError) as err:
+        ds.read_points(95)
+    msg = str(err.value)
+    assert msg.startswith(f"{seq}: ") and "position 95" in msg and "0..10" in msg and "11 frames" in msg
+    assert "frame 95 is at position 8" in msg and "read_frame(95)" in msg and "\n" not in msg
+    assert isinstance(err.value, IndexError)  # code that caught IndexError still does
+    with pytest.raises(OreosError, match=r"no frame 96: its 11 frames are 0-5, 15, 94-95, 198-199"):
+        ds.read_frame(96)
+    with pytest.raises(OreosError, match=r"no position 11: .*positions 0\.\.10"):
+        ds[11]
+    with pytest.raises(OreosError, match=r"no position -12: "):
+        ds.read_points(-12)
+    assert ds[-1].frame_id == 199 and ds.read_points(-1).shape == ds.read_frame(199).shape
+
+
+def _scan_folder(tmp_path, names):
+    (tmp_path / "scans").mkdir()
+    for i, name in enumerate(names):
+        write_kitti_bin(tmp_path / "scans" / name, synthetic_scan(2000, seed=i))
+    return tmp_path / "scans"
+
+
+def _cloud_map(tmp_path):
+    from oreos.datasets.cloud_map import CloudMapDataset
+
+    write_pcd(tmp_path / "area.pcd", synthetic_scan(20000))
+    (tmp_path / "places.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 2 0 1 0 0 0 0 1 0\n")
+    return CloudMapDataset(tmp_path / "area.pcd", tmp_path / "places.txt")
+
+
+@pytest.mark.parametrize("kind", ["kitti", "folder", "folder-named", "cloud"])
+def test_every_dataset_class_refuses_an_out_of_range_position_and_frame(tmp_path, kind):
+    from oreos.errors import OreosError
+
+    if kind == "kitti":
+        seq = tmp_path / "sequences" / "07"
+        (seq / "velodyne").mkdir(parents=True)
+        for f in (3, 9):
+            write_kitti_bin(seq / "velodyne" / f"{f:06d}.bin", synthetic_scan(2000, seed=f))
+        ds, where, ids = open_dataset(seq), seq, [3, 9]
+    elif kind == "cloud":
+        ds, where, ids = _cloud_map(tmp_path), tmp_path / "area.pcd", [0, 1]
+    else:
+        names = ["000010.bin", "000012.bin"] if kind == "folder" else ["a.bin", "b.bin"]
+        where = _scan_folder(tmp_path, names)
+        ds, ids = open_dataset(where), ([10, 12] if kind == "folder" else [0, 1])
+    assert ds.frame_ids == ids and len(ds) == 2
+    np.testing.assert_array_equal(ds.read_frame(ids[1]), ds.read_points(1))
+    assert ds.by_frame(ids[0]).index == 0
+    for bad in (2, -3, 10**6):
+        with pytest.raises(OreosError, match=rf"^{re.escape(str(where))}: no position {bad}: .*positions 0\.\.1"):
+            ds.read_points(bad)
+    with pytest.raises(OreosError, match=rf"^{re.escape(str(where))}: no frame 5: its 2 frames are "):
+        ds.read_frame(5)
+
+
+def test_nclt_frames_are_microsecond_stamps(shared_data):
+    from oreos.errors import OreosError
+
+    ds = open_dataset(shared_data / "nclt/2012-01-15")
+    assert ds.by_frame(1326652795280148).points.shape == (23546, 4)
+    with pytest.raises(OreosError, match=r"no position 1: it has 1 frame, positions 0\.\.0$"):
+        ds.read_points(1)

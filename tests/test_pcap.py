@@ -75,6 +75,18 @@ def test_turns_ranges_beams_and_times(capture):
     assert np.array_equal(ds.read_points(0), ds.read_points(0)) and np.array_equal(pts, ds.read_points(1))
 
 
+def test_a_turn_out_of_range_is_one_clear_error(capture):
+    from oreos.errors import OreosError
+
+    ds = open_dataset(capture)
+    n = len(ds)
+    np.testing.assert_array_equal(ds.read_frame(1), ds.read_points(1))
+    with pytest.raises(OreosError, match=rf"^{capture}: no position {n}: it has {n} frames, positions 0\.\.{n - 1}$"):
+        ds.read_points(n)
+    with pytest.raises(OreosError, match=rf"^{capture}: no frame 99: its {n} frames are 0-{n - 1}$"):
+        ds.read_frame(99)
+
+
 def test_detect_on_a_decoded_turn(capture):
     from oreos.sensors.detect import best_preset, detect_sensor
 

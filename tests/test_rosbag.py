@@ -130,6 +130,19 @@ def test_bag_scans_read_back_exactly_in_any_order(tmp_path, kind):
             np.testing.assert_array_equal(ds.read_points(i), scans[i])
 
 
+def test_a_bag_message_out_of_range_is_one_clear_error(tmp_path):
+    from oreos.errors import OreosError
+
+    scans = scans3()
+    bag = cloud_bag(tmp_path / "b", "ros1", scans)
+    with open_dataset(bag) as ds:
+        np.testing.assert_array_equal(ds.read_frame(2), scans[2])
+        with pytest.raises(OreosError, match=rf"^{bag}: no position 3: it has 3 frames, positions 0\.\.2$"):
+            ds.read_points(3)
+        with pytest.raises(OreosError, match=rf"^{bag}: no frame 7: its 3 frames are 0-2$"):
+            ds.by_frame(7)
+
+
 def test_db3_or_mcap_file_inside_its_folder_opens_the_folder(tmp_path):
     bag = cloud_bag(tmp_path / "b", "db3", scans3())
     with RosbagDataset(next(bag.glob("*.db3"))) as ds:

@@ -21,6 +21,10 @@ class DatasetError(OreosError):
     """A dataset folder, poses file or calibration is missing or malformed."""
 
 
+class FrameRangeError(DatasetError, IndexError):
+    """A dataset has no frame at that position, or none of that frame number (an ``IndexError`` too)."""
+
+
 class SensorError(OreosError):
     """An unknown sensor preset or a scan that does not fit the sensor."""
 

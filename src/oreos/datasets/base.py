@@ -1,13 +1,27 @@
-"""The dataset interface: an indexed sequence of scans with poses and times."""
+"""The dataset interface: an indexed sequence of scans with poses and times.
+
+A frame is reached two ways: by its *position* in the dataset (``0 .. len-1``,
+what ``read_points``, ``ds[i]`` and the rows of ``poses`` take) or by its
+*frame number*, the number in its file name (``read_frame``, ``by_frame``): a
+folder may hold only some frames of a sequence, so the two differ (KITTI 00
+of ``../shared/data``: frame 95 is at position 8). Either kind out of range is
+one :class:`~oreos.errors.FrameRangeError` naming the dataset, the index and
+the valid range, never a bare ``IndexError``.
+"""
 
 from __future__ import annotations
 
+import functools
+import operator
 from abc import ABC, abstractmethod
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from oreos.errors import FrameRangeError
 
 
 def visible(paths: Iterable[Path]) -> list[Path]:
@@ -51,17 +65,55 @@ class ScanDataset(ABC):
     poses: np.ndarray | None
     times_s: np.ndarray | None
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Every dataset class's ``read_points`` checks its position first (:meth:`position`)."""
+        super().__init_subclass__(**kwargs)
+        read = cls.__dict__.get("read_points")
+        if read is not None and not getattr(read, "_position_checked", False):
+            cls.read_points = _checked_position(read)  # type: ignore[method-assign]
+
     def __len__(self) -> int:
         return len(self.paths)
 
     @abstractmethod
     def read_points(self, index: int) -> np.ndarray:
-        """The (N, 4) float32 points of the scan at position ``index``."""
+        """The (N, 4) float32 points of the scan at position ``index`` (``read_frame`` takes a frame number)."""
+
+    def read_frame(self, frame_id: int) -> np.ndarray:
+        """The (N, 4) float32 points of frame number ``frame_id`` (its file name: ``000095.bin`` is 95)."""
+        return self.read_points(self.position_of(frame_id))
+
+    def by_frame(self, frame_id: int) -> Frame:
+        """The :class:`Frame` of frame number ``frame_id`` (points, pose, time); ``ds[i]`` takes a position."""
+        return self[self.position_of(frame_id)]
+
+    def _where(self) -> str:
+        return str(getattr(self, "root", None) or getattr(self, "name", type(self).__name__))
+
+    def position(self, index: int) -> int:
+        """``index`` as a position ``0 .. len-1`` (negative ones count from the end, as a list's);
+        :class:`~oreos.errors.FrameRangeError` out of range, with the position of frame ``index`` if it is one."""
+        i, n = operator.index(index), len(self)
+        if -n <= i < n:
+            return i % n
+        valid = f"positions 0..{n - 1}" if n else "no positions"
+        hint = ""
+        if i in self.frame_ids:
+            hint = (f"; frame {i} is at position {self.frame_ids.index(i)} "
+                    f"(read_frame({i}) and by_frame({i}) take frame numbers)")
+        raise FrameRangeError(f"{self._where()}: no position {i}: it has {_frames(n)}, {valid}{hint}")
+
+    def position_of(self, frame_id: int) -> int:
+        """The position of frame number ``frame_id``; :class:`~oreos.errors.FrameRangeError` if there is none."""
+        f = operator.index(frame_id)
+        try:
+            return self.frame_ids.index(f)
+        except ValueError:
+            raise FrameRangeError(f"{self._where()}: no frame {f}: its {_frames(len(self))} "
+                                  f"{'are' if len(self) != 1 else 'is'} {frame_ranges(self.frame_ids)}") from None
 
     def __getitem__(self, index: int) -> Frame:
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"frame index {index} out of range for {len(self)} frames")
-        index %= len(self)
+        index = self.position(index)
         return Frame(
             index=index,
             frame_id=self.frame_ids[index],
@@ -85,3 +137,32 @@ class ScanDataset(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, frames={len(self)}, sensor={self.sensor!r})"
+
+
+def _checked_position(read: Callable[[Any, int], np.ndarray]) -> Callable[[Any, int], np.ndarray]:
+    @functools.wraps(read)
+    def read_points(self: ScanDataset, index: int) -> np.ndarray:
+        return read(self, self.position(index))
+
+    read_points._position_checked = True  # type: ignore[attr-defined]
+    return read_points
+
+
+def _frames(n: int) -> str:
+    return f"{n} frame{'s' if n != 1 else ''}"
+
+
+def frame_ranges(frame_ids: Iterable[int], most: int = 12) -> str:
+    """Frame numbers as runs, ``0-5, 15, 94-95, 198-199`` (the first ``most`` runs, then how many more)."""
+    ids = sorted(set(int(f) for f in frame_ids))
+    runs: list[str] = []
+    start = prev = None
+    for f in [*ids, None]:
+        if f is not None and prev is not None and f == prev + 1:
+            prev = f
+            continue
+        if start is not None:
+            runs.append(str(start) if start == prev else f"{start}-{prev}")
+        start = prev = f
+    more = len(runs) - most
+    return ", ".join(runs[:most]) + (f" and {more} more runs" if more > 0 else "") if runs else "none"
