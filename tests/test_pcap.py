@@ -124,6 +124,28 @@ def test_localize_gives_a_row_a_turn(capture, tmp_path):
     assert r.exit_code in (0, 3)  # read, localized or not (a VLP-16 in an HDL-64E map: other sensor)
 
 
+def test_a_missing_pcap_is_the_same_one_line_for_every_command(tmp_path):
+    """build-map said 'no such dataset folder', localize 'no such pcap file' (issue 26)."""
+    from localize_helpers import street_kitti_and_tiny_eq
+
+    _ds, seq, weights = street_kitti_and_tiny_eq(tmp_path)
+    map_dir = tmp_path / "map"
+    assert runner.invoke(app, ["build-map", str(seq), "--frames", "0", "--every-m", "0", "--weights", str(weights),
+                               "--out", str(map_dir)]).exit_code == 0
+    gone = tmp_path / "gone.pcap"
+    tum = tmp_path / "gt.tum"
+    tum.write_text("0 0 0 0 0 0 0 1\n")
+    lines = {}
+    for words in (["build-map", str(gone), "--poses", str(tum), "--out", str(tmp_path / "m")],
+                  ["localize", str(map_dir), str(gone)], ["sensor", "detect", str(gone)],
+                  ["map", "add", str(map_dir), str(gone), "--poses", str(tum)]):
+        r = runner.invoke(app, words)
+        errors = [line for line in r.output.splitlines() if line.startswith("error:")]
+        assert r.exit_code == 1 and len(errors) == 1 and "Traceback" not in r.output, r.output
+        lines[words[0]] = errors[0]
+    assert set(lines.values()) == {f"error: {gone}: no such pcap file"}, lines
+
+
 def test_not_a_pcap(tmp_path):
     bad = tmp_path / "bad.pcap"
     bad.write_bytes(b"not a capture at all")

@@ -37,8 +37,6 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
     from oreos.datasets.bag_reader import is_bag
 
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"{path}: no such dataset folder")
     if fmt == "rosbag" or (fmt is None and is_bag(path)):
         from oreos.datasets.rosbag import RosbagDataset
 
@@ -49,6 +47,8 @@ def open_dataset(path: str | Path, *, fmt: str | None = None, sensor: str | None
         from oreos.datasets.pcap import VelodynePcapDataset
 
         return VelodynePcapDataset(path, sensor=sensor, **kwargs)
+    if not path.exists():  # after bags and pcaps: a missing one gets its reader's message, as in localize
+        raise DatasetError(f"{path}: no such dataset folder")
     cloud = path.suffix.lower() in (".pcd", ".ply", ".npy", ".bin")
     if not path.is_dir() and cloud and fmt in (None, "cloud") and kwargs.get("poses_file") is not None:
         from oreos.datasets.cloud_map import CloudMapDataset
