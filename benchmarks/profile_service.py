@@ -3,8 +3,8 @@
 Same map and queries as ``benchmarks/bench_service.py`` (its docstring says how to make them), then
 ``.venv/bin/python benchmarks/profile_service.py [--cache-mb 2000 --preload 1000]``. Each query's bytes go
 through the service's own path: :meth:`ScratchDir.read` (written to /dev/shm, read by ``read_scan``),
-:meth:`Localizer.localize` (torch at one thread, as a worker), :func:`json_line` and ``json.dumps``. CPU is
-this thread's (``time.thread_time``) for the read and the JSON, the process's for the localization (its
+:meth:`Localizer.localize` (torch at one thread, as a worker), :func:`oreos.localization.result_line.result_line`
+and ``json.dumps``. CPU is this thread's (``time.thread_time``) for the read and the JSON, the process's for the localization (its
 helper threads prepare map places), by stage from ``LocalizationResult.cpu_ms``; medians after 20 warm-up
 queries. The HTTP layer alone (uvicorn + the app's body reading, 2 MB raw body) measured 3-3.5 ms server CPU
 a request on this machine.
@@ -36,7 +36,8 @@ def main() -> None:
     import torch
 
     from oreos.service.config import ServiceConfig
-    from oreos.service.payload import ScanPayload, ScratchDir, json_line
+    from oreos.localization.result_line import result_line
+    from oreos.service.payload import ScanPayload, ScratchDir
 
     torch.set_num_threads(1)
     from oreos.localization.localizer import Localizer
@@ -55,7 +56,7 @@ def main() -> None:
         res = loc.localize(points)
         cpu["localize (process)"].append(time.process_time() - t)
         t = time.thread_time()
-        json.dumps(json_line(res, f.name))
+        json.dumps(result_line(res, f.name))
         cpu["JSON"].append(time.thread_time() - t)
         if i >= 20:
             for stage, ms in res.cpu_ms.items():

@@ -130,6 +130,44 @@ def test_localize_not_verified_shows_no_pose(setup, map_dir):
     assert "2 scans: 1 localized, 1 not localized, 0 unreadable" in t.output
 
 
+def test_localize_json_lines_fit_the_one_schema_with_pose_time_and_startup(setup, map_dir):
+    """Every line (ok, unreadable, not verified) is a line of docs/result.schema.json; the start-up (model, map,
+    warm-up) is its own field and in the summary, not the first scan's ms (issue 26)."""
+    from test_result_schema import check_line
+
+    frame2 = setup["seq"] / "velodyne" / "000002.bin"  # in its KITTI layout: a time from times.txt
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"]), str(frame2), str(setup["broken"]),
+                            str(setup["root"] / "missing.bin"), str(setup["elsewhere"]), "--json", "--k", "4"])
+    assert r.exit_code == 1, r.output
+    lines = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [d["status"] for d in lines] == ["ok", "ok", "unreadable", "unreadable", "not_verified"]
+    for d in lines:
+        check_line(d)
+    good, frame = lines[0], lines[1]
+    T = np.asarray(good["T_world_scan"])
+    assert T.shape == (4, 4) and np.allclose(T[:2, 3], [good["x"], good["y"]], atol=1e-4)
+    assert abs(wrap_deg(yaw_deg_of(T) - good["yaw_deg"])) < 1e-3
+    assert good["time_s"] is None and frame["time_s"] == setup["ds"].times_s[2] == 2.0
+    assert all(d["T_world_scan"] is None for d in lines[2:])
+    startups = {d["startup_ms"] for d in lines}
+    assert len(startups) == 1 and startups.pop() > 0
+    summary = r.stderr.strip().splitlines()[-1]
+    assert f"start-up {lines[0]['startup_ms']:.0f} ms (model, map, warm-up; not in the latency)" in summary, summary
+
+
+def test_warm_up_prepares_no_place_and_changes_no_result(setup, map_dir):
+    from oreos.io.readers import read_scan
+    from oreos.localization.localizer import Localizer, LocalizerConfig
+
+    points = read_scan(setup["good"])
+    cold = Localizer.load(map_dir, config=LocalizerConfig(k=4)).localize(points)
+    loc = Localizer.load(map_dir, config=LocalizerConfig(k=4))
+    assert loc.warm_up() > 0 and len(loc._targets) == 0 and loc.cache_bytes == 0  # no map place touched
+    warm = loc.localize(points)
+    assert cold.success and warm.success
+    assert (warm.candidate, warm.x_m, warm.y_m, warm.yaw_deg) == (cold.candidate, cold.x_m, cold.y_m, cold.yaw_deg)
+
+
 def test_localize_reports_every_kind_of_bad_file_in_place(setup, map_dir, tmp_path, monkeypatch):
     """Missing, malformed, a folder, a file the reader cannot open (OSError): all reported, the run goes on."""
     import oreos.io.readers as readers

@@ -34,7 +34,7 @@ from typer.testing import CliRunner
 
 from oreos.cli.main import app
 from oreos.errors import ConfigError, MapError
-from oreos.geometry import rotate_points_yaw
+from oreos.geometry import rotate_points_yaw, wrap_deg, yaw_deg_of
 from oreos.io.writers import write_pcd, write_ply
 from oreos.localization.result import LocalizationResult
 from oreos.service.client import OreosClient
@@ -48,7 +48,9 @@ from oreos.service.server import BackgroundServer
 runner = CliRunner()
 TOKEN = "test-token-0123456789abcdef"
 JSON_KEYS = {"scan", "x", "y", "yaw_deg", "candidate", "candidate_frame_id", "yaw_estimate_deg", "yaw_confidence",
-             "fitness", "success", "status", "reason", "best_guess", "timings_ms"}
+             "fitness", "success", "status", "reason", "best_guess", "timings_ms", "T_world_scan", "time_s"}
+"""The keys of a result line (docs/result.schema.json) that the service and the CLI share; the CLI adds its run's
+startup_ms."""
 
 
 # ---------------------------------------------------------------------------- fixtures
@@ -159,6 +161,24 @@ def test_localize_answers_the_json_line_of_the_cli(street, server):
         assert line[key] == cli[key], key
     assert _close_to(line, street["truth"])
     assert "queue;dur=" in resp.headers["server-timing"]
+
+
+def test_every_answer_is_a_line_of_the_one_schema(street, server):
+    """The service's JSON lacked T_world_scan and time_s, which the CLI gives (issue 26): one function makes both,
+    and both fit docs/result.schema.json."""
+    from test_result_schema import check_line
+
+    ok = _post(server.url, street["files"]["bin"].read_bytes(), "q.bin").json()
+    elsewhere = StreetDataset(street_world(seed=5), n=3, step_m=15.0).read_points(1).astype(np.float32)
+    failed = _post(server.url, elsewhere.tobytes(), "elsewhere.bin").json()
+    tiny = _post(server.url, SMALL, "tiny.bin").json()  # read, but no scan to localize
+    for line in (ok, failed, tiny):
+        check_line(line)
+        assert set(line) == JSON_KEYS and line["time_s"] is None
+    assert ok["success"] and failed["status"] == "not_verified" and not tiny["success"]
+    T = np.asarray(ok["T_world_scan"])
+    assert np.allclose(T[:2, 3], [ok["x"], ok["y"]], atol=1e-4) and abs(wrap_deg(yaw_deg_of(T) - ok["yaw_deg"])) < 1e-3
+    assert failed["T_world_scan"] is None and tiny["T_world_scan"] is None
 
 
 @pytest.mark.parametrize("fmt", ["npy", "pcd", "ply"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,7 +19,6 @@ from oreos.cli.options import K, Index, MapWeights, Threads, Topic
 from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
 
 if TYPE_CHECKING:
-    import numpy as np
     from rich.progress import Progress
 
     from oreos.localization.result import LocalizationResult
@@ -41,7 +41,9 @@ class RunSummary:
     localized: int
     unreadable: int
     median_ms: float
-    """Median total time of the scans that were read (NaN if none was)."""
+    """Median total time of the scans that were read (NaN if none was): the localization alone."""
+    startup_ms: float = float("nan")
+    """Loading the model and the map and the warm-up call before the first scan (NaN: not measured)."""
 
     @property
     def failed(self) -> int:
@@ -56,18 +58,20 @@ class RunSummary:
 
     def line(self) -> str:
         lat = "-" if math.isnan(self.median_ms) else f"{self.median_ms:.1f} ms"
+        start = "" if math.isnan(self.startup_ms) else (f"; start-up {self.startup_ms:.0f} ms (model, map, warm-up; "
+                                                        "not in the latency)")
         return (f"{self.scans} scan{'s' if self.scans != 1 else ''}: {self.localized} localized, {self.failed} not localized, "
-                f"{self.unreadable} unreadable; median latency {lat}")
+                f"{self.unreadable} unreadable; median latency {lat}{start}")
 
 
-def summarize(results: list[LocalizationResult]) -> RunSummary:
-    """The summary of a run from its results, in any order."""
+def summarize(results: list[LocalizationResult], startup_ms: float = float("nan")) -> RunSummary:
+    """The summary of a run from its results, in any order (and its start-up, when measured)."""
     import numpy as np
 
     status = Counter(r.status for r in results)
     read = [r.timings_ms.get("total", 0.0) for r in results if r.status != "unreadable"]
     return RunSummary(len(results), status["ok"], status["unreadable"],
-                      float(np.median(read)) if read else float("nan"))
+                      float(np.median(read)) if read else float("nan"), startup_ms)
 
 
 def _cell(x: float, nd: int = 2) -> str:
@@ -75,7 +79,8 @@ def _cell(x: float, nd: int = 2) -> str:
 
 
 TABLE_COLUMNS: tuple[str, ...] = ("scan", "x", "y", "yaw", "place", "fit", "status", "ms")
-"""x, y in metres, yaw in degrees (world frame), ICP fitness, wall time; the model's yaw before ICP is in --json."""
+"""x, y in metres, yaw in degrees (world frame), ICP fitness, wall time of the localization alone (the run's
+start-up is in the summary line); the model's yaw before ICP is in --json."""
 
 
 def table_row(name: str, res: LocalizationResult) -> list[str]:
@@ -94,13 +99,6 @@ class PosesFormat(str, Enum):
 
     kitti = "kitti"
     tum = "tum"
-
-
-def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
-    """A 4x4 pose as nested lists (rows), 9 decimals; None for no pose."""
-    if T is None:
-        return None
-    return [[round(float(v), 9) for v in row] for row in T]
 
 
 def poses_header(fmt: str, map_dir: Path, n_rows: int, n_scans: int, timed: bool) -> list[str]:
@@ -178,7 +176,7 @@ def register(app: typer.Typer) -> None:
 
         from oreos.errors import ConfigError
         from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
-        from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
+        from oreos.localization.localizer import UNREADABLE_PREFIX, Localizer, LocalizerConfig
 
         torch.set_num_threads(threads)
         if poses_format is not None and poses_out is None:
@@ -199,12 +197,15 @@ def register(app: typer.Typer) -> None:
             require_rerun()
             check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")
             on_interrupt(f"--rerun {rerun} was not written (nothing half-written is kept)")
+        t_start = time.perf_counter()  # the start-up, reported apart: the first scan's ms is its localization
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights)
+        loc.warm_up()
+        startup_ms = 1e3 * (time.perf_counter() - t_start)
         bags = open_bags(scans, topic)
         try:
             from oreos.cli.localize_rerun import with_recording
 
-            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, STAGES, on_result))
+            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, startup_ms, on_result))
             if plot is None:
                 results, runs = runner(None)
             else:
@@ -248,7 +249,7 @@ def register(app: typer.Typer) -> None:
             err_console.print(f"wrote {poses_out}: {len(rows)} poses ({fmt.upper()}"
                               f"{'' if fmt == 'kitti' else ', t = ' + ('time' if timed else 'scan index')})",
                               highlight=False, soft_wrap=True)
-        summary = summarize(results)
+        summary = summarize(results, startup_ms)
         err_console.print(summary.line(), highlight=False, soft_wrap=True)
         if summary.exit_code:
             raise typer.Exit(code=summary.exit_code)
@@ -265,12 +266,14 @@ def _sensor_hint(q: Query, loc: Localizer) -> str:
         return ""
 
 
-def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool, stages: tuple[str, ...],
+def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool, startup_ms: float,
          on_result: Callable[[int, Query, LocalizationResult], None] | None = None,
          ) -> tuple[list[LocalizationResult], list[Query]]:
     """Localize every query in order (JSON lines as they come), with a progress bar where one helps;
     ``on_result(i, query, result)`` after each."""
     import contextlib
+
+    from oreos.localization.result_line import result_line
 
     runs = list(queries(loc, scans, bags))
     results: list[LocalizationResult] = []
@@ -283,11 +286,7 @@ def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool
             if on_result is not None:
                 on_result(len(results) - 1, q, res)
             if as_json:
-                line = res.to_json_dict(q.label)
-                line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in stages}
-                line["T_world_scan"] = pose_matrix_json(res.T_world_scan if res.success else None)
-                line["time_s"] = q.time_s
-                typer.echo(json.dumps(line))
+                typer.echo(json.dumps(result_line(res, q.label, time_s=q.time_s, startup_ms=startup_ms)))
             if bar is not None:
                 done = Counter(r.status for r in results)["ok"]
                 bar.update(task, advance=1, info=f"{done} localized")

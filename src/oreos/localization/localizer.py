@@ -291,6 +291,27 @@ class Localizer:
             icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms,
         )
 
+    def warm_up(self) -> float:
+        """Pay the first-call costs of every stage once, on a made-up scan (a ring of points 10 m around the
+        sensor): torch's first forward pass and FFT, the index search, the projection, a registration. The next
+        :meth:`localize` then times the localization alone (``oreos localize`` reports this as ``startup_ms``).
+        No map place is prepared or cached: a place's cloud is still prepared on its first use. Returns ms."""
+        t0 = time.perf_counter()
+        az = np.linspace(-np.pi, np.pi, 4096, endpoint=False)
+        pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
+        image = scan_to_input(pts, self.map.sensor, float(self.model.config.max_range_m))
+        v, w = describe_images(self.model, image[None])
+        with torch.inference_mode():
+            if self._rerank:
+                pool, _ = self._index.search(v[0], min(self.config.rerank, len(self.map)))
+                self.model.yaw_from_correlation(rerank(self.model, w[0], pool, self.map.w_places).correlation[:1])
+            else:
+                self._index.search(v[0], 1)
+                self.model.estimate_yaw(torch.from_numpy(w), torch.from_numpy(w))
+        cfg = self.config.registration
+        register(prepare_target(pts[:, :3], cfg), prepare_source(pts, cfg), np.eye(4), cfg)
+        return 1e3 * (time.perf_counter() - t0)
+
     def _aligned(self, place: int, res: Any) -> Alignment:
         return Alignment(place, res.fitness, np.asarray(self.map.poses[place], dtype=np.float64) @ res.T_target_source)
 

@@ -26,7 +26,8 @@ import numpy as np
 from oreos.errors import OreosError
 from oreos.service.config import ServiceConfig
 from oreos.service.errors import BadRequest, NotReady
-from oreos.service.payload import ScanPayload, ScratchDir, json_line
+from oreos.localization.result_line import result_line
+from oreos.service.payload import ScanPayload, ScratchDir
 from oreos.service.pool import PoolStats, WorkerPool
 
 log = logging.getLogger(__name__)
@@ -67,7 +68,7 @@ class _Worker:
     scratch: ScratchDir
 
     def run(self, payload: ScanPayload, k: int | None) -> dict[str, Any]:
-        return json_line(self.localizer.localize(self.scratch.read(payload), k), payload.filename)
+        return result_line(self.localizer.localize(self.scratch.read(payload), k), payload.filename)
 
     def close(self) -> None:
         self.scratch.close()

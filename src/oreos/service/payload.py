@@ -21,15 +21,11 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from oreos.errors import OreosError
 from oreos.service.errors import BadRequest, ServiceError, UnreadableScan
-
-if TYPE_CHECKING:
-    from oreos.localization.result import LocalizationResult
 
 log = logging.getLogger(__name__)
 
@@ -128,12 +124,3 @@ def read_written(path: Path, filename: str) -> np.ndarray:
         log.warning("the reader failed on %s without naming the problem (%s)", filename, why)
         raise UnreadableScan(f"{filename}: not a readable {PurePosixPath(filename).suffix or 'scan'} file "
                              f"({why})") from None
-
-
-def json_line(result: LocalizationResult, scan: str) -> dict[str, Any]:
-    """The JSON object of ``oreos localize --json`` for ``result`` (every stage in ``timings_ms``)."""
-    from oreos.localization.localizer import STAGES
-
-    line = result.to_json_dict(scan)
-    line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in STAGES}
-    return line

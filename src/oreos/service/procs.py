@@ -20,7 +20,8 @@ from typing import Any
 
 from oreos.errors import OreosError
 from oreos.service.errors import ERRORS_BY_WORD, BadRequest, ServiceError
-from oreos.service.payload import ScanPayload, ScratchDir, json_line, read_written
+from oreos.localization.result_line import result_line
+from oreos.service.payload import ScanPayload, ScratchDir, read_written
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +52,7 @@ def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> 
         filename, path, kk = msg
         try:
             points = read_written(Path(path), filename)
-            conn.send(("ok", json_line(loc.localize(points, kk), filename)))
+            conn.send(("ok", result_line(loc.localize(points, kk), filename)))
         except ServiceError as exc:
             conn.send(("error", exc.word, str(exc)))
         except OreosError as exc:
