@@ -95,3 +95,80 @@ def test_merge_and_index(setup, tmp_path):
     assert invoke("verify", out).exit_code == 0
     r = invoke("merge", setup["map"], other, "--out", setup["root"])  # a folder with files oreos did not make
     assert r.exit_code == 1 and "error:" in r.output
+
+
+# ------------------------------------------------------------------ merging maps of one world frame (issue 26)
+@pytest.fixture(scope="module")
+def elsewhere(setup):
+    """The same street in another KITTI tree: another dataset, so another world frame as far as oreos knows."""
+    import shutil
+
+    other = setup["root"] / "elsewhere" / "sequences" / "00"
+    shutil.copytree(setup["seq"], other)
+    shutil.copytree(setup["seq"].parent.parent / "poses", other.parent.parent / "poses")
+    out = setup["root"] / "map_elsewhere"
+    r = runner.invoke(app, ["build-map", str(other), "--frames", "2-3", "--every-m", "0", "--weights",
+                            str(setup["weights"]), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    return {"seq": other, "map": out}
+
+
+def test_a_map_records_its_world_frame(setup, elsewhere):
+    frame = json.loads((setup["map"] / "manifest.json").read_text())["build"]["world_frame"]
+    assert frame == {"dataset": str(setup["seq"].resolve()), "poses": None}
+    other = json.loads((elsewhere["map"] / "manifest.json").read_text())["build"]["world_frame"]
+    assert other == {"dataset": str(elsewhere["seq"].resolve()), "poses": None}
+    r = invoke("info", setup["map"])
+    assert f"world   the poses of {setup['seq'].resolve()}" in r.output, r.output
+
+
+def test_merge_refuses_maps_of_unrelated_world_frames(setup, elsewhere, tmp_path):
+    out = tmp_path / "ab"
+    r = invoke("merge", setup["map"], elsewhere["map"], "--out", out)
+    errors = [line for line in r.output.splitlines() if line.startswith("error:")]
+    assert r.exit_code == 1 and len(errors) == 1 and "Traceback" not in r.output, r.output
+    assert errors[0].startswith(f"error: {elsewhere['map']}: its world frame may not be {setup['map']}'s")
+    assert "--same-frame" in errors[0] and "--transform" in errors[0] and str(elsewhere["seq"].resolve()) in errors[0]
+    assert not out.exists()
+    r = invoke("merge", setup["map"], elsewhere["map"], "--out", out, "--same-frame", "--transform", "1,2,3")
+    assert r.exit_code == 1 and "not both" in r.output and not out.exists()
+
+
+def test_merge_with_same_frame_keeps_the_poses(setup, elsewhere, tmp_path):
+    out = tmp_path / "ab"
+    r = invoke("merge", setup["map"], elsewhere["map"], "--out", out, "--same-frame")
+    assert r.exit_code == 0 and "4 places in 2 sessions" in r.output, r.output
+    np.testing.assert_allclose(np.asarray(PlaceMap.load(out, verify=True).poses), setup["ds"].poses, atol=1e-9)
+
+
+@pytest.mark.parametrize("as_file", [False, True])
+def test_merge_with_a_transform_moves_the_second_maps_poses(setup, elsewhere, tmp_path, as_file):
+    out = tmp_path / "ab"
+    spec = "10,5,90"
+    if as_file:  # the same transform as a 4x4 matrix
+        spec = str(tmp_path / "T.txt")
+        (tmp_path / "T.txt").write_text("0 -1 0 10\n1 0 0 5\n0 0 1 0\n0 0 0 1\n")
+    r = invoke("merge", setup["map"], elsewhere["map"], "--out", out, "--transform", spec)
+    assert r.exit_code == 0, r.output
+    poses = np.asarray(PlaceMap.load(out, verify=True).poses)
+    np.testing.assert_allclose(poses[:2], setup["ds"].poses[:2], atol=1e-9)  # A's places as they were
+    b = setup["ds"].poses[2:]  # frames 2, 3 at (10 + 15 i, 0), heading +x, z 1.73
+    for T, (x, y, z) in zip(poses[2:], b[:, :3, 3]):  # turned by 90 deg, then moved by (10, 5): (10 - y, 5 + x)
+        np.testing.assert_allclose(T[:3, 3], [10.0 - y, 5.0 + x, z], atol=1e-9)
+        np.testing.assert_allclose(T[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-9)
+    assert json.loads((out / "manifest.json").read_text())["build"]["world_frame"]["dataset"] == str(
+        setup["seq"].resolve())  # the merged map is in A's frame
+
+
+@pytest.mark.parametrize("spec, says", [("1,2", "neither x,y,yaw_deg nor a file"), ("1,b,3", "three numbers"),
+                                        ("nan,0,0", "finite"), ("FILE:1 2 3", "holds 3 numbers"),
+                                        ("FILE:2 0 0 0 0 1 0 0 0 0 1 0", "not a rotation"),
+                                        ("FILE:1 0 0 0 0 1 0 0 0 0 1 0 1 0 0 1", "last row")])
+def test_a_bad_transform_is_one_line(setup, elsewhere, tmp_path, spec, says):
+    if spec.startswith("FILE:"):
+        (tmp_path / "T.txt").write_text(spec[5:])
+        spec = str(tmp_path / "T.txt")
+    r = invoke("merge", setup["map"], elsewhere["map"], "--out", tmp_path / "ab", "--transform", spec)
+    errors = [line for line in r.output.splitlines() if line.startswith("error:")]
+    assert r.exit_code == 1 and len(errors) == 1 and says in errors[0], r.output
+    assert not (tmp_path / "ab").exists()

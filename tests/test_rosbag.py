@@ -336,6 +336,28 @@ def test_build_map_from_a_bag_uses_the_interpolated_poses(street, bag_map):
     assert pm.frame_ids.tolist() == [0, 1, 2, 3]
 
 
+def test_a_bag_map_records_its_pose_source_and_merges_only_with_its_frame(street, bag_map, tmp_path):
+    """A map's world frame is its dataset and its pose source (issue 26): the same bag with poses from a TUM file
+    may be another frame, and merging says so."""
+    import json
+
+    frame = json.loads((bag_map / "manifest.json").read_text())["build"]["world_frame"]
+    assert frame == {"dataset": str(street["bag"].resolve()), "poses": "topic /odom"}
+    tum = tmp_path / "gt.tum"
+    tum.write_text("".join(f"{t:.9f} {10.0 + 150.0 * (t - T0_NS / 1e9):.6f} 0 1.73 0 0 0 1\n"
+                           for t in (T0_NS + np.arange(-1, 8) * 50_000_000) / 1e9))
+    by_file = tmp_path / "by_file"
+    r = runner.invoke(app, ["build-map", str(street["bag"]), "--poses", str(tum), "--every-m", "0", "--weights",
+                            str(street["weights"]), "--out", str(by_file)])
+    assert r.exit_code == 0, r.output
+    other = json.loads((by_file / "manifest.json").read_text())["build"]["world_frame"]
+    assert other == {"dataset": str(street["bag"].resolve()), "poses": str(tum.resolve())}
+    r = runner.invoke(app, ["map", "merge", str(bag_map), str(by_file), "--out", str(tmp_path / "ab")])
+    assert r.exit_code == 1 and f"from {tum.resolve()}, against the poses of" in r.output, r.output
+    r = runner.invoke(app, ["map", "merge", str(bag_map), str(bag_map), "--out", str(tmp_path / "aa")])
+    assert r.exit_code == 0, r.output  # one frame: no flag
+
+
 def test_build_map_from_a_bag_without_poses_says_how_to_give_them(street, tmp_path):
     r = runner.invoke(app, ["build-map", str(street["bag"]), "--weights", str(street["weights"]), "--out", str(tmp_path / "m")])
     assert r.exit_code == 1 and "Traceback" not in r.output

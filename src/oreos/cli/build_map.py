@@ -45,6 +45,7 @@ def register(app: typer.Typer) -> None:
                                       "has GPUs)."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
+        from oreos.map.frames import world_frame
         from oreos.storage.outputs import check_output, locked
 
         data = _data_or_cloud(data, from_cloud, poses)
@@ -54,6 +55,7 @@ def register(app: typer.Typer) -> None:
         source = dataset_options(data, topic, pose_topic, poses)
         with locked(out):
             pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m, source, ray)
+            pm.info["world_frame"] = world_frame(dataset, poses=poses, pose_topic=pose_topic)  # with its pose source
             pm.save(out, force=force)
         size = sum(p.stat().st_size for p in out.iterdir())
         console.print(

@@ -31,6 +31,7 @@ def _size(path: Path) -> int:
 
 def map_summary(map_dir: Path) -> dict[str, Any]:
     """What ``oreos map info`` prints, as a dict (no array is read)."""
+    from oreos.map.frames import describe_frame, frame_of
     from oreos.map.place_map import PlaceMap
 
     manifest = PlaceMap.read_manifest(map_dir)
@@ -45,6 +46,7 @@ def map_summary(map_dir: Path) -> dict[str, Any]:
         "size_bytes": size, "bytes_per_place": size / len(pm),
         "index": entry["kind"] + (f" ({params})" if params else ""),
         "shared_scans": pm.place_scan is not None, "cloud_voxel_m": pm.cloud_voxel_m,
+        "world_frame": describe_frame(frame_of(pm.info)),
     }
 
 
@@ -57,8 +59,8 @@ def info_cmd(map_dir: Path = typer.Argument(..., help="Map folder (made by `oreo
                   highlight=False, soft_wrap=True)
     console.print(f"  sensor  {s['sensor']}\n  model   {s['model']}\n  index   {s['index']}\n"
                   f"  size    {s['size_bytes'] / 1e6:,.1f} MB on disk, {s['bytes_per_place'] / 1e3:.1f} kB a place"
-                  f"{' (places share scans)' if s['shared_scans'] else ''}; clouds at {s['cloud_voxel_m']:g} m voxels",
-                  highlight=False, soft_wrap=True)
+                  f"{' (places share scans)' if s['shared_scans'] else ''}; clouds at {s['cloud_voxel_m']:g} m voxels\n"
+                  f"  world   {s['world_frame']}", highlight=False, soft_wrap=True)
     for sess in s["sessions"]:
         extra = f"  {sess.get('dataset')}" if sess.get("dataset") else ""
         console.print(f"  session {sess['id']:>3}  {sess['num_places']:>9,} places  {sess['name']}{extra}", highlight=False, soft_wrap=True)
@@ -131,14 +133,28 @@ def merge_cmd(
     b: Path = typer.Argument(..., help="Second map (same model, sensor and voxel; its sessions are renumbered)."),
     out: Path = typer.Option(..., "--out", "-o", help="Map folder to write (new, empty, or an oreos map: replaced)."),
     force: ForceOutput = False,
+    same_frame: bool = typer.Option(False, "--same-frame", help="The maps' poses are in one world frame, though "
+                                    "they were built from different datasets or pose sources."),
+    transform: str = typer.Option(None, "--transform", metavar="FILE|x,y,yaw_deg", help="The pose of B's world "
+                                  "frame in A's: a file with a 4x4 matrix (or a 3x4 KITTI line), or x,y,yaw_deg; "
+                                  "B's poses are moved by it."),
 ) -> None:
-    """Merge two maps of the same model into a new one."""
+    """Merge two maps of the same model into a new one, in A's world frame.
+
+    Maps built from one dataset and pose source (as each map records) merge as they are; others are refused
+    unless --same-frame says their poses share a frame or --transform moves B's poses into A's frame.
+    """
+    from oreos.errors import ConfigError
+    from oreos.map.frames import parse_transform
     from oreos.map.ops import merge_maps
     from oreos.storage.outputs import check_output
 
+    if same_frame and transform is not None:
+        raise ConfigError("give --same-frame (the maps share a world frame) or --transform (B's world in A's), not both")
+    T = None if transform is None else parse_transform(transform)
     check_output(out, "map", force=force, inputs=[a, b])
     kept_as_it_was(out)
-    merge_maps(a, b, out, force=force)
+    merge_maps(a, b, out, force=force, same_frame=same_frame, transform=T)
     s = map_summary(out)
     console.print(f"wrote [bold]{out}[/]: {s['places']:,} places in {len(s['sessions'])} sessions, index {s['index']}",
                   highlight=False, soft_wrap=True)

@@ -35,6 +35,7 @@ from oreos.map.describe import (
     scan_to_input,
     select_frames,
 )
+from oreos.map.frames import world_frame
 from oreos.map.manifest import CLOUD_SCALE_M
 from oreos.models.base import DescriptorModel
 from oreos.registration import downsample
@@ -129,6 +130,7 @@ def build_record(dataset: Any, *, frames: str | Sequence[int] | None, every_m: f
     return {
         "dataset": str(getattr(dataset, "root", getattr(dataset, "name", ""))),
         "dataset_name": getattr(dataset, "name", ""),
+        "world_frame": world_frame(dataset),  # what the poses are relative to (oreos.map.frames): merges check it
         "frames": frames if isinstance(frames, str) or frames is None else [int(f) for f in frames],
         "every_m": every_m,
         "cloud_max_range_m": cloud_max_range_m,

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from oreos.errors import MapError
+from oreos.errors import ConfigError, MapError
 from oreos.map.describe import same_model
 from oreos.map.folder import save_index
 from oreos.map.index import DescriptorIndex
@@ -38,11 +38,17 @@ ROWS_PER_CHUNK = 50_000
 
 @dataclass(frozen=True)
 class Part:
-    """Places ``places`` of map ``source``, their session ids mapped through ``session_map``."""
+    """Places ``places`` of map ``source``, their session ids mapped through ``session_map``, their poses moved by
+    ``transform`` (a 4x4 applied on the left: the source's world in the new map's) where one is given."""
 
     source: PlaceMap
     places: np.ndarray
     session_map: dict[int, int]
+    transform: np.ndarray | None = None
+
+    def poses(self) -> Iterator[np.ndarray]:
+        for chunk in _take(self.source.poses, self.places):
+            yield chunk if self.transform is None else self.transform @ chunk
 
 
 def _take(arr: Any, rows: np.ndarray) -> Iterator[np.ndarray]:
@@ -99,8 +105,7 @@ def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, An
 
     with output_dir(path, "map", force=force) as tmp:
         arrays = {
-            "poses": write_array(tmp / "poses.npy", [c for p in parts for c in _take(p.source.poses, p.places)],
-                                 np.float64, (n, 4, 4)),
+            "poses": write_array(tmp / "poses.npy", [c for p in parts for c in p.poses()], np.float64, (n, 4, 4)),
             "frame_ids": write_array(tmp / "frame_ids.npy",
                                      [c for p in parts for c in _take(p.source.frame_ids, p.places)], np.int64, (n,)),
             "v": write_array(tmp / "v.npy", [c for p in parts for c in _take(p.source.v, p.places)], np.float32,
@@ -135,8 +140,9 @@ def check_compatible(a: PlaceMap, b: PlaceMap) -> None:
         raise MapError(f"{where}: other cloud voxel or descriptor shapes than {a.path or 'the map'}")
 
 
-def _whole(pm: PlaceMap, offset: int = 0) -> Part:
-    return Part(pm, np.arange(len(pm), dtype=np.int64), {int(s["id"]): int(s["id"]) + offset for s in pm.sessions})
+def _whole(pm: PlaceMap, offset: int = 0, transform: np.ndarray | None = None) -> Part:
+    return Part(pm, np.arange(len(pm), dtype=np.int64), {int(s["id"]): int(s["id"]) + offset for s in pm.sessions},
+                transform)
 
 
 def _info(base: PlaceMap, what: str) -> dict[str, Any]:
@@ -160,15 +166,29 @@ def add_session(map_dir: Path | str, new: PlaceMap, *, name: str | None = None) 
                    index=lambda v: old_index.extended(v, n_old), info=_info(base, f"added session {sid} ({session['name']})"))
 
 
-def merge_maps(a_dir: Path | str, b_dir: Path | str, out: Path | str, *, force: bool = False) -> Path:
-    """A new map at ``out`` holding the places of both maps (``b``'s sessions renumbered after ``a``'s);
-    ``a``'s trained index is refilled with all places."""
+def merge_maps(a_dir: Path | str, b_dir: Path | str, out: Path | str, *, force: bool = False,
+               same_frame: bool = False, transform: np.ndarray | None = None) -> Path:
+    """A new map at ``out`` holding the places of both maps (``b``'s sessions renumbered after ``a``'s), in
+    ``a``'s world frame; ``a``'s trained index is refilled with all places.
+
+    The maps must record one world frame (:mod:`oreos.map.frames`), or ``same_frame`` says they are one, or
+    ``transform`` (4x4, ``b``'s world in ``a``'s) moves ``b``'s poses into ``a``'s frame.
+    """
+    from oreos.map.frames import check_same_frame
+
+    if same_frame and transform is not None:
+        raise ConfigError("give --same-frame (the maps share a world frame) or --transform (B's world in A's), not both")
     a, b = PlaceMap.load(a_dir), PlaceMap.load(b_dir)
+    check_compatible(a, b)  # another model or sensor is told first: no flag makes those mergeable
+    if not same_frame and transform is None:
+        check_same_frame(a.info, b.info, a_dir, b_dir)
     offset = max(int(s["id"]) for s in a.sessions) + 1
     b_sessions = [{**s, "id": int(s["id"]) + offset} for s in b.sessions]
     a_index = a.index()
-    return compose(out, [_whole(a), _whole(b, offset)], [*a.sessions, *b_sessions],
-                   index=a_index.rebuilt, info=_info(a, f"merged with {b_dir}"), force=force)
+    what = f"merged with {b_dir}" + ("" if transform is None else
+                                     f", its poses moved by {np.round(transform, 9).tolist()}")
+    return compose(out, [_whole(a), _whole(b, offset, transform)], [*a.sessions, *b_sessions],
+                   index=a_index.rebuilt, info=_info(a, what), force=force)
 
 
 def remove_session(map_dir: Path | str, session_id: int) -> Path:
