@@ -22,6 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from oreos.errors import DatasetError
+from oreos.geometry import quaternion_pose
+
 
 @dataclass(frozen=True)
 class PoseTrack:
@@ -34,16 +37,12 @@ class PoseTrack:
 
 
 def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """4x4 rotation of a (normalized here) quaternion; a zero quaternion is a ValueError."""
-    q = np.array([x, y, z, w], dtype=np.float64)
-    n = float(np.linalg.norm(q))
-    if not np.isfinite(n) or n == 0.0:
-        raise ValueError("zero or non-finite quaternion")
-    from scipy.spatial.transform import Rotation
-
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(q / n).as_matrix()
-    return T
+    """4x4 rotation of a unit quaternion (:func:`oreos.geometry.quaternion_pose`); a zero, non-unit or
+    non-finite one is a ValueError."""
+    try:
+        return quaternion_pose(0.0, 0.0, 0.0, x, y, z, w, "the message", DatasetError)
+    except DatasetError as exc:
+        raise ValueError(str(exc).removeprefix("the message: ")) from None
 
 
 def pose_of_message(msg: Any) -> np.ndarray:
