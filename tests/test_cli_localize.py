@@ -155,6 +155,25 @@ def test_localize_json_lines_fit_the_one_schema_with_pose_time_and_startup(setup
     assert f"start-up {lines[0]['startup_ms']:.0f} ms (model, map, warm-up; not in the latency)" in summary, summary
 
 
+def test_a_single_scan_is_timed_after_the_warm_up_and_the_start_up_is_said_apart(setup, map_dir, monkeypatch):
+    """One scan's ms is its localization, not the run's cold start: the warm-up runs before it, and the
+    summary gives the start-up (model, map, warm-up) on its own (issue 26)."""
+    from oreos.localization.localizer import Localizer
+
+    calls: list[str] = []
+    real_warm_up, real_localize = Localizer.warm_up, Localizer.localize
+    monkeypatch.setattr(Localizer, "warm_up", lambda self: calls.append("warm_up") or real_warm_up(self))
+    monkeypatch.setattr(Localizer, "localize",
+                        lambda self, points, k=None: calls.append("localize") or real_localize(self, points, k))
+    r = runner.invoke(app, ["localize", str(map_dir), str(setup["good"])])
+    assert r.exit_code == 0, r.output
+    assert calls == ["warm_up", "localize"]
+    ms = _table_rows(r.stdout)["good.bin"][7]
+    summary = r.stderr.strip().splitlines()[-1]
+    assert summary.startswith(f"1 scan: 1 localized, 0 not localized, 0 unreadable; median latency {ms} ms; start-up ")
+    assert summary.endswith(" ms (model, map, warm-up; not in the latency)"), summary
+
+
 def test_warm_up_prepares_no_place_and_changes_no_result(setup, map_dir):
     from oreos.io.readers import read_scan
     from oreos.localization.localizer import Localizer, LocalizerConfig

@@ -185,7 +185,8 @@ class Localizer:
 
     # ---------------------------------------------------------------- localization
     def localize(self, points: np.ndarray, k: int | None = None) -> LocalizationResult:
-        """Pose of one scan (``(N, 3|4)`` points in its sensor frame) in the map's world frame."""
+        """Pose of one scan (``(N, 3|4)`` points in its sensor frame) in the map's world frame. The first call's
+        ``timings_ms`` include first-call costs (torch, FFT, index) unless :meth:`warm_up` ran before."""
         cfg = self.config
         k = max(1, min(int(k or cfg.k), len(self.map)))
         timer = _Timer()
