@@ -15,6 +15,13 @@ extra is marked ``<!-- readme-test: needs: MODULE -->`` and skips where that
 module is not installed. A block that uses
 ``../shared/data`` skips when the data is absent, and so does every block after
 it (they use its outputs).
+
+A block whose comments claim a figure it prints ("11 places", "2 localized")
+asserts it: ``<!-- readme-test: expect: REGEX -->`` before its fence is searched
+(Python ``re``, multiline) in what the block printed, stdout and stderr together;
+``<!-- readme-test: expect-file: PATH: REGEX -->`` in a file the block wrote
+(PATH relative to the working folder). Markers stack, one a line, directly
+above the fence; a marker that is followed by no fence fails the parser test.
 """
 
 from __future__ import annotations
@@ -33,8 +40,8 @@ from conftest import shared_data_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-SKIP = re.compile(r"<!--\s*readme-test:\s*skip:\s*(.+?)\s*-->")
-NEEDS = re.compile(r"<!--\s*readme-test:\s*needs:\s*([\w.]+)\s*-->")
+MARKER = re.compile(r"^<!--\s*readme-test:\s*([\w-]+):\s*(.+?)\s*-->\s*$")
+MARKER_KINDS = ("skip", "needs", "expect", "expect-file")
 FENCE = re.compile(r"^```(\w*)\s*$")
 LINKED = ("configs", "src", "benchmarks", "scripts", ".venv")
 BLOCK_TIMEOUT_S = 120
@@ -49,12 +56,39 @@ class Block:
     skip: str | None
     needs: str | None = None
     """A Python module the block needs (an optional extra): it skips where that is not installed."""
+    expect: tuple[str, ...] = ()
+    """Patterns its output must hold: the figures its comments claim."""
+    expect_files: tuple[tuple[str, str], ...] = ()
+    """(path, pattern): a file the block wrote must hold the pattern."""
+
+
+def _markers(lines: list[str], fence: int) -> dict[str, list[str]]:
+    """The ``readme-test`` markers on the lines directly above line ``fence`` (0-based), by kind, in order."""
+    found: dict[str, list[str]] = {}
+    i = fence - 1
+    while i >= 0 and (m := MARKER.match(lines[i].strip())):
+        if m.group(1) not in MARKER_KINDS:
+            raise ValueError(f"README.md:{i + 1}: unknown readme-test marker {m.group(1)!r} (one of {MARKER_KINDS})")
+        found.setdefault(m.group(1), []).insert(0, m.group(2))
+        i -= 1
+    return found
+
+
+def _expect_file(value: str) -> tuple[str, str]:
+    path, sep, pattern = value.partition(": ")
+    if not sep or not pattern:
+        raise ValueError(f"expect-file: {value!r} is not 'PATH: REGEX'")
+    return path, pattern
 
 
 def readme_blocks(text: str) -> list[Block]:
-    """The fenced ``bash`` and ``python`` blocks, with the skip reason of a marker on the line before the fence."""
+    """The fenced ``bash`` and ``python`` blocks, with the markers on the lines directly above each fence.
+
+    A marker line that is not directly above a fence (a blank line between, or none follows) is an error:
+    a claimed figure that is never checked must not pass silently."""
     lines = text.splitlines()
     blocks: list[Block] = []
+    attached: set[int] = set()
     i = 0
     while i < len(lines):
         m = FENCE.match(lines[i])
@@ -65,13 +99,32 @@ def readme_blocks(text: str) -> list[Block]:
         j = i + 1
         while j < len(lines) and not lines[j].startswith("```"):
             j += 1
-        before = lines[start - 1] if start > 0 else ""
-        marker, needs = SKIP.search(before), NEEDS.search(before)
+        found = _markers(lines, start)
+        attached.update(range(start - sum(len(v) for v in found.values()), start))
         if lang in ("bash", "python"):
             blocks.append(Block(start + 1, lang, "\n".join(lines[start + 1 : j]) + "\n",
-                                marker.group(1) if marker else None, needs.group(1) if needs else None))
+                                found.get("skip", [None])[0], found.get("needs", [None])[0],
+                                tuple(found.get("expect", ())),
+                                tuple(_expect_file(v) for v in found.get("expect-file", ()))))
+        elif found:
+            raise ValueError(f"README.md:{start + 1}: readme-test markers above a {lang or 'plain'} block, which is not run")
         i = j + 1
+    stray = [n + 1 for n, line in enumerate(lines) if MARKER.match(line.strip()) and n not in attached]
+    if stray:
+        raise ValueError(f"README.md:{stray[0]}: a readme-test marker not directly above a block's fence")
     return blocks
+
+
+def unmet_expectations(block: Block, output: str, folder: Path) -> list[str]:
+    """What the block claims but did not print or write: one line each (empty: every claim holds)."""
+    missing = [f"output lacks /{p}/" for p in block.expect if not re.search(p, output, re.MULTILINE)]
+    for path, pattern in block.expect_files:
+        file = folder / path
+        if not file.is_file():
+            missing.append(f"{path}: not written")
+        elif not re.search(pattern, file.read_text(errors="replace"), re.MULTILINE):
+            missing.append(f"{path} lacks /{pattern}/")
+    return missing
 
 
 BLOCKS = readme_blocks(README.read_text())
@@ -84,6 +137,45 @@ def test_the_parser_finds_blocks_and_their_markers():
     assert readme_blocks(text) == [Block(3, "bash", "robot go\n", "needs a robot"),
                                    Block(10, "python", "print(1)\n", None, "rerun")]
     assert len(BLOCKS) >= 10 and all(b.lang in ("bash", "python") for b in BLOCKS)
+
+
+def test_expect_markers_stack_and_a_claim_not_shown_fails(tmp_path):
+    text = ("<!-- readme-test: needs: rosbags -->\n<!-- readme-test: expect: \\b11 places -->\n"
+            "<!-- readme-test: expect-file: out/poses.tum: ^# t: the scan's index -->\n```bash\nrun\n```\n")
+    (block,) = readme_blocks(text)
+    assert block.needs == "rosbags" and block.skip is None
+    assert block.expect == (r"\b11 places",) and block.expect_files == (("out/poses.tum", "^# t: the scan's index"),)
+    assert unmet_expectations(block, "built 11 places\n", tmp_path) == ["out/poses.tum: not written"]
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "poses.tum").write_text("# t: the scan's time\n0 1 2 3 0 0 0 1\n")
+    assert unmet_expectations(block, "built 111 places\n", tmp_path) == [
+        r"output lacks /\b11 places/", "out/poses.tum lacks /^# t: the scan's index/"]
+    (tmp_path / "out" / "poses.tum").write_text("# x\n# t: the scan's index in the run\n")
+    assert unmet_expectations(block, "map: 11 places, 1 session\n", tmp_path) == []
+
+
+@pytest.mark.parametrize("text", ["<!-- readme-test: expect: 3 places -->\n\n```bash\nrun\n```\n",
+                                  "text\n<!-- readme-test: expect: 3 places -->\n",
+                                  "<!-- readme-test: expect: 3 places -->\n```\nnot run\n```\n",
+                                  "<!-- readme-test: expects: 3 places -->\n```bash\nrun\n```\n"])
+def test_a_marker_that_checks_nothing_is_refused(text):
+    with pytest.raises(ValueError, match="readme-test marker"):
+        readme_blocks(text)
+
+
+COUNT_CLAIM = re.compile(r"#[^\n]*?(?<![\w.-])(\d+) (?:[\w-]+ )?(frames|keyframes|places|scans|rings|poses)\b")
+"""A count in a block's comment: "11 frames", "3 places", "32 rings" (not the 64 of "OS1-64 keyframes")."""
+
+
+def test_every_count_a_block_claims_is_checked():
+    """A block whose comments claim a count ("KITTI 00's 11 frames", "3 places") has an expect marker holding
+    that number (issue 26): the README's figures are asserted, not only its exit codes."""
+    run = [b for b in BLOCKS if not b.skip]
+    claimed = [(b, m.group(1)) for b in run for m in COUNT_CLAIM.finditer(b.text)]
+    assert len(claimed) >= 5, claimed
+    unchecked = [f"README.md:{b.line}: {n}" for b, n in claimed
+                 if not any(n in p for p in b.expect + tuple(p for _, p in b.expect_files))]
+    assert not unchecked, f"counts claimed in a block's comments but not in its expect markers: {unchecked}"
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +209,8 @@ def test_readme_block_runs_as_written(block: Block, workdir: Path):
     env.pop("OREOS_SHARED_DATA", None)  # the block finds ../shared/data as a reader's shell does
     cmd = ["bash", "-e", "-o", "pipefail", "-c", block.text] if block.lang == "bash" else [sys.executable, "-c", block.text]
     res = subprocess.run(cmd, cwd=workdir, env=env, capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S)
-    assert res.returncode == 0, (f"README.md:{block.line} ({block.lang}) exited {res.returncode}:\n{block.text}\n"
-                                 f"--- stdout\n{res.stdout[-3000:]}\n--- stderr\n{res.stderr[-3000:]}")
+    shown = f"{block.text}\n--- stdout\n{res.stdout[-3000:]}\n--- stderr\n{res.stderr[-3000:]}"
+    assert res.returncode == 0, f"README.md:{block.line} ({block.lang}) exited {res.returncode}:\n{shown}"
     assert "Traceback" not in res.stderr, res.stderr[-3000:]
+    unmet = unmet_expectations(block, res.stdout + res.stderr, workdir)
+    assert not unmet, f"README.md:{block.line} does not show what the README claims: {'; '.join(unmet)}\n{shown}"
