@@ -91,3 +91,50 @@ def test_localize_help_names_the_pcap_extra():
     assert "'oreos[pcap]'" in shown and "'oreos[rerun]'" in shown and "pip install 'oreos'" not in shown
     shown = runner.invoke(app, ["build-map", "-h"], terminal_width=200).output
     assert "'oreos[ros]'" in shown and "'oreos[distributed]'" in shown
+
+
+def _cli_options() -> set[str]:
+    found: set[str] = set()
+
+    def walk(cmd) -> None:
+        for p in cmd.params:
+            found.update(o for o in [*p.opts, *p.secondary_opts] if o.startswith("--"))
+        for sub in getattr(cmd, "commands", {}).values():
+            walk(sub)
+
+    walk(typer.main.get_command(app))
+    return found
+
+
+OTHER_TOOLS = {"--data-binary": "curl", "--head": "ray start", "--option": "the README's placeholder"}
+"""Options the README names that belong to no oreos command nor script of this repository."""
+
+
+def test_every_option_the_readme_names_exists():
+    """An option the README names is one of an oreos command, or of a script in scripts/ or benchmarks/ (or of
+    curl/ray): the README says what the code takes (issue 26: it once said train had no --pose-topic)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    scripts = "".join(p.read_text() for d in ("scripts", "benchmarks") for p in sorted((root / d).glob("*.py")))
+    cli = _cli_options() | {"--help"}
+    named = set(re.findall(r"(?<![\w-])(--[a-z][\w-]*)", readme))
+    unknown = sorted(o for o in named - cli if o not in OTHER_TOOLS and f'"{o}"' not in scripts)
+    assert not unknown, f"the README names options no command or script takes: {unknown}"
+    assert {"--pose-topic", "--topic", "--poses"} <= cli & named
+    assert _false_absences(readme) == []
+    assert _false_absences("bags not yet: `train` has no `--pose-topic`") == ["train --pose-topic"]
+
+
+def _false_absences(text: str) -> list[str]:
+    """The README's "`CMD` has no `--OPT`" claims that are false: CMD takes OPT."""
+    group = typer.main.get_command(app)
+    false = []
+    for words, opt in re.findall(r"`(?:oreos )?([a-z][\w -]*)` has no `(--[\w-]+)`", text):
+        cmd = group
+        for w in words.split():
+            cmd = cmd.commands[w]
+        if any(opt in p.opts for p in cmd.params):
+            false.append(f"{words} {opt}")
+    return false
