@@ -138,3 +138,14 @@ def _false_absences(text: str) -> list[str]:
         if any(opt in p.opts for p in cmd.params):
             false.append(f"{words} {opt}")
     return false
+
+
+def test_python_dash_m_runs_the_command():
+    """`python -m oreos.cli.main ...` is the oreos command (it once imported the commands and did nothing)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "oreos.cli.main", "map", "-h"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "Usage:" in r.stdout and "merge" in r.stdout

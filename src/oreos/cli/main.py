@@ -57,3 +57,6 @@ def main(
 
 for _name in _COMMANDS:
     importlib.import_module(f"oreos.cli.{_name}").register(app)
+
+if __name__ == "__main__":  # python -m oreos.cli.main: the same as the oreos command, not a silent no-op
+    app()
