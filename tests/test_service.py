@@ -569,6 +569,22 @@ def test_the_client(street, server):
         OreosClient("http://127.0.0.1:9", timeout_s=5).health()
 
 
+def test_the_workers_warm_up_before_the_first_answer(street, monkeypatch):
+    """The first answer's timings_ms are its localization, not a cold start: the localizer is warmed up at load,
+    before the service is ready (thread workers here; each worker process does the same in procs._child)."""
+    from oreos.localization.localizer import Localizer
+
+    calls: list[str] = []
+    real_warm_up, real_localize = Localizer.warm_up, Localizer.localize
+    monkeypatch.setattr(Localizer, "warm_up", lambda self: calls.append("warm_up") or real_warm_up(self))
+    monkeypatch.setattr(Localizer, "localize",
+                        lambda self, points, k=None: calls.append("localize") or real_localize(self, points, k))
+    with BackgroundServer(LocalizationService(_config(street, workers=1, queue=0))) as srv:
+        r = _post(srv.url, street["files"]["bin"].read_bytes(), "q.bin", token=None)
+    assert r.status_code == 200 and _close_to(r.json(), street["truth"]), r.text
+    assert calls == ["warm_up", "localize"]
+
+
 def test_the_localizer_options_reach_every_worker(street):
     from oreos.localization.localizer import LocalizerConfig
 

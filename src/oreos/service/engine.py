@@ -146,7 +146,9 @@ class LocalizationService:
     def _load_map(self) -> Any:
         from oreos.localization.localizer import Localizer
 
-        return Localizer.load(self.config.map_dir, config=self.config.localizer_config(), weights=self.config.weights)
+        loc = Localizer.load(self.config.map_dir, config=self.config.localizer_config(), weights=self.config.weights)
+        loc.warm_up()  # as each worker process does: no answer's timings_ms holds a cold start
+        return loc
 
     def start(self) -> None:
         """Load in a daemon thread (a SIGTERM during loading need not wait for it)."""

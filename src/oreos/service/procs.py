@@ -38,6 +38,7 @@ def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> 
     torch.set_num_threads(1)
     try:
         loc = Localizer.load(map_dir, config=config, weights=weights)
+        loc.warm_up()  # first-call costs paid before "ready": no answer's timings_ms holds a cold start
     except Exception as exc:  # noqa: BLE001 - told to the parent, which refuses to start
         conn.send(("failed", str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"))
         return
