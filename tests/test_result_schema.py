@@ -47,7 +47,8 @@ def test_the_schema_names_every_status_and_stage():
     assert tuple(status["enum"]) == STATUSES
     required = set(result_schema()["required"])
     assert {"T_world_scan", "time_s", "timings_ms", "success", "status"} <= required
-    assert "startup_ms" not in required and set(ResultLine.model_fields) - required == {"startup_ms"}
+    optional = {"startup_ms", "rotate_deg", "truth", "error_m", "error_yaw_deg", "right"}  # the CLI's run, --rotate, --gt
+    assert "startup_ms" not in required and set(ResultLine.model_fields) - required == optional
 
 
 def _results() -> list[LocalizationResult]:

@@ -50,6 +50,15 @@ class BestGuessLine(BaseModel):
     fitness: float | None
 
 
+class TruthLine(BaseModel):
+    """The scan's ground-truth pose (``oreos localize --gt``), in the map's world frame."""
+
+    model_config = ConfigDict(extra="forbid")
+    x: float | None = Field(description="[m]")
+    y: float | None = Field(description="[m]")
+    yaw_deg: float | None = Field(description="[deg]")
+
+
 class ResultLine(BaseModel):
     """One scan's localization in a place map; positions in metres and angles in degrees, in the map's world
     frame. A failure (``success: false``) carries no pose: ``x``, ``y``, ``yaw_deg``, ``yaw_estimate_deg``,
@@ -82,6 +91,16 @@ class ResultLine(BaseModel):
     startup_ms: Ms | None = Field(default=None, description="oreos localize only (the service's is load_s of GET "
                                   "/map): the run's start-up before its first scan, loading the model and the map "
                                   "and a warm-up call [ms]; the same on every line of a run, never in timings_ms.")
+    rotate_deg: float | None = Field(default=None, description="oreos localize --rotate only: how far the scan "
+                                     "was turned about z before it was localized [deg].")
+    truth: TruthLine | None = Field(default=None, description="oreos localize --gt (or a bag's --pose-topic) only: "
+                                    "the scan's true pose.")
+    error_m: float | None = Field(default=None, description="With the truth: the position's error [m]; null for "
+                                  "a scan not localized.")
+    error_yaw_deg: float | None = Field(default=None, description="With the truth: the heading's error [deg]; null "
+                                      "for a scan not localized.")
+    right: bool | None = Field(default=None, description="With the truth: within --right-m and --right-deg of it; "
+                               "null for a scan not localized.")
 
 
 def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
