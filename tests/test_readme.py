@@ -111,7 +111,7 @@ def readme_blocks(text: str) -> list[Block]:
         found = _markers(lines, start)
         attached.update(range(start - sum(len(v) for v in found.values()), start))
         if lang in ("bash", "python") and "output" in found:
-            raise ValueError(f"README.md:{start + 1}: an output marker goes above the text block of what is printed")
+            raise ValueError(f"README.md:{start + 1}: a readme-test marker \"output\" goes above the text block of what is printed")
         if lang in ("bash", "python"):
             blocks.append(Block(start + 1, lang, "\n".join(lines[start + 1 : j]) + "\n",
                                 found.get("skip", [None])[0], found.get("needs", [None])[0], (),
@@ -195,7 +195,9 @@ def test_expect_markers_stack_and_a_claim_not_shown_fails(tmp_path):
 @pytest.mark.parametrize("text", ["<!-- readme-test: expect: 3 places -->\n\n```bash\nrun\n```\n",
                                   "text\n<!-- readme-test: expect: 3 places -->\n",
                                   "<!-- readme-test: expect: 3 places -->\n```\nnot run\n```\n",
-                                  "<!-- readme-test: expects: 3 places -->\n```bash\nrun\n```\n"])
+                                  "<!-- readme-test: expects: 3 places -->\n```bash\nrun\n```\n",
+                                  "<!-- readme-test: output -->\n```bash\nrun\n```\n",
+                                  "```bash\nrun\n```\n<!-- readme-test: expect: 3 places -->\n```text\n3 places\n```\n"])
 def test_a_marker_that_checks_nothing_is_refused(text):
     with pytest.raises(ValueError, match="readme-test marker"):
         readme_blocks(text)
