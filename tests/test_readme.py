@@ -111,7 +111,8 @@ def readme_blocks(text: str) -> list[Block]:
         found = _markers(lines, start)
         attached.update(range(start - sum(len(v) for v in found.values()), start))
         if lang in ("bash", "python") and "output" in found:
-            raise ValueError(f"README.md:{start + 1}: a readme-test marker \"output\" goes above the text block of what is printed")
+            raise ValueError(f"README.md:{start + 1}: a readme-test marker 'output' goes above the text block "
+                             "of what is printed")
         if lang in ("bash", "python"):
             blocks.append(Block(start + 1, lang, "\n".join(lines[start + 1 : j]) + "\n",
                                 found.get("skip", [None])[0], found.get("needs", [None])[0], (),
@@ -121,8 +122,8 @@ def readme_blocks(text: str) -> list[Block]:
             shown = tuple(ln for ln in lines[start + 1 : j] if ln.strip())
             blocks[-1] = replace(blocks[-1], expect=blocks[-1].expect + shown)
         elif found:
-            raise ValueError(f"README.md:{start + 1}: readme-test markers above a {lang or 'plain'} block, which is not run"
-                             " (only an output marker goes above a text block)")
+            raise ValueError(f"README.md:{start + 1}: readme-test markers above a {lang or 'plain'} block, "
+                             "which is not run (only an output marker goes above a text block)")
         i = j + 1
     stray = [n + 1 for n, line in enumerate(lines) if MARKER.match(line.strip()) and n not in attached]
     if stray:
