@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 _CTX = mp.get_context("spawn")  # never fork a process with threads, torch and a running event loop
 
 
-def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> None:
+def _child(conn: Connection, map_dir: str, weights: str | None, config: Any, warm_up: bool = True) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the children
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import torch
@@ -38,7 +38,8 @@ def _child(conn: Connection, map_dir: str, weights: str | None, config: Any) -> 
     torch.set_num_threads(1)
     try:
         loc = Localizer.load(map_dir, config=config, weights=weights)
-        loc.warm_up()  # first-call costs paid before "ready": no answer's timings_ms holds a cold start
+        if warm_up:  # first-call costs paid before "ready": no answer's timings_ms holds a cold start
+            loc.warm_up()
     except Exception as exc:  # noqa: BLE001 - told to the parent, which refuses to start
         conn.send(("failed", str(exc) if isinstance(exc, OreosError) else f"{type(exc).__name__}: {exc}"))
         return
@@ -77,9 +78,11 @@ class ChildLocalizer:
         self._scratch = scratch if scratch is not None else ScratchDir()
         self.start()
 
-    def start(self) -> None:
+    def start(self, warm_up: bool = True) -> None:
+        """Start the child; ``warm_up``: it warms its localizer up before it is ready (not on a restart, which
+        runs on a request's clock: that one answer's timings then hold the first-call costs)."""
         parent, child = _CTX.Pipe()
-        self._proc = _CTX.Process(target=_child, args=(child, *self._args), name=self._name, daemon=True)
+        self._proc = _CTX.Process(target=_child, args=(child, *self._args, warm_up), name=self._name, daemon=True)
         self._proc.start()
         child.close()
         self._conn = parent
@@ -103,7 +106,7 @@ class ChildLocalizer:
         if self._conn is None or not self._proc.is_alive():
             log.warning("worker process %s is gone; starting a new one", self._name)
             self._close_child()
-            self.start()
+            self.start(warm_up=False)
             self.wait_ready()
         assert self._conn is not None
         path = self._scratch.write(payload)  # a file, not 2 MB through the pipe: measured 1.3 ms CPU less
