@@ -1,6 +1,6 @@
 """Re-ranking from the spectra a map stores (:mod:`oreos.map.spectra`): the query's FFT once, one inverse FFT a place.
 
-The same aligned similarity as :func:`oreos.localization.retrieval.rerank`, numpy only: the correlation
+The same aligned similarity as :func:`oreos.localization.retrieval.rerank`, numpy only (no torch, either runtime): the correlation
 ``irfft(sum_c Q_c conj(M_c))`` of the query's normalised ``w`` (zero mean over azimuth per channel, unit norm,
 as the model's own ``correlation`` normalises it) with each candidate's stored spectra ``M``, float32 as there;
 the same peaks, the same stable order (ties keep the ``v`` search's), the curves handed on for the model's
@@ -10,11 +10,14 @@ a query, this one 1 forward and 50 inverse ones.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from oreos.localization.retrieval import Reranked
-from oreos.models.base import DescriptorModel
+
+if TYPE_CHECKING:
+    from oreos.models.base import DescriptorModel
 
 
 def query_spectrum(w_query: np.ndarray) -> np.ndarray:
@@ -57,4 +60,4 @@ def rerank_spectra(model: DescriptorModel, w_query: np.ndarray, candidates: np.n
         sim, delta = np.zeros(0), np.zeros(0)
     order = np.argsort(-sim, kind="stable")
     return Reranked(indices=candidates[order], similarity=sim[order], delta_deg=delta[order],
-                    correlation=torch.from_numpy(np.ascontiguousarray(corr[order])))
+                    correlation=np.ascontiguousarray(corr[order]))
