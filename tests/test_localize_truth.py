@@ -116,6 +116,10 @@ def test_gt_auto_and_a_turn_give_every_row_its_error(street):
         assert abs(row["error_yaw_deg"] - abs(wrap_deg(row["yaw_deg"] - 90.0))) < 2e-3
     assert "ground truth: each scan's own dataset (KITTI poses in the LiDAR frame)" in r.output
     assert "against the ground truth (1 m, 5 deg): 2 right, 0 wrong, 0 failed; error median" in r.output
+    from test_result_schema import check_line
+
+    for row in rows:  # the turn and the truth are fields of the one result schema (docs/result.schema.json)
+        check_line(row)
 
 
 def test_a_wrong_truth_is_wrong_and_a_failure_has_no_error(street, tmp_path):
@@ -134,6 +138,10 @@ def test_a_wrong_truth_is_wrong_and_a_failure_has_no_error(street, tmp_path):
     assert right["right"] is True and wrong["right"] is False and abs(wrong["error_m"] - 3.0) < 0.1
     assert failed["success"] is False and [failed[k] for k in ("error_m", "error_yaw_deg", "right", "x")] == [None] * 4
     assert failed["truth"]["x"] == round(T[3][0, 3], 4)  # the truth is there, the answer is not
+    from test_result_schema import check_line
+
+    for row in (right, wrong, failed):
+        check_line(row)
     assert f"{gt} (KITTI, a line a scan of the run)" in r.output
     assert "against the ground truth (1 m, 5 deg): 1 right, 1 wrong, 1 failed" in r.output
     t = runner.invoke(app, args)

@@ -130,6 +130,19 @@ def test_bag_scans_read_back_exactly_in_any_order(tmp_path, kind):
             np.testing.assert_array_equal(ds.read_points(i), scans[i])
 
 
+def test_a_bag_message_out_of_range_is_one_clear_error(tmp_path):
+    from oreos.errors import OreosError
+
+    scans = scans3()
+    bag = cloud_bag(tmp_path / "b", "ros1", scans)
+    with open_dataset(bag) as ds:
+        np.testing.assert_array_equal(ds.read_frame(2), scans[2])
+        with pytest.raises(OreosError, match=rf"^{bag}: no position 3: it has 3 frames, positions 0\.\.2$"):
+            ds.read_points(3)
+        with pytest.raises(OreosError, match=rf"^{bag}: no frame 7: its 3 frames are 0-2$"):
+            ds.by_frame(7)
+
+
 def test_db3_or_mcap_file_inside_its_folder_opens_the_folder(tmp_path):
     bag = cloud_bag(tmp_path / "b", "db3", scans3())
     with RosbagDataset(next(bag.glob("*.db3"))) as ds:
@@ -321,6 +334,28 @@ def test_build_map_from_a_bag_uses_the_interpolated_poses(street, bag_map):
     pm = PlaceMap.load(bag_map, verify=False)
     np.testing.assert_allclose(pm.poses, street["ds"].poses, atol=1e-5)
     assert pm.frame_ids.tolist() == [0, 1, 2, 3]
+
+
+def test_a_bag_map_records_its_pose_source_and_merges_only_with_its_frame(street, bag_map, tmp_path):
+    """A map's world frame is its dataset and its pose source (issue 26): the same bag with poses from a TUM file
+    may be another frame, and merging says so."""
+    import json
+
+    frame = json.loads((bag_map / "manifest.json").read_text())["build"]["world_frame"]
+    assert frame == {"dataset": str(street["bag"].resolve()), "poses": "topic /odom"}
+    tum = tmp_path / "gt.tum"
+    tum.write_text("".join(f"{t:.9f} {10.0 + 150.0 * (t - T0_NS / 1e9):.6f} 0 1.73 0 0 0 1\n"
+                           for t in (T0_NS + np.arange(-1, 8) * 50_000_000) / 1e9))
+    by_file = tmp_path / "by_file"
+    r = runner.invoke(app, ["build-map", str(street["bag"]), "--poses", str(tum), "--every-m", "0", "--weights",
+                            str(street["weights"]), "--out", str(by_file)])
+    assert r.exit_code == 0, r.output
+    other = json.loads((by_file / "manifest.json").read_text())["build"]["world_frame"]
+    assert other == {"dataset": str(street["bag"].resolve()), "poses": str(tum.resolve())}
+    r = runner.invoke(app, ["map", "merge", str(bag_map), str(by_file), "--out", str(tmp_path / "ab")])
+    assert r.exit_code == 1 and f"from {tum.resolve()}, against the poses of" in r.output, r.output
+    r = runner.invoke(app, ["map", "merge", str(bag_map), str(bag_map), "--out", str(tmp_path / "aa")])
+    assert r.exit_code == 0, r.output  # one frame: no flag
 
 
 def test_build_map_from_a_bag_without_poses_says_how_to_give_them(street, tmp_path):

@@ -34,7 +34,7 @@ from typer.testing import CliRunner
 
 from oreos.cli.main import app
 from oreos.errors import ConfigError, MapError
-from oreos.geometry import rotate_points_yaw
+from oreos.geometry import rotate_points_yaw, wrap_deg, yaw_deg_of
 from oreos.io.writers import write_pcd, write_ply
 from oreos.localization.result import LocalizationResult
 from oreos.service.client import OreosClient
@@ -48,7 +48,9 @@ from oreos.service.server import BackgroundServer
 runner = CliRunner()
 TOKEN = "test-token-0123456789abcdef"
 JSON_KEYS = {"scan", "x", "y", "yaw_deg", "candidate", "candidate_frame_id", "yaw_estimate_deg", "yaw_confidence",
-             "fitness", "success", "status", "reason", "best_guess", "timings_ms"}
+             "fitness", "success", "status", "reason", "best_guess", "timings_ms", "T_world_scan", "time_s"}
+"""The keys of a result line (docs/result.schema.json) that the service and the CLI share; the CLI adds its run's
+startup_ms."""
 
 
 # ---------------------------------------------------------------------------- fixtures
@@ -159,6 +161,24 @@ def test_localize_answers_the_json_line_of_the_cli(street, server):
         assert line[key] == cli[key], key
     assert _close_to(line, street["truth"])
     assert "queue;dur=" in resp.headers["server-timing"]
+
+
+def test_every_answer_is_a_line_of_the_one_schema(street, server):
+    """The service's JSON lacked T_world_scan and time_s, which the CLI gives (issue 26): one function makes both,
+    and both fit docs/result.schema.json."""
+    from test_result_schema import check_line
+
+    ok = _post(server.url, street["files"]["bin"].read_bytes(), "q.bin").json()
+    elsewhere = StreetDataset(street_world(seed=5), n=3, step_m=15.0).read_points(1).astype(np.float32)
+    failed = _post(server.url, elsewhere.tobytes(), "elsewhere.bin").json()
+    tiny = _post(server.url, SMALL, "tiny.bin").json()  # read, but no scan to localize
+    for line in (ok, failed, tiny):
+        check_line(line)
+        assert set(line) == JSON_KEYS and line["time_s"] is None
+    assert ok["success"] and failed["status"] == "not_verified" and not tiny["success"]
+    T = np.asarray(ok["T_world_scan"])
+    assert np.allclose(T[:2, 3], [ok["x"], ok["y"]], atol=1e-4) and abs(wrap_deg(yaw_deg_of(T) - ok["yaw_deg"])) < 1e-3
+    assert failed["T_world_scan"] is None and tiny["T_world_scan"] is None
 
 
 @pytest.mark.parametrize("fmt", ["npy", "pcd", "ply"])
@@ -485,6 +505,35 @@ def test_the_token(street, server):
     assert not is_loopback("0.0.0.0") and not is_loopback("10.1.2.3")
 
 
+def _option_help(command: str, option: str) -> str:
+    import typer
+
+    cmd = typer.main.get_command(app).commands[command]
+    return next(p.help for p in cmd.params if option in getattr(p, "opts", ()))
+
+
+def test_the_serve_help_says_what_the_token_protects_and_that_workers_are_processes(street, server):
+    """--token's help named /localize and /map; the token also guards /openapi.json (and turns off /docs and
+    /redoc); --workers was called threads, and processes are the default (issue 26)."""
+    from oreos.service.app import create_app
+
+    routes = {r.path for r in create_app(LocalizationService(_config(street))).routes
+              if not r.path.startswith("/docs/")}  # /docs/oauth2-redirect: a part of /docs
+    assert {"/health", "/map", "/localize", "/openapi.json", "/docs", "/redoc"} <= routes
+    said = _option_help("serve", "--token")
+    named = set(re.findall(r"(/[a-z][a-z.]*)", said))
+    assert named == routes, said  # every route is named, and says what the token does to it
+    for path in routes:
+        got = (_post(server.url, SMALL, "q.bin", token=None) if path == "/localize"
+               else httpx.get(server.url + path)).status_code
+        guarded, off = got == 401, got == 404
+        assert guarded == (f"{path}" in said.split("guards", 1)[1].split(";", 1)[0]), (path, got, said)
+        assert off == (path in ("/docs", "/redoc")), (path, got)
+    assert httpx.get(server.url + "/health").status_code == 200 and "/health stays open" in said
+    workers = _option_help("serve", "--workers")
+    assert "processes" in workers and "--threads" in workers and "Threads running" not in workers
+
+
 def test_the_api_pages_need_the_token_and_map_shows_no_path(street, server):
     for page in ("/docs", "/redoc"):  # a browser cannot send the token: off when there is one
         assert httpx.get(server.url + page).status_code == 404
@@ -518,6 +567,22 @@ def test_the_client(street, server):
             client.localize(street["root"] / "missing.bin")
     with pytest.raises(ServiceError, match="ConnectError"):
         OreosClient("http://127.0.0.1:9", timeout_s=5).health()
+
+
+def test_the_workers_warm_up_before_the_first_answer(street, monkeypatch):
+    """The first answer's timings_ms are its localization, not a cold start: the localizer is warmed up at load,
+    before the service is ready (thread workers here; each worker process does the same in procs._child)."""
+    from oreos.localization.localizer import Localizer
+
+    calls: list[str] = []
+    real_warm_up, real_localize = Localizer.warm_up, Localizer.localize
+    monkeypatch.setattr(Localizer, "warm_up", lambda self: calls.append("warm_up") or real_warm_up(self))
+    monkeypatch.setattr(Localizer, "localize",
+                        lambda self, points, k=None: calls.append("localize") or real_localize(self, points, k))
+    with BackgroundServer(LocalizationService(_config(street, workers=1, queue=0))) as srv:
+        r = _post(srv.url, street["files"]["bin"].read_bytes(), "q.bin", token=None)
+    assert r.status_code == 200 and _close_to(r.json(), street["truth"]), r.text
+    assert calls == ["warm_up", "localize"]
 
 
 def test_the_localizer_options_reach_every_worker(street):

@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
                                         "a whole area, in the frame of --poses): each pose's scan is rendered from it "
                                         "(the same as giving the cloud as DATA)."),
         engine: str = typer.Option("local", "--engine", help="local (this process) or ray (a Ray Data pipeline: "
-                                   "pip install 'oreos\\[distributed]'); both write the same map."),
+                                   "pip install 'oreos[distributed]'); both write the same map."),
         address: str = typer.Option(None, "--address", help="--engine ray: a running Ray cluster (HEAD:6379 of "
                                     "`ray start --head`, ray://HEAD:10001, or auto); default: a local Ray here."),
         ray_cpus: int = int_option(None, "--ray-cpus", lo=1, hi=4096, help="--engine ray without --address: CPUs "
@@ -45,6 +45,7 @@ def register(app: typer.Typer) -> None:
                                       "has GPUs)."),
     ) -> None:
         """Build a place map: pose, descriptors and a downsampled cloud of each place."""
+        from oreos.map.frames import world_frame
         from oreos.storage.outputs import check_output, locked
 
         data = _data_or_cloud(data, from_cloud, poses)
@@ -54,6 +55,7 @@ def register(app: typer.Typer) -> None:
         source = dataset_options(data, topic, pose_topic, poses)
         with locked(out):
             pm, dataset = _build(data, weights, arch, sensor, frames, every_m, voxel_m, source, ray)
+            pm.info["world_frame"] = world_frame(dataset, poses=poses, pose_topic=pose_topic)  # with its pose source
             pm.save(out, force=force)
         size = sum(p.stat().st_size for p in out.iterdir())
         console.print(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,7 +22,6 @@ from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_b
 from oreos.evaluation.truth import RIGHT_DEG, RIGHT_M
 
 if TYPE_CHECKING:
-    import numpy as np
     from rich.progress import Progress
 
     from oreos.cli.localize_judge import RunJudge
@@ -46,7 +46,9 @@ class RunSummary:
     localized: int
     unreadable: int
     median_ms: float
-    """Median total time of the scans that were read (NaN if none was)."""
+    """Median total time of the scans that were read (NaN if none was): the localization alone."""
+    startup_ms: float = float("nan")
+    """Loading the model and the map and the warm-up call before the first scan (NaN: not measured)."""
 
     @property
     def failed(self) -> int:
@@ -61,18 +63,21 @@ class RunSummary:
 
     def line(self) -> str:
         lat = "-" if math.isnan(self.median_ms) else f"{self.median_ms:.1f} ms"
+        start = "" if math.isnan(self.startup_ms) else (f"; start-up {self.startup_ms:.0f} ms (model, map, warm-up; "
+                                                        "not in the latency)")
         return (f"{self.scans} scan{'s' if self.scans != 1 else ''}: {self.localized} localized, {self.failed} not localized, "
-                f"{self.unreadable} unreadable; median latency {lat}")
+                f"{self.unreadable} unreadable; median latency {lat}{start}")
 
 
-def summarize(results: list[LocalizationResult]) -> RunSummary:
-    """The summary of a run from its results, in any order."""
+def summarize(results: list[LocalizationResult], startup_ms: float = float("nan")) -> RunSummary:
+    """The summary of a run from its results, in any order (and its start-up, when measured)."""
     import statistics  # not numpy's median: it imports numpy.ma (tens of ms at the end of every run)
+
 
     status = Counter(r.status for r in results)
     read = [float(r.timings_ms.get("total", 0.0)) for r in results if r.status != "unreadable"]
     return RunSummary(len(results), status["ok"], status["unreadable"],
-                      float(statistics.median(read)) if read else float("nan"))
+                      float(statistics.median(read)) if read else float("nan"), startup_ms)
 
 
 def _cell(x: float, nd: int = 2) -> str:
@@ -80,7 +85,8 @@ def _cell(x: float, nd: int = 2) -> str:
 
 
 TABLE_COLUMNS: tuple[str, ...] = ("scan", "x", "y", "yaw", "place", "fit", "status", "ms")
-"""x, y in metres, yaw in degrees (world frame), ICP fitness, wall time; the model's yaw before ICP is in --json."""
+"""x, y in metres, yaw in degrees (world frame), ICP fitness, wall time of the localization alone (the run's
+start-up is in the summary line); the model's yaw before ICP is in --json."""
 
 
 def table_row(name: str, res: LocalizationResult) -> list[str]:
@@ -106,13 +112,6 @@ def poses_format_of(path: Path, fmt: PosesFormat | None) -> str:
     if fmt is not None:
         return fmt.value
     return "kitti" if path.suffix.lower() == ".kitti" else "tum"
-
-
-def pose_matrix_json(T: np.ndarray | None) -> list[list[float]] | None:
-    """A 4x4 pose as nested lists (rows), 9 decimals; None for no pose."""
-    if T is None:
-        return None
-    return [[round(float(v), 9) for v in row] for row in T]
 
 
 def poses_header(fmt: str, map_dir: Path, n_rows: int, n_scans: int, timed: bool) -> list[str]:
@@ -184,7 +183,7 @@ def register(app: typer.Typer) -> None:
                                   "trajectory.png, the localized poses on the map."),
         rerun: Path = typer.Option(None, "--rerun", help="Write a Rerun recording (.rrd: the map's places, each scan "
                                    "on the map by its pose, the localized path) for the rerun viewer; needs "
-                                   "pip install 'oreos\\[rerun]'. An existing file only with --force."),
+                                   "pip install 'oreos[rerun]'. An existing file only with --force."),
         sensor: QuerySensor = None,
     ) -> None:
         """Localize each scan: x, y, yaw in the map's world frame, with ICP fitness and timings.
@@ -209,7 +208,7 @@ def register(app: typer.Typer) -> None:
         """
         from oreos.errors import ConfigError
         from oreos.io.trajectory_writers import StampedPose, check_trajectory_out, write_trajectory
-        from oreos.localization.localizer import STAGES, UNREADABLE_PREFIX, Localizer, LocalizerConfig
+        from oreos.localization.localizer import UNREADABLE_PREFIX, Localizer, LocalizerConfig
         from oreos.models.onnx_runtime import set_inference_threads
 
         set_inference_threads(threads)  # torch is imported only for a model the ONNX runtime cannot run
@@ -236,7 +235,10 @@ def register(app: typer.Typer) -> None:
             require_rerun()
             check_trajectory_out(rerun, force=force, inputs=[map_dir, *scans], option="--rerun")
             on_interrupt(f"--rerun {rerun} was not written (nothing half-written is kept)")
+        t_start = time.perf_counter()  # the start-up, reported apart: the first scan's ms is its localization
         loc = Localizer.load(map_dir, config=LocalizerConfig(k=k, index=index), weights=weights, sensor=sensor)
+        loc.warm_up()
+        startup_ms = 1e3 * (time.perf_counter() - t_start)
         bags = open_bags(scans, topic)
         try:
             from oreos.cli.localize_rerun import with_recording
@@ -245,7 +247,7 @@ def register(app: typer.Typer) -> None:
             runs0, judge = judged_runs(loc, scans, bags, gt, pose_topic, rotate, seed, right_m, right_deg)
             if judge.truth is not None:
                 err_console.print(f"ground truth: {judge.truth.source}", highlight=False, soft_wrap=True)
-            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, STAGES, on_result,
+            runner = with_recording(rerun, loc, lambda on_result: _run(loc, scans, bags, as_json, startup_ms, on_result,
                                                                        runs=runs0, judge=judge))
             if plot is None:
                 results, runs = runner(None)
@@ -293,7 +295,7 @@ def register(app: typer.Typer) -> None:
             err_console.print(f"wrote {out}: {len(rows)} {what} ({fmt.upper()}"
                               f"{'' if fmt == 'kitti' else ', t = ' + ('time' if timed else 'scan index')})",
                               highlight=False, soft_wrap=True)
-        summary = summarize(results)
+        summary = summarize(results, startup_ms)
         err_console.print(summary.line(), highlight=False, soft_wrap=True)
         judged = judge.summary_line(results)
         if judged is not None:
@@ -346,7 +348,7 @@ def _sensor_hint(q: Query, loc: Localizer) -> str:
         return ""
 
 
-def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool, stages: tuple[str, ...],
+def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool, startup_ms: float,
          on_result: Callable[[int, Query, LocalizationResult], None] | None = None,
          *, runs: list[Query] | None = None, judge: RunJudge | None = None,
          ) -> tuple[list[LocalizationResult], list[Query]]:
@@ -354,6 +356,8 @@ def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool
     ``on_result(i, query, result)`` after each. ``runs``: the queries, if not those of ``scans`` as they are
     (turned ones); ``judge``: their turns and truth, in the JSON lines."""
     import contextlib
+
+    from oreos.localization.result_line import result_line
 
     runs = list(queries(loc, scans, bags)) if runs is None else runs
     results: list[LocalizationResult] = []
@@ -366,10 +370,7 @@ def _run(loc: Localizer, scans: list[Path], bags: dict[Path, Any], as_json: bool
             if on_result is not None:
                 on_result(len(results) - 1, q, res)
             if as_json:
-                line = res.to_json_dict(q.label)
-                line["timings_ms"] = {s: line["timings_ms"].get(s, 0.0) for s in stages}
-                line["T_world_scan"] = pose_matrix_json(res.T_world_scan if res.success else None)
-                line["time_s"] = q.time_s
+                line = result_line(res, q.label, time_s=q.time_s, startup_ms=startup_ms)
                 if judge is not None:
                     line.update(judge.json_fields(len(results) - 1, res))
                 typer.echo(json.dumps(line))

@@ -209,7 +209,8 @@ class Localizer:
 
     # ---------------------------------------------------------------- localization
     def localize(self, points: np.ndarray, k: int | None = None) -> LocalizationResult:
-        """Pose of one scan (``(N, 3|4)`` points in its sensor frame) in the map's world frame."""
+        """Pose of one scan (``(N, 3|4)`` points in its sensor frame) in the map's world frame. The first call's
+        ``timings_ms`` include first-call costs (network, FFT, index) unless :meth:`warm_up` ran before."""
         cfg = self.config
         k = max(1, min(int(k or cfg.k), len(self.map)))
         timer = _Timer()
@@ -316,6 +317,30 @@ class Localizer:
             fitness=res.fitness, rmse_m=res.rmse_m, icp_iterations=res.iterations, icp_converged=res.converged,
             icp_tries=tries, candidates=cands, notes=notes, timings_ms=timer.done(), cpu_ms=timer.cpu_ms,
         )
+
+    def warm_up(self) -> float:
+        """Pay the first-call costs of every stage once, on a made-up scan (a ring of points 10 m around the
+        sensor): the network's first call (ONNX Runtime or torch), the FFTs, the index search, the projection, a
+        registration, by the calls :meth:`localize` makes. The next :meth:`localize` then times the localization
+        alone (``oreos localize`` reports this as ``startup_ms``). No map place is prepared or cached: a place's
+        cloud is still prepared on its first use. Returns ms."""
+        t0 = time.perf_counter()
+        az = np.linspace(-np.pi, np.pi, 4096, endpoint=False)
+        pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
+        image = scan_to_input(pts, self.map.input_sensor, float(self.model.config.max_range_m))
+        v, w = describe_images(self.model, image[None])
+        if self._rerank:
+            pool, _ = self._index.search(v[0], min(self.config.rerank, len(self.map)))
+            spectra = self.map.spectra_of(pool)
+            ranked = (rerank(self.model, w[0], pool, self.map.w_places) if spectra is None
+                      else rerank_spectra(self.model, w[0], pool, spectra))
+            inference.yaw_from_correlation(self.model, ranked.correlation[:1])
+        else:
+            idx, _ = self._index.search(v[0], 1)
+            inference.estimate_yaw(self.model, w[0], self.map.w_of(idx).astype(np.float32))
+        cfg = self.config.registration
+        register(prepare_target(pts[:, :3], cfg), prepare_source(pts, cfg), np.eye(4), cfg)
+        return 1e3 * (time.perf_counter() - t0)
 
     def _aligned(self, place: int, res: Any) -> Alignment:
         return Alignment(place, res.fitness, np.asarray(self.map.poses[place], dtype=np.float64) @ res.T_target_source)
