@@ -192,3 +192,64 @@ def test_split_needs_poses_and_times():
     ds2.times_s = None
     with pytest.raises(DatasetError, match="'notimes' has no timestamps"):
         make_split([ds2], ProtocolConfig())
+
+
+def test_rates_per_rotation_and_the_demo_criteria_by_hand():
+    from oreos.evaluation.protocols import MethodResult, demo_criteria, rate_per_rotation
+
+    hits = np.array([[True, False, True, True], [False, False, True, False]])
+    ev = np.array([[True, True, True, False], [False, False, False, False]])
+    # rotation 0: 2 hits among the 3 evaluated queries (the 4th hit was not run); rotation 1: none run
+    out = rate_per_rotation(hits, ev)
+    assert out[0] == pytest.approx(2 / 3) and np.isnan(out[1])
+    R, Q, K = 1, 4, 1
+    res = MethodResult(
+        name="m", has_yaw=True, rotations_deg=np.zeros(1), retrieved=np.zeros((R, Q, K), int),
+        distances=np.zeros((R, Q, K)), correct=np.zeros((R, Q, K), bool), evaluated=np.ones((R, Q), bool),
+        yaw_estimate_deg=np.zeros((R, Q)), yaw_truth_deg=np.zeros((R, Q)), yaw_error_icp_deg=np.zeros((R, Q)),
+        translation_error_icp_m=np.zeros((R, Q)), success=np.zeros((R, Q), bool),
+        top1_distance_m=np.array([[1.6, 2.9, 3.1, np.nan]]), pose_success=np.array([[True, False, False, False]]))
+    place, pose = demo_criteria(res, 3.0)
+    assert place.tolist() == [0.5] and pose.tolist() == [0.25]  # 1.6 and 2.9 m within 3 m; NaN: nothing retrieved
+
+
+class _SecondNearest(_OracleOnSplit):
+    """Retrieves the second-nearest map place of the true position (the oracle yaw relative to it)."""
+
+    def retrieve(self, query, k):
+        d = np.hypot(*(self._xy - self.current[:2, 3]).T)
+        order = np.argsort(d)[1:k + 1]
+        return Retrieval(order.astype(np.int64), d[order])
+
+
+def test_the_place_radius_and_pose_criteria_on_a_near_neighbour():
+    # map places 2 m apart; queries 0.4 m along and 1.2 m aside: the nearest place 1.26 m away, the next 2.0 m.
+    # Given the next one, the paper's 1.5 m counts the place wrong, the demo's 3 m right, and ICP from it
+    # lands on the true pose (within 1 m / 5 deg).
+    world = box_world(0)
+    a = WorldDataset(world, np.c_[np.arange(-20, 21, 2.0), np.zeros(21), np.zeros(21)], "map")
+    b = WorldDataset(world, np.c_[np.arange(-15, 16, 6.0) + 0.6, np.full(6, 1.2), np.full(6, 10.0)], "query")
+    cfg = ProtocolConfig(rotations_deg=(0.0,), max_k=2)
+    split = make_split([a, b], cfg)
+    res = run_evaluation(split, [_SecondNearest(split, 0.0, cfg.rotations_deg)], cfg)["oracle"]
+    np.testing.assert_allclose(res.top1_distance_m[0], np.hypot(1.6, 1.2), atol=1e-6)
+    assert not res.correct[:, :, 0].any() and not res.success.any()
+    assert res.pose_success.all() and (res.translation_error_icp_m < 0.2).all()
+
+
+def test_suggest_map_split_by_hand():
+    from oreos.evaluation.splits import suggest_map_split
+
+    world = np.zeros((10, 4), np.float32)
+    # out to x = 20 (t = 0, 1, 2) and back 0.5 m aside at x = 0.5 and 10.5 (t = 3, 4)
+    ds = WorldDataset(world, np.array([[0, 0, 0], [10, 0, 0], [20, 0, 0], [0.5, 0, 180], [10.5, 0, 180]], float))
+    hint = suggest_map_split(ds.times_s, ds.poses[:, :2, 3], ProtocolConfig())
+    # splits at 0.5 s and 3.5 s leave one query with a map place, 2.5 s two (frames 3, 4; map 0, 1, 2)
+    assert (hint.split_s, hint.queries, hint.map_places) == (2.5, 2, 3)
+    with pytest.raises(DatasetError, match=r"5 frames at 0.0-4.0 s, 5 of them in the first --map-split 170 s .*"
+                                           r"--map-split 2.5 gives 2 queries with a map place \(3 map frames\)"):
+        make_split([ds], ProtocolConfig())
+    straight = WorldDataset(world, np.c_[np.arange(0.0, 50.0, 10.0), np.zeros(5), np.zeros(5)])
+    assert suggest_map_split(straight.times_s, straight.poses[:, :2, 3], ProtocolConfig()) is None
+    with pytest.raises(DatasetError, match="no --map-split gives a query within 1.5 m of an earlier frame"):
+        make_split([straight], ProtocolConfig())

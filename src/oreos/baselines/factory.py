@@ -67,6 +67,38 @@ def is_shipped(name: str) -> bool:
     return name not in _ARCH or default_weights_path(name).is_file()
 
 
+def unavailable_reason(name: str, weights: dict[str, Path] | None = None, fpfh_place: str = "locnet++") -> str | None:
+    """Why method ``name`` cannot run here (a missing optional extra or weights file), or None when it can."""
+    weights = weights or {}
+    if name in _ARCH:
+        return None if name in weights or is_shipped(name) else \
+            f"no shipped weights (train configs/{name}.yaml, pass --weights {name}=PATH)"
+    if name == "fpfh":
+        try:
+            from oreos.baselines.fpfh import require_open3d
+
+            require_open3d()
+        except ConfigError:
+            return "needs Open3D: pip install '.[baselines]'"
+        place = fpfh_place.strip().lower()
+        if place in _ARCH and unavailable_reason(place, weights) is not None:
+            return f"its --fpfh-place {place} has no weights"
+    return None
+
+
+def available_methods(names: tuple[str, ...] = METHOD_NAMES, weights: dict[str, Path] | None = None,
+                      fpfh_place: str = "locnet++") -> tuple[list[str], dict[str, str]]:
+    """The methods of ``names`` that can run here, and ``{name: why not}`` of the others."""
+    ok, skipped = [], {}
+    for n in names:
+        why = unavailable_reason(n, weights, fpfh_place)
+        if why is None:
+            ok.append(n)
+        else:
+            skipped[n] = why
+    return ok, skipped
+
+
 def make_method(name: str, *, weights: dict[str, Path] | None = None, fpfh_place: str = "locnet++",
                 fpfh_config=None) -> Method:
     """A fresh, map-less :class:`Method` called ``name``."""

@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from oreos.cli.common import console, handle_errors, progress
-from oreos.cli.options import MAX_PROCESSES, ForceOutput, int_option
+from oreos.cli.options import MAX_PROCESSES, ForceOutput, float_option, int_option
 
 
 def register(app: typer.Typer) -> None:
@@ -17,7 +17,8 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def benchmark_cmd(
         mode: str = typer.Option("quick", "--mode", help="quick (CI, minutes) or full (maps of 1,000-2,000 places, "
-                                 "400 queries a world)."),
+                                 "400 queries a world); paper: the OREOS paper's experiments on two held-out worlds "
+                                 "(docs/paper.md), paper-quick: the same on small worlds, in minutes."),
         data: Path = typer.Option(Path("data/benchmark"), "--data", help="Where the benchmark's worlds are simulated "
                                   "(reused when the spec and the simulator are unchanged)."),
         out: Path = typer.Option(Path("out/benchmark"), "--out", "-o", help="Folder for results.json, results.md, figures."),
@@ -31,6 +32,16 @@ def register(app: typer.Typer) -> None:
         workers: int = int_option(2, "--workers", "-j", lo=1, hi=MAX_PROCESSES, help="Processes simulating the "
                                   "worlds."),
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
+        queries: int = int_option(0, "--queries", lo=0, hi=1_000_000, help="--mode paper*: at most this many "
+                                  "queries a world (0: the mode's, 300 for paper)."),
+        rotation_step: float = float_option(None, "--rotation-step", lo=0.0, lo_open=True, hi=180.0, unit="deg",
+                                            help="--mode paper*: the yaw sweep's step (default: the mode's, 10 for "
+                                            "paper)."),
+        fpfh_queries: int = int_option(None, "--fpfh-queries", lo=0, hi=1_000_000, help="--mode paper*: FPFH + "
+                                       "RANSAC runs on this many queries a world (default: the mode's, 15 for paper)."),
+        fpfh_rotation_step: float = float_option(None, "--fpfh-rotation-step", lo=0.0, lo_open=True, hi=180.0,
+                                                 unit="deg", help="--mode paper*: ... at the rotations that are "
+                                                 "multiples of this (default: the mode's, 30 for paper)."),
         force: ForceOutput = False,
     ) -> None:
         """Simulate held-out worlds, damage the queries, rank the map with every model, its random control, LocNet,
@@ -45,6 +56,24 @@ def register(app: typer.Typer) -> None:
         from oreos.localization.localizer import load_model
         from oreos.storage.outputs import check_output, output_dir
 
+        from oreos.evaluation.paper_spec import PAPER_MODES
+
+        command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+        if mode in PAPER_MODES:
+            from oreos.cli.benchmark_paper import run_paper_mode
+
+            run_paper_mode(mode, data=data, out=out, docs=docs, workers=workers, force=force, command=command,
+                           queries=queries, rotation_step=rotation_step, fpfh_queries=fpfh_queries,
+                           fpfh_rotation_step=fpfh_rotation_step,
+                           unused={"--weights": weights, "--conditions": conditions, "--shared": shared,
+                                   "--no-localize": no_localize})
+            return
+        given = [o for o, v in (("--queries", queries), ("--rotation-step", rotation_step),
+                                ("--fpfh-queries", fpfh_queries), ("--fpfh-rotation-step", fpfh_rotation_step)) if v]
+        if given:
+            from oreos.errors import ConfigError
+
+            raise ConfigError(f"{', '.join(given)}: only --mode paper and paper-quick use them")
         torch.set_num_threads(1)
         check_output(out, "benchmark", force=force, inputs=[data])
         check_world_folders(mode, data)
@@ -76,7 +105,6 @@ def register(app: typer.Typer) -> None:
                                    localize=not no_localize, progress=cb, baselines=baselines)
         result["commit"] = commit
         result["load_average_end"] = list(os.getloadavg())
-        command = "oreos benchmark " + " ".join(shlex.quote(a) for a in sys.argv[2:])
         with output_dir(out, "benchmark", force=force, inputs=[data]) as work:
             write_report(result, work, command)
         if docs is not None:

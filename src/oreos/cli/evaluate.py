@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import typer
+from rich.markup import escape
 
 from oreos.cli.common import console, err_console, handle_errors, kept_as_it_was, progress
 from oreos.cli.options import DataSensor, ForceOutput, Threads, float_option, int_option
@@ -32,13 +33,10 @@ def _open_group(spec: str, sensor: str | None):
 
 
 def _subset_mask(R: int, Q: int, rotations: np.ndarray, n_queries: int, rotation_step_deg: float) -> np.ndarray:
-    """(R, Q) mask: ``n_queries`` evenly spread queries at rotations that are multiples of the step."""
-    mask = np.zeros((R, Q), dtype=bool)
-    qs = np.unique(np.linspace(0, Q - 1, min(n_queries, Q)).round().astype(int)) if n_queries > 0 else []
-    rs = [i for i, a in enumerate(rotations) if abs((a / rotation_step_deg) - round(a / rotation_step_deg)) < 1e-6]
-    for r in rs:
-        mask[r, qs] = True
-    return mask
+    """The FPFH subset: :func:`oreos.evaluation.protocols.subset_mask`."""
+    from oreos.evaluation.protocols import subset_mask
+
+    return subset_mask(R, Q, rotations, n_queries, rotation_step_deg)
 
 
 def register(app: typer.Typer) -> None:
@@ -48,8 +46,9 @@ def register(app: typer.Typer) -> None:
         data: list[str] = typer.Argument(..., help="Evaluation worlds: a KITTI-style sequence (map = first 170 s), "
                                                    "a root with sequences/ (sessions of one world: the first is the "
                                                    "map, the others are queries), or comma-joined paths."),
-        methods: str = typer.Option("oreos,oreos-eq,locnet,locnet++,fpfh,scancontext", "--methods", "-m",
-                                    help="Comma-separated methods to compare."),
+        methods: str = typer.Option(None, "--methods", "-m", show_default=False,
+                                    help="Comma-separated methods to compare (default: those of oreos, oreos-eq, "
+                                    "locnet, locnet++, fpfh, scancontext that can run here; the others are named)."),
         out: Path = typer.Option(..., "--out", "-o", help="Output folder (figures, results.md, results.json): new, empty "
                              "or an earlier evaluation's (replaced whole)."),
         weights: list[str] = typer.Option([], "--weights", "-w", help="METHOD=PATH.safetensors (repeatable); "
@@ -70,6 +69,9 @@ def register(app: typer.Typer) -> None:
         fpfh_place: str = typer.Option("locnet++", "--fpfh-place", help="Place method that FPFH+RANSAC refines."),
         fpfh_iterations: int = int_option(100_000, "--fpfh-iterations", lo=1, hi=100_000_000,
                                           help="RANSAC iterations at most."),
+        rerank: int = int_option(1, "--rerank", lo=1, hi=100_000, help="oreos-eq: re-rank the first N places by "
+                                 "the aligned correlation of w, as oreos localize / demo do (50); 1: v alone, "
+                                 "the paper's k = 1 search."),
         sensor: DataSensor = None,
         threads: Threads = 1,
         as_json: bool = typer.Option(False, "--json", help="Print the JSON of every number instead of the tables."),
@@ -89,8 +91,18 @@ def register(app: typer.Typer) -> None:
         check_output(out, "evaluate", force=force, inputs=inputs)
         kept_as_it_was(out)
         torch.set_num_threads(threads)  # the numbers were checked by their options (oreos.cli.options)
-        names = parse_methods(methods)
         wmap = parse_weights(weights)
+        if methods is None:  # the default: every method that can run here, the others named in one line
+            from oreos.baselines.factory import available_methods
+
+            names, skipped = available_methods(weights=wmap, fpfh_place=fpfh_place)
+            if skipped:
+                err_console.print(escape("skipped: " + "; ".join(f"{n} ({why})" for n, why in skipped.items())
+                                  + "; name the methods with --methods"), highlight=False, soft_wrap=True)
+            if not names:
+                raise ConfigError("no method can run here: " + "; ".join(f"{n}: {w}" for n, w in skipped.items()))
+        else:
+            names = parse_methods(methods)
         rotations = tuple(float(a) for a in np.arange(0.0, 180.0 + 1e-9, rotation_step))
         cfg = ProtocolConfig(rotations_deg=rotations, max_queries=queries or None, map_split_s=map_split,
                              map_spacing_m=map_spacing)
@@ -101,6 +113,11 @@ def register(app: typer.Typer) -> None:
             split = make_split(datasets, cfg, name=",".join(Path(p).name or p for p in spec.split(",")))
             built = [make_method(n, weights=wmap, fpfh_place=fpfh_place,
                                  fpfh_config=FpfhConfig(max_iterations=fpfh_iterations)) for n in names]
+            if rerank > 1 and "oreos-eq" in names:  # the localizer's ranking in place of v alone
+                from oreos.evaluation.reranked import RerankedMethod
+
+                built = [RerankedMethod(f"oreos-eq (rerank {rerank})", m.model, rerank) if m.name == "oreos-eq" else m
+                         for m in built]
             R, Q = len(rotations), len(split.query_refs)
             subsets = {}
             if "fpfh" in names:

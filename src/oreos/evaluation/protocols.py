@@ -3,9 +3,9 @@
 One run (:func:`run_evaluation`) feeds every protocol: each query scan is
 rotated about its yaw axis by every angle of ``ProtocolConfig.rotations_deg``
 and every method describes the rotated copy, retrieves ``max_k`` places, and
-for a correct top-1 place estimates the yaw (or the pose) and refines it with
-the *same* ICP (:mod:`oreos.registration`, one prepared query cloud shared by
-all methods). The per-(rotation, query) records then give:
+for a top-1 place near the query estimates the yaw (or the pose) and refines
+it with the *same* ICP (:mod:`oreos.registration`, one prepared query cloud
+shared by all methods). The per-(rotation, query) records then give:
 
 1. **Metric global localization** (paper Fig. 4): recall against rotation at
    k = 1; success = retrieved place within ``positive_radius_m`` (1.5 m) of the
@@ -19,15 +19,15 @@ all methods). The per-(rotation, query) records then give:
    to OREOS.
 5. **Modern metrics**: precision-recall over a threshold on the top-1
    descriptor distance, F1 max, AUC, recall@1, recall@1%.
+6. **The demo's criteria on the same queries** (:func:`demo_criteria`): top-1
+   place within ``demo_place_radius_m`` (3 m) and the pose after the one ICP
+   within 1 m / 5 deg, as ``oreos demo`` counts (which, unlike this protocol,
+   re-ranks, verifies k = 5 candidates and tries yaw hypotheses).
 
-Splits: one KITTI-style sequence -> map = the first ``map_split_s`` seconds
-(170 s), queries = the rest; several sessions -> the first is the map, the
-others are queries. Queries keep only frames with a map place within
-``positive_radius_m`` and are then thinned to at least ``query_spacing_m``
-(3 m) apart, in sequence order.
-
-A wrong top-1 place fails the localization whatever the yaw, so yaw and ICP
-run only for correct top-1 places (this also keeps FPFH + RANSAC affordable).
+The split is :func:`oreos.evaluation.splits.make_split` (re-exported here).
+A top-1 place farther than ``icp_radius_m`` (3 m) fails both criteria whatever
+the yaw, so yaw and ICP run only for top-1 places that close (this also keeps
+FPFH + RANSAC affordable).
 """
 
 from __future__ import annotations
@@ -40,131 +40,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from oreos.baselines.base import Method
-from oreos.datasets.base import ScanDataset
-from oreos.datasets.sampling import nearest_within, sample_by_distance, split_by_time
-from oreos.errors import ConfigError, DatasetError
+from oreos.errors import ConfigError
 from oreos.evaluation import metrics
+from oreos.evaluation.splits import EvalSplit, ProtocolConfig, make_split, select_queries  # noqa: F401 (their API)
 from oreos.geometry import relative_yaw_deg, rot_z, rotate_points_yaw, wrap_deg, yaw_deg_of
 from oreos.registration import RegistrationConfig, prepare_source, prepare_target, register
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class ProtocolConfig:
-    map_split_s: float = 170.0
-    query_spacing_m: float = 3.0
-    positive_radius_m: float = 1.5
-    yaw_tol_deg: float = 2.5
-    rotations_deg: tuple[float, ...] = tuple(float(a) for a in range(0, 181, 10))
-    max_k: int = 25
-    max_queries: int | None = None
-    """Keep at most this many queries (evenly spread over the selected ones)."""
-    map_spacing_m: float = 0.0
-    """Thin the map places to at least this far apart (0: every map frame)."""
-
-    def __post_init__(self) -> None:
-        if self.positive_radius_m <= 0 or self.yaw_tol_deg <= 0 or self.query_spacing_m < 0:
-            raise ConfigError("positive radius and yaw tolerance must be > 0, query spacing >= 0")
-        if self.max_k < 1 or not self.rotations_deg:
-            raise ConfigError("max_k must be >= 1 and rotations_deg non-empty")
-        if self.max_queries is not None and self.max_queries < 1:
-            raise ConfigError(f"max_queries must be >= 1, got {self.max_queries}")
-
-
-@dataclass
-class EvalSplit:
-    """Map places and queries drawn from one or more datasets sharing a world frame."""
-
-    name: str
-    datasets: list[ScanDataset]
-    map_refs: list[tuple[int, int]]
-    """(dataset number, frame index) of every map place."""
-    query_refs: list[tuple[int, int]]
-    map_poses: np.ndarray
-    """(M, 4, 4) world poses of the map places."""
-    query_poses: np.ndarray
-    """(Q, 4, 4) world poses of the queries."""
-    candidate_queries: int = 0
-    """Query frames before the 1.5 m / 3 m selection (for the report)."""
-    selected_queries: int = 0
-    """Queries after the 1.5 m / 3 m selection, before ``max_queries`` thinned them."""
-
-    def read(self, ref: tuple[int, int]) -> np.ndarray:
-        return self.datasets[ref[0]].read_points(ref[1])
-
-
-def select_queries(
-    query_xy: np.ndarray,
-    map_xy: np.ndarray,
-    *,
-    spacing_m: float,
-    radius_m: float,
-    max_queries: int | None = None,
-) -> np.ndarray:
-    """Indices (into ``query_xy``, in order) of the evaluated queries.
-
-    Keep the candidates with a map place within ``radius_m``, thin them
-    greedily in sequence order to at least ``spacing_m`` apart, then keep at
-    most ``max_queries`` evenly spread ones.
-    """
-    if len(query_xy) == 0 or len(map_xy) == 0:
-        return np.zeros(0, dtype=np.int64)
-    has_match = np.flatnonzero(nearest_within(query_xy, map_xy, radius_m) >= 0)
-    kept = sample_by_distance(query_xy, spacing_m, candidates=has_match)
-    if max_queries is not None and len(kept) > max_queries:
-        kept = kept[np.unique(np.linspace(0, len(kept) - 1, max_queries).round().astype(np.int64))]
-    return kept
-
-
-def make_split(datasets: Sequence[ScanDataset], config: ProtocolConfig, name: str | None = None) -> EvalSplit:
-    """The map / query split of the paper for one sequence or several sessions."""
-    if not datasets:
-        raise ConfigError("evaluation needs at least one dataset")
-    for ds in datasets:
-        if ds.poses is None:
-            raise DatasetError(f"dataset {ds.name!r} has no ground-truth poses; evaluation needs them")
-    if len(datasets) == 1:
-        ds = datasets[0]
-        if ds.times_s is None:
-            raise DatasetError(f"dataset {ds.name!r} has no timestamps; cannot split the first {config.map_split_s} s off as the map")
-        map_idx, query_idx = split_by_time(ds.times_s, config.map_split_s)
-        map_refs = [(0, int(i)) for i in map_idx]
-        cand_refs = [(0, int(i)) for i in query_idx]
-    else:
-        map_refs = [(0, i) for i in range(len(datasets[0]))]
-        cand_refs = [(d, i) for d in range(1, len(datasets)) for i in range(len(datasets[d]))]
-    if not map_refs:
-        raise DatasetError(f"{datasets[0].name!r}: no map frames")
-    map_poses = np.stack([datasets[d].poses[i] for d, i in map_refs])
-    if config.map_spacing_m > 0:
-        keep = sample_by_distance(map_poses[:, :2, 3], config.map_spacing_m)
-        map_refs = [map_refs[i] for i in keep]
-        map_poses = map_poses[keep]
-    cand_poses = (np.stack([datasets[d].poses[i] for d, i in cand_refs]) if cand_refs
-                  else np.zeros((0, 4, 4)))
-    all_sel = select_queries(
-        cand_poses[:, :2, 3], map_poses[:, :2, 3],
-        spacing_m=config.query_spacing_m, radius_m=config.positive_radius_m,
-    )
-    sel = all_sel
-    if config.max_queries is not None and len(sel) > config.max_queries:
-        sel = sel[np.unique(np.linspace(0, len(sel) - 1, config.max_queries).round().astype(np.int64))]
-    if len(sel) == 0:
-        raise DatasetError(
-            f"{name or datasets[0].name!r}: no query has a map place within {config.positive_radius_m} m "
-            f"({len(cand_refs)} candidate query frames, {len(map_refs)} map places)"
-        )
-    return EvalSplit(
-        name=name or "+".join(ds.name for ds in datasets),
-        datasets=list(datasets),
-        map_refs=map_refs,
-        query_refs=[cand_refs[i] for i in sel],
-        map_poses=map_poses,
-        query_poses=cand_poses[sel],
-        candidate_queries=len(cand_refs),
-        selected_queries=len(all_sel),
-    )
 
 
 @dataclass
@@ -192,6 +74,10 @@ class MethodResult:
     """(R, Q) planar position error after ICP; NaN where ICP did not run."""
     success: np.ndarray
     """(R, Q) bool, the paper's criterion."""
+    top1_distance_m: np.ndarray | None = None
+    """(R, Q) planar distance of the top-1 place from the query (NaN: not run or nothing retrieved)."""
+    pose_success: np.ndarray | None = None
+    """(R, Q) bool: the pose after ICP within the demo's 1 m / 5 deg (``ProtocolConfig.demo_pose_tol_*``)."""
     timings_ms: dict[str, float] = field(default_factory=dict)
     """Median ms per stage (queries only)."""
     map_size: int = 0
@@ -207,7 +93,19 @@ def _empty_result(method: Method, R: int, Q: int, K: int, rotations: np.ndarray,
         correct=np.zeros((R, Q, K), dtype=bool), evaluated=np.zeros((R, Q), dtype=bool),
         yaw_estimate_deg=nan.copy(), yaw_truth_deg=nan.copy(), yaw_error_icp_deg=nan.copy(),
         translation_error_icp_m=nan.copy(), success=np.zeros((R, Q), dtype=bool), map_size=map_size,
+        top1_distance_m=nan.copy(), pose_success=np.zeros((R, Q), dtype=bool),
     )
+
+
+def subset_mask(R: int, Q: int, rotations: np.ndarray, n_queries: int, rotation_step_deg: float) -> np.ndarray:
+    """(R, Q) mask: ``n_queries`` evenly spread queries at rotations that are multiples of the step
+    (the pairs a slow method, FPFH + RANSAC, runs)."""
+    mask = np.zeros((R, Q), dtype=bool)
+    qs = np.unique(np.linspace(0, Q - 1, min(n_queries, Q)).round().astype(int)) if n_queries > 0 and Q else []
+    rs = [i for i, a in enumerate(rotations) if abs((a / rotation_step_deg) - round(a / rotation_step_deg)) < 1e-6]
+    for r in rs:
+        mask[r, qs] = True
+    return mask
 
 
 def rotated_query_pose(T_world_query: np.ndarray, rotation_deg: float) -> np.ndarray:
@@ -287,10 +185,14 @@ def run_evaluation(
                 res.distances[ri, qi, :n] = ret.distances
                 res.correct[ri, qi] = metrics.correct_matrix(
                     res.retrieved[ri, qi][None], T_wq[None, :2, 3], map_xy, config.positive_radius_m)[0]
-                if n == 0 or not res.correct[ri, qi, 0]:
+                if n == 0:
                     continue
                 top = int(ret.indices[0])
                 T_wm = split.map_poses[top]
+                place_m = float(np.hypot(*(T_wm[:2, 3] - T_wq[:2, 3])))
+                res.top1_distance_m[ri, qi] = place_m
+                if place_m > config.icp_radius_m:
+                    continue
                 res.yaw_truth_deg[ri, qi] = relative_yaw_deg(T_wm, T_wq_rot)
                 T_init = m.estimate_pose(desc, top)
                 if T_init is not None:
@@ -302,11 +204,13 @@ def run_evaluation(
                 icp = register(targets[top], source, np.eye(4) if T_init is None else T_init, reg)
                 m.timer.add("icp", source_ms + icp.time_ms)
                 T_w_est = T_wm @ icp.T_target_source
-                res.yaw_error_icp_deg[ri, qi] = float(metrics.abs_yaw_error_deg(yaw_deg_of(T_w_est), true_yaw_world))
-                res.translation_error_icp_m[ri, qi] = float(np.hypot(*(T_w_est[:2, 3] - T_wq_rot[:2, 3])))
+                yaw_err = float(metrics.abs_yaw_error_deg(yaw_deg_of(T_w_est), true_yaw_world))
+                t_err = float(np.hypot(*(T_w_est[:2, 3] - T_wq_rot[:2, 3])))
+                res.yaw_error_icp_deg[ri, qi] = yaw_err
+                res.translation_error_icp_m[ri, qi] = t_err
                 res.success[ri, qi] = bool(metrics.localization_success(
-                    np.hypot(*(T_wm[:2, 3] - T_wq[:2, 3])), res.yaw_error_icp_deg[ri, qi],
-                    place_radius_m=config.positive_radius_m, yaw_tol_deg=config.yaw_tol_deg))
+                    place_m, yaw_err, place_radius_m=config.positive_radius_m, yaw_tol_deg=config.yaw_tol_deg))
+                res.pose_success[ri, qi] = t_err <= config.demo_pose_tol_m and yaw_err <= config.demo_pose_tol_deg
         if on_query:
             on_query()
     for m in methods:
@@ -319,9 +223,22 @@ def run_evaluation(
 
 def localization_recall(res: MethodResult) -> np.ndarray:
     """(R,) recall at k = 1 per query rotation (over the evaluated queries; NaN if none)."""
-    n = res.evaluated.sum(axis=1)
+    return rate_per_rotation(res.success, res.evaluated)
+
+
+def rate_per_rotation(hits: np.ndarray, evaluated: np.ndarray) -> np.ndarray:
+    """(R,) share of the evaluated (rotation, query) pairs that are ``hits``, per rotation (NaN: none evaluated)."""
+    n = evaluated.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, (res.success & res.evaluated).sum(axis=1) / np.maximum(n, 1), np.nan)
+        return np.where(n > 0, (hits & evaluated).sum(axis=1) / np.maximum(n, 1), np.nan)
+
+
+def demo_criteria(res: MethodResult, place_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R,) per rotation: top-1 place within ``place_radius_m`` and pose after the one ICP within the demo's
+    tolerances (``res.pose_success``), as shares of the evaluated queries."""
+    with np.errstate(invalid="ignore"):
+        near = np.nan_to_num(res.top1_distance_m, nan=np.inf) <= place_radius_m
+    return rate_per_rotation(near, res.evaluated), rate_per_rotation(res.pose_success, res.evaluated)
 
 
 def place_recognition(res: MethodResult, max_k: int = 25) -> tuple[np.ndarray, np.ndarray]:

@@ -15,6 +15,7 @@ from oreos.evaluation.protocols import (
     EvalSplit,
     MethodResult,
     ProtocolConfig,
+    demo_criteria,
     localization_recall,
     modern_metrics,
     place_recognition,
@@ -48,6 +49,8 @@ def _records(res: MethodResult) -> dict[str, Any]:
         "yaw_truth_deg": grid(res.yaw_truth_deg),
         "yaw_error_after_icp_deg": grid(res.yaw_error_icp_deg),
         "success": [[bool(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.success)],
+        "top1_distance_m": grid(res.top1_distance_m),
+        "pose_success": [[bool(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.pose_success)],
     }
 
 
@@ -60,6 +63,7 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
         pr_mean, pr_std = place_recognition(res, config.max_k)
         mm = modern_metrics(res)
         rec = localization_recall(res)
+        demo_place, demo_pose = demo_criteria(res, config.demo_place_radius_m)
         methods[name] = {
             "has_yaw": res.has_yaw,
             "descriptor_bytes_per_place": res.descriptor_bytes,
@@ -89,6 +93,12 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
                 "f1_max": _f(mm.f1_max),
                 "auc": _f(mm.auc),
             },
+            "demo_criteria": {
+                "place_recall_vs_rotation": _fl(demo_place),
+                "place_recall_mean": _f(np.nanmean(demo_place)) if np.isfinite(demo_place).any() else None,
+                "pose_recall_vs_rotation": _fl(demo_pose),
+                "pose_recall_mean": _f(np.nanmean(demo_pose)) if np.isfinite(demo_pose).any() else None,
+            },
             "runtime_ms": {k: _f(v) for k, v in runtime[name].items()},
             "records": _records(res),
         }
@@ -108,6 +118,9 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
             "positive_radius_m": config.positive_radius_m,
             "yaw_tol_deg": config.yaw_tol_deg,
             "max_k": config.max_k,
+            "demo_place_radius_m": config.demo_place_radius_m,
+            "demo_pose_tol_m": config.demo_pose_tol_m,
+            "demo_pose_tol_deg": config.demo_pose_tol_deg,
         },
         "methods": methods,
     }
@@ -119,6 +132,29 @@ def _pct(x: float | None) -> str:
 
 def _num(x: float | None, nd: int = 2) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
+
+
+DEMO_DIFFERENCES = (
+    "Why `oreos demo` reports more on the same world: it counts a place within 3 m (here 1.5 m, the paper's: on a "
+    "map of places 3 m apart whose queries lie 1.3-1.5 m aside, the neighbouring place 1.6-1.7 m away is as close "
+    "and counts wrong), and a success when the pose after ICP is within 1 m / 5 deg (here: the place within 1.5 m "
+    "and the yaw within 2.5 deg); it re-ranks the first 50 places by `w` (here: `v` alone; `--rerank 50` does the "
+    "same), verifies up to k = 5 candidates with yaw hypotheses +180 / -10 / +10 deg (here: k = 1, one ICP from "
+    "the model's yaw); and it localizes every session-1 scan at a random heading in 0..360 deg (here: the scans "
+    "with a map place within 1.5 m, at least 3 m apart, turned by each rotation). docs/paper.md measures each step."
+)
+
+
+def _rotation_table(ms: dict[str, Any], rots: list[float], per_rot: Any, mean: Any) -> list[str]:
+    """A table with a column per rotation, the mean and the spread (max - min) of each method's row."""
+    lines = ["| method | " + " | ".join(f"{a:.0f}" for a in rots) + " | mean | max - min |",
+             "|---" * (len(rots) + 3) + "|"]
+    for n, m in ms.items():
+        r = per_rot(m)
+        vals = [v for v in r if v is not None]
+        spread = (max(vals) - min(vals)) if vals else None
+        lines.append(f"| {n} | " + " | ".join(_pct(v) for v in r) + f" | {_pct(mean(m))} | {_pct(spread)} |")
+    return lines
 
 
 def markdown(summary: dict[str, Any]) -> str:
@@ -139,17 +175,22 @@ def markdown(summary: dict[str, Any]) -> str:
               for n, m in ms.items() if m["evaluated_pairs"] < summary["queries"] * len(rots)]
     if subset:
         lines += ["Evaluated on a subset: " + "; ".join(subset) + ".", ""]
-    # Fig. 4 as a table (every 30 deg) + mean.
-    show = [i for i, a in enumerate(rots) if round(a) % 30 == 0]
-    lines += ["**Metric global localization** (k = 1; place within 1.5 m and yaw after ICP within 2.5 deg), recall %:", ""]
-    lines.append("| method | " + " | ".join(f"{rots[i]:.0f} deg" for i in show) + " | mean | max - min |")
-    lines.append("|---" * (len(show) + 3) + "|")
+    # Fig. 4 as a table: every rotation the mean averages over.
+    lines += ["**Metric global localization** (k = 1; place within 1.5 m and yaw after ICP within 2.5 deg), recall % "
+              "at every query rotation (columns, deg; the mean is over all of them):", ""]
+    lines += _rotation_table(ms, rots, lambda m: m["localization_recall_vs_rotation"],
+                             lambda m: m["localization_recall_mean"])
+    p = summary["protocol"]
+    lines += ["", f"**The same queries by `oreos demo`'s criteria** (k = 1, ranked as above, one ICP): top-1 place "
+              f"within {p['demo_place_radius_m']:g} m, and pose after ICP within {p['demo_pose_tol_m']:g} m / "
+              f"{p['demo_pose_tol_deg']:g} deg, recall % (mean over the rotations):", "",
+              "| method | place within " + f"{p['demo_place_radius_m']:g} m | pose within {p['demo_pose_tol_m']:g} m / "
+              f"{p['demo_pose_tol_deg']:g} deg | paper's success (1.5 m / 2.5 deg) |", "|---|---|---|---|"]
     for n, m in ms.items():
-        r = m["localization_recall_vs_rotation"]
-        vals = [v for v in r if v is not None]
-        spread = (max(vals) - min(vals)) if vals else None
-        lines.append(f"| {n} | " + " | ".join(_pct(r[i]) for i in show)
-                     + f" | {_pct(m['localization_recall_mean'])} | {_pct(spread)} |")
+        d = m["demo_criteria"]
+        lines.append(f"| {n} | {_pct(d['place_recall_mean'])} | {_pct(d['pose_recall_mean'])} | "
+                     f"{_pct(m['localization_recall_mean'])} |")
+    lines += ["", DEMO_DIFFERENCES]
     lines += ["", "**Place recognition** recall@k %, mean +- std over the rotated copies:", ""]
     ks = [k for k in (1, 5, 10, 25) if k <= len(next(iter(ms.values()))["recall_at_k_mean"])]
     lines.append("| method | " + " | ".join(f"@{k}" for k in ks) + " |")
