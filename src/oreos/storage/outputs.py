@@ -37,7 +37,7 @@ from pathlib import Path
 
 from oreos import __version__
 from oreos.errors import OutputError
-from oreos.storage.atomic import FORMAT_VERSION, atomic_directory, atomic_write_json, is_within, recording
+from oreos.storage.atomic import FORMAT_VERSION, atomic_directory, atomic_write_json, is_within, recording, write_failure
 from oreos.storage.cleanup import clean_stale, remove_dead_leftovers, remove_owned  # clean_stale: part of this API
 from oreos.storage.layouts import MARKER, Owned, known_layout, listed, listing, read_json, walk
 
@@ -214,9 +214,12 @@ def locked(path: str | Path, option: str = "--out") -> Iterator[None]:
         finally:
             _HELD[key] -= 1
         return
-    lock.parent.mkdir(parents=True, exist_ok=True)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            lock.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:  # a read-only filesystem, no permission: nothing can be written there
+            raise write_failure(f"{option} {path}", exc, "write there (its lock file)") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
