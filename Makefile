@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install install-baselines bench benchmark benchmark-quick clean
+.PHONY: demo test install install-baselines bench benchmark benchmark-quick paper paper-small clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,14 @@ benchmark: $(VENV)/.baselines
 
 benchmark-quick: $(VENV)/.baselines
 	$(BIN)/oreos benchmark --mode quick --data data/benchmark-quick --out out/benchmark-quick
+
+# The paper's experiments (docs/paper.md): `paper` at the paper's sizes (hours on 2 cores), `paper-small` the
+# same rows and sweep on coarser worlds, 30 queries each (about 30 minutes on a shared 2-core machine).
+paper: $(VENV)/.baselines
+	$(BIN)/oreos benchmark --mode paper --data data/paper --out out/paper --docs docs/paper.md
+
+paper-small: $(VENV)/.baselines
+	$(BIN)/oreos benchmark --mode paper-small --data data/paper --out out/paper-small --docs docs/paper.md
 
 bench: $(STAMP)
 	for f in benchmarks/bench_*.py; do $(BIN)/python $$f || exit 1; done

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from eval_world import WorldDataset, box_world, write_kitti_layout
 from oreos.evaluation import paper_claims as pc
 from oreos.evaluation.benchmark_worlds import MODES
+from oreos.evaluation.demo_protocol import differences, differences_markdown
 from oreos.evaluation.paper_spec import PAPER_MODES, PAPER_SEEDS, PaperMode, PaperWorld
 
 runner = CliRunner()
@@ -216,8 +217,9 @@ def test_tiny_paper_run_writes_a_page_that_matches_its_records(tiny_worlds, tmp_
             # Fig. 5: recall@1 is the share of correct top-1 places over every evaluated pair, averaged per rotation
             per_rot = [np.mean([c for c in rec["top1_correct"][ri] if c is not None])
                        for ri in range(len(rots)) if any(c is not None for c in rec["top1_correct"][ri])]
-            assert _cells(page, f"### Fig. 5, {name}", "1")[list(ms).index(row)].startswith(
-                f"{100 * np.mean(per_rot):.1f} ")
+            heads = _cells(page, f"### Fig. 5, {name}", "k")  # paper.json's keys are sorted: find the column
+            assert _cells(page, f"### Fig. 5, {name}", "1")[heads.index(row)].startswith(
+                f"{100 * np.mean(per_rot):.1f} "), (name, row)
             if m["has_yaw"]:  # Table II: |estimate - truth| over the correct top-1 places
                 errs = [abs((e - t + 180) % 360 - 180) for ri in range(len(rots))
                         for e, t, c in zip(rec["yaw_estimate_deg"][ri], rec["yaw_truth_deg"][ri], rec["top1_correct"][ri])
@@ -232,6 +234,11 @@ def test_tiny_paper_run_writes_a_page_that_matches_its_records(tiny_worlds, tmp_
             sub = w["fpfh_subset"]
             assert sub["rotations_deg"] == [0.0, 180.0] and len(sub["queries"]) == 1
             assert _cells(page, f"### Fig. 4, {name}", "locnet++ + FR")[1] == "-"  # 90 deg: not run
+    # what differs from oreos demo: read off the code, the re-ranking rows' count from the mode
+    assert "## `oreos demo`'s figure and this page" in page
+    assert f"Rows `... / rerank`: the first {TINY.rerank} places by `v`" in page
+    assert "\n".join(differences_markdown(data["worlds"]["kitti00"]["summary"]["protocol"])[2:]) in page
+    assert "rerank: 50 -> 50" not in page and "max_queries: 300 -> 3" in page  # sizes that differ, only those
     assert "holds" in r.output
 
 
@@ -243,7 +250,7 @@ def test_paper_mode_refuses_options_it_does_not_use_and_a_page_without_markers(t
     assert r.exit_code == 1 and "--conditions: not used by --mode paper-quick" in r.output
     r = runner.invoke(app, ["benchmark", "--mode", "quick", "--data", str(tmp_path / "d"), "--out",
                             str(tmp_path / "o"), "--rotation-step", "30"])
-    assert r.exit_code == 1 and "--rotation-step: only --mode paper and paper-quick use them" in r.output
+    assert r.exit_code == 1 and "--rotation-step: only --mode paper, paper-small and paper-quick use them" in r.output
     page = tmp_path / "mine.md"
     page.write_text("my own notes\n")
     r = runner.invoke(app, ["benchmark", "--mode", "paper-quick", "--data", str(tmp_path / "d"), "--out",
@@ -251,3 +258,56 @@ def test_paper_mode_refuses_options_it_does_not_use_and_a_page_without_markers(t
     assert r.exit_code == 1 and "has no" in r.output and "markers" in r.output
     assert page.read_text() == "my own notes\n" and not (tmp_path / "d").exists() and not (tmp_path / "o").exists()
     assert re.search(r"error: .*--docs", r.output)
+
+
+def test_the_demo_differences_are_read_off_the_code(monkeypatch):
+    import oreos.cli.demo as demo
+    import oreos.evaluation.demo_protocol as dp
+    from oreos.evaluation.splits import ProtocolConfig
+    from oreos.localization.config import LocalizerConfig
+
+    # the demo counts with these very numbers, and the protocol's demo criteria are the same ones
+    assert (demo.PLACE_RADIUS_M, demo.POSE_TOL_M, demo.POSE_TOL_DEG) == (dp.DEMO_PLACE_RADIUS_M, dp.DEMO_POSE_TOL_M,
+                                                                          dp.DEMO_POSE_TOL_DEG)
+    c = ProtocolConfig()
+    assert (c.demo_place_radius_m, c.demo_pose_tol_m, c.demo_pose_tol_deg) == (3.0, 1.0, 5.0)
+    protocol = {"positive_radius_m": 2.0, "yaw_tol_deg": 4.0, "query_spacing_m": 7.0, "max_k": 9}
+    rows = {d.setting: d for d in differences(protocol)}
+    assert rows["place counted right"].evaluation == "top-1 place within 2 m"
+    assert rows["success"].evaluation == "top-1 place within 2 m and the yaw after ICP within 4 deg"
+    assert "at least 7 m apart" in rows["queries"].evaluation and "k = 9" in rows["candidates verified (k)"].evaluation
+    assert rows["ranking"].demo.startswith(f"the first {LocalizerConfig().rerank} places")
+    assert rows["ranking"].evaluation == "`v` alone" and not rows["ranking"].same
+    # another localizer default shows up in the table (nothing typed)
+    monkeypatch.setattr(dp, "LocalizerConfig", lambda: LocalizerConfig(rerank=7, yaw_offsets_deg=(90.0,), k=5))
+    rows = {d.setting: d for d in differences(protocol, rerank=7)}
+    assert rows["ranking"].demo.startswith("the first 7 places") and rows["ranking"].evaluation.startswith(
+        "the first 7 places")
+    assert "+90 deg added" in rows["yaw tries"].demo
+    md = differences_markdown(protocol, rerank=7)
+    assert md[0] == "| setting | `oreos demo` | `oreos evaluate` |" and any(ln.endswith("| same |") for ln in md)
+
+
+def test_readme_states_every_claim_of_the_committed_page():
+    from pathlib import Path
+
+    from oreos.evaluation.paper_page import README_BEGIN, README_END, readme_lines
+
+    root = Path(__file__).resolve().parents[1]
+    result = json.loads((root / "docs" / "paper.json").read_text(encoding="utf-8"))
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    block = readme[readme.index(README_BEGIN) + len(README_BEGIN):readme.index(README_END)].strip().splitlines()
+    assert block == readme_lines(result)
+    n_claims = len({(c["subject"], c["claim"]) for w in result["worlds"].values() for c in w["claims"]})
+    assert len(block) == n_claims and all(ln.count(": holds") + ln.count(": does not hold")
+                                          + ln.count(": not measured") == len(result["worlds"]) for ln in block)
+
+
+def test_readme_lines_follow_the_verdicts():
+    from oreos.evaluation.paper_page import readme_lines
+
+    claim = {"subject": "oreos", "claim": "flat", "holds": True}
+    result = {"worlds": {"a": {"claims": [claim]}, "b": {"claims": [{**claim, "holds": False}]}}}
+    assert readme_lines(result) == ["- `oreos`: flat — a: holds; b: does not hold"]
+    result["worlds"]["b"]["claims"][0]["holds"] = None
+    assert readme_lines(result) == ["- `oreos`: flat — a: holds; b: not measured"]

@@ -18,7 +18,8 @@ def register(app: typer.Typer) -> None:
     def benchmark_cmd(
         mode: str = typer.Option("quick", "--mode", help="quick (CI, minutes) or full (maps of 1,000-2,000 places, "
                                  "400 queries a world); paper: the OREOS paper's experiments on two held-out worlds "
-                                 "(docs/paper.md), paper-quick: the same on small worlds, in minutes."),
+                                 "(docs/paper.md; hours), paper-small: the same on coarser worlds, 30 queries "
+                                 "each (about 30 min), paper-quick: tiny worlds, a check in minutes."),
         data: Path = typer.Option(Path("data/benchmark"), "--data", help="Where the benchmark's worlds are simulated "
                                   "(reused when the spec and the simulator are unchanged)."),
         out: Path = typer.Option(Path("out/benchmark"), "--out", "-o", help="Folder for results.json, results.md, figures."),
@@ -33,12 +34,13 @@ def register(app: typer.Typer) -> None:
                                   "worlds."),
         no_localize: bool = typer.Option(False, "--no-localize", help="Retrieval only (skip the ICP-verified run)."),
         queries: int = int_option(0, "--queries", lo=0, hi=1_000_000, help="--mode paper*: at most this many "
-                                  "queries a world (0: the mode's, 300 for paper)."),
+                                  "queries a world (0: the mode's, 300 for paper, 30 for paper-small)."),
         rotation_step: float = float_option(None, "--rotation-step", lo=0.0, lo_open=True, hi=180.0, unit="deg",
                                             help="--mode paper*: the yaw sweep's step (default: the mode's, 10 for "
                                             "paper)."),
         fpfh_queries: int = int_option(None, "--fpfh-queries", lo=0, hi=1_000_000, help="--mode paper*: FPFH + "
-                                       "RANSAC runs on this many queries a world (default: the mode's, 15 for paper)."),
+                                       "RANSAC runs on this many queries a world (default: the mode's, 15 for paper, 8 for "
+                                       "paper-small)."),
         fpfh_rotation_step: float = float_option(None, "--fpfh-rotation-step", lo=0.0, lo_open=True, hi=180.0,
                                                  unit="deg", help="--mode paper*: ... at the rotations that are "
                                                  "multiples of this (default: the mode's, 30 for paper)."),
@@ -73,7 +75,7 @@ def register(app: typer.Typer) -> None:
         if given:
             from oreos.errors import ConfigError
 
-            raise ConfigError(f"{', '.join(given)}: only --mode paper and paper-quick use them")
+            raise ConfigError(f"{', '.join(given)}: only --mode paper, paper-small and paper-quick use them")
         torch.set_num_threads(1)
         check_output(out, "benchmark", force=force, inputs=[data])
         check_world_folders(mode, data)

@@ -21,14 +21,15 @@ import typer
 
 from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
 from oreos.cli.options import MAX_SEED, K, Arch, BuildWeights, ForceOutput, int_option
+# the demo's criteria, written once (docs/paper.md sets them beside the paper protocol's)
+from oreos.evaluation.demo_protocol import DEMO_HEADINGS_DEG, DEMO_K
+from oreos.evaluation.demo_protocol import DEMO_PLACE_RADIUS_M as PLACE_RADIUS_M
+from oreos.evaluation.demo_protocol import DEMO_POSE_TOL_DEG as POSE_TOL_DEG
+from oreos.evaluation.demo_protocol import DEMO_POSE_TOL_M as POSE_TOL_M
 
 DEMO_SEED = 20191
 LOOP_LENGTH_M = 240.0
 EVERY = 3
-PLACE_RADIUS_M = 3.0
-"""A retrieved place is right if it lies within this distance of the query."""
-POSE_TOL_M, POSE_TOL_DEG = 1.0, 5.0
-"""A localization is correct if it is within these of the ground truth."""
 
 
 def _simulate(sim_dir: Path, seed: int, bar: Any, earlier: Path) -> tuple[Path, Path, bool]:
@@ -141,7 +142,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the simulation, map, figures: "
                                  "new, empty or an earlier demo's (replaced whole, its simulation reused)."),
         seed: int = int_option(DEMO_SEED, "--seed", lo=0, hi=MAX_SEED, help="World and heading seed."),
-        k: K = 5,
+        k: K = DEMO_K,
         weights: BuildWeights = None,
         force: ForceOutput = False,
     ) -> None:
@@ -174,7 +175,7 @@ def register(app: typer.Typer) -> None:
                 loc_dir = pm.save(work / "map")
                 loc = Localizer.load(loc_dir, model, LocalizerConfig(k=k))
                 rng = np.random.default_rng(seed)
-                headings = rng.uniform(0.0, 360.0, len(query_ds))
+                headings = rng.uniform(*DEMO_HEADINGS_DEG, len(query_ds))
                 rows: list[dict[str, Any]] = []
                 map_xy = pm.positions_xy()
                 task = bar.add_task("localizing", total=len(query_ds), info="")

@@ -129,7 +129,7 @@ def register(app: typer.Typer) -> None:
                     split, built, cfg, subsets=subsets,
                     on_map_place=lambda: bar.advance(t_map), on_query=lambda: bar.advance(t_q),
                 )
-            summary = summarize(split, results, cfg)
+            summary = summarize(split, results, cfg, rerank=rerank if "oreos-eq" in names else 1)
             summaries.append(summary)
             all_results.append(results)
             if not as_json:

@@ -48,13 +48,33 @@ def check_page(docs: Path) -> None:
             raise OutputError(f"--docs {docs}: has no '{BEGIN}' ... '{END}' markers; refusing to write into it")
 
 
+def reduced_sizes(result: dict[str, Any]) -> list[str]:
+    """Every size of ``result``'s run that differs from ``--mode paper``'s, as ``what: paper's -> this run's``."""
+    from dataclasses import asdict
+
+    from oreos.evaluation.paper_spec import PAPER_MODES
+
+    full = asdict(PAPER_MODES["paper"])
+    s = result["sizes"]
+    out = [f"{k}: {full[k]} -> {s[k]}" for k in full if k not in ("name", "worlds") and full[k] != s.get(k)]
+    worlds = {w["name"]: w for w in full["worlds"]}
+    for name, w in result["worlds"].items():
+        base = worlds.get(name, {})
+        out += [f"{name} {k}: {base[k]} -> {v}" for k, v in w["spec"].items()
+                if k != "description" and k in base and base[k] != v]
+    out += [f"{name}: {w['summary']['queries']} queries (1 query = {100 / max(w['summary']['queries'], 1):.2f} "
+            "points of recall)" for name, w in result["worlds"].items()]
+    return out
+
+
 def _header(result: dict[str, Any], command: str) -> list[str]:
     m, s = result["machine"], result["sizes"]
     lines = []
     if result.get("reduced"):
-        lines += [f"> **A reduced run (mode `{result['mode']}`, {s['max_queries']} queries at most a world, "
-                  f"{s['rotation_step_deg']:g} deg steps): it checks the command end to end; its numbers are not the "
-                  "paper run's.** The full run: `make paper`.", ""]
+        what = "it checks the command end to end and measures nothing" if result["mode"] == "paper-quick" else \
+            "its numbers are measured, on smaller samples than the paper mode's"
+        lines += [f"> **A reduced run (mode `{result['mode']}`): {what}.** How it differs from `--mode paper` "
+                  "(`make paper`, hours on 2 cores): " + "; ".join(reduced_sizes(result)) + ".", ""]
     lines += ["Written by the command below from the data it makes; nothing in this section is typed by hand.", "",
               "```", command, "```", "",
               f"- mode `{result['mode']}`, oreos {result['oreos_version']}, commit `{result.get('commit')}`, started "
@@ -125,7 +145,8 @@ def _fig5(name: str, w: dict[str, Any], fig: str | None) -> list[str]:
     ms = w["summary"]["methods"]
     rows = list(ms)
     lines = [f"### Fig. 5, {name}: place recognition recall@k", "", f"Paper: {PAPER_FIG5}.", "",
-             "Recall@k %, mean (std) over the rotated copies, every k:", "",
+             f"Recall@k %, mean (std) over the {len(w['summary']['rotations_deg'])} rotations of the sweep (each "
+             "row over those it ran), every k:", "",
              "| k | " + " | ".join(rows) + " |", "|---" * (len(rows) + 1) + "|"]
     K = max(len(m["recall_at_k_mean"]) for m in ms.values())
     for k in range(K):
@@ -191,6 +212,22 @@ def _demo(name: str, w: dict[str, Any]) -> list[str]:
     return lines + [""]
 
 
+def _reconcile(result: dict[str, Any]) -> list[str]:
+    """What ``oreos demo`` does beside this run, from the code (:mod:`oreos.evaluation.demo_protocol`)."""
+    from oreos.evaluation.demo_protocol import differences, differences_markdown
+
+    first = next(iter(result["worlds"].values()))
+    p = first["summary"]["protocol"]
+    ranking = next(d.evaluation for d in differences(p, rerank=int(result["sizes"]["rerank"])) if d.setting == "ranking")
+    return ["## `oreos demo`'s figure and this page", "",
+            "`oreos demo` reports more than `oreos evaluate` on the same world: they count different "
+            "things. Every setting, read off the code (`oreos.evaluation.demo_protocol`, `LocalizerConfig`, "
+            "`ProtocolConfig`); the rows `... / rerank` rank as the demo does:", ""] + \
+        differences_markdown(p, rerank=1, evaluation="oreos evaluate` and this page's rows `oreos`, `oreos-eq") + \
+        ["", "Rows `... / rerank`: " + ranking + ". Each world's last table counts the demo's place and pose "
+         "criteria on this page's queries.", ""]
+
+
 def section(result: dict[str, Any], command: str, figures: dict[str, dict[str, str]] | None = None) -> str:
     """The generated section's Markdown; ``figures``: world -> {"fig4": path, "fig5": path} relative to the page."""
     figures = figures or {}
@@ -200,6 +237,7 @@ def section(result: dict[str, Any], command: str, figures: dict[str, dict[str, s
         lines += _fig4(name, w, figures.get(name, {}).get("fig4"))
         lines += _fig5(name, w, figures.get(name, {}).get("fig5"))
         lines += _table2(name, w) + _table1(name, w) + _demo(name, w)
+    lines += _reconcile(result)
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -249,3 +287,18 @@ def write_outputs(result: dict[str, Any], command: str, out_dir: Path | None, do
         figs = write_figures(data, docs.parent / "img", "img/")
         atomic_write_json(docs.with_suffix(".json"), slim(data))
         write_between_markers(docs, BEGIN, END, section(data, command, figs))
+
+
+README_BEGIN = "<!-- docs/paper.md claims: begin -->"
+README_END = "<!-- docs/paper.md claims: end -->"
+
+
+def readme_lines(result: dict[str, Any]) -> list[str]:
+    """One README line per claim of the paper: its verdict on every world (``tests/test_paper.py`` checks the
+    README's block against the committed ``docs/paper.json``)."""
+    by: dict[tuple[str, str], list[str]] = {}
+    for name, w in result["worlds"].items():
+        for c in w["claims"]:
+            verdict = "not measured" if c["holds"] is None else ("holds" if c["holds"] else "does not hold")
+            by.setdefault((c["subject"], c["claim"]), []).append(f"{name}: {verdict}")
+    return [f"- `{subject}`: {claim} — {'; '.join(v)}" for (subject, claim), v in by.items()]

@@ -17,7 +17,10 @@ no training, validation or test run uses:
   campuses: its districts (park, villas, residential, downtown, industrial)
   are drawn from the seed.
 
-``paper-quick`` (seeds 930, 931) runs the same code on small worlds in minutes
+``paper-small`` runs every row and the whole sweep on the same two seeds'
+worlds made smaller (KITTI 00 at every 8th pose, a 500 m campus loop at every
+3rd pose) and 30 queries each: what a shared 2-core machine finishes in about
+30 minutes. ``paper-quick`` (seeds 930, 931) runs the same code on small worlds in minutes
 (a check that it works, not a result). Seeds of every other run: training
 100-165, validation 200-201, 210, 220, test 300-301, the issue-6 evaluation 0-9,
 the benchmark 900-902 and 910-912, the demo 20191.
@@ -25,7 +28,7 @@ the benchmark 900-902 and 910-912, the demo 20191.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -79,8 +82,6 @@ class PaperMode:
     def with_sizes(self, *, queries: int | None = None, rotation_step_deg: float | None = None,
                    fpfh_queries: int | None = None, fpfh_rotation_step_deg: float | None = None) -> PaperMode:
         """The same mode with other sizes (a reduced run); None keeps the mode's."""
-        from dataclasses import replace
-
         out = replace(self, max_queries=queries or self.max_queries,
                       rotation_step_deg=rotation_step_deg or self.rotation_step_deg,
                       fpfh_queries=self.fpfh_queries if fpfh_queries is None else fpfh_queries,
@@ -100,6 +101,15 @@ CAMPUS = PaperWorld(
 
 PAPER_MODES: dict[str, PaperMode] = {
     "paper": PaperMode("paper", (KITTI00, CAMPUS), max_queries=300),
+    "paper-small": PaperMode(
+        "paper-small",
+        (replace(KITTI00, description="the real KITTI 00 drive (every 8th pose, 1.25 Hz) through the same simulated "
+                 "town, HDL-64E, one session; queries: frames that revisit a map frame's place (1.5 m) at least "
+                 "30 s later", every=8),
+         replace(CAMPUS, description="NCLT-like: a 500 m loop driven both ways in each of two sessions (every 3rd "
+                 "pose), long-term change 0.5, HDL-32E; map: session 0; queries: session-1 frames with a map place "
+                 "within 1.5 m, >= 3 m apart", every=3, loop_length_m=500.0)),
+        max_queries=30, fpfh_queries=8),
     "paper-quick": PaperMode(
         "paper-quick",
         (PaperWorld("kitti00", "a 300 m loop driven once each way, HDL-64E, one session (a small stand-in for "
@@ -108,7 +118,9 @@ PAPER_MODES: dict[str, PaperMode] = {
                     loop_length_m=300.0, sensor="hdl32", split="sessions", paper_dataset="NCLT")),
         max_queries=40, rotation_step_deg=30.0, fpfh_queries=4, fpfh_rotation_step_deg=90.0),
 }
-"""``paper``: the full run (about 30 min on a quiet 2-core machine after its worlds are simulated once).
+"""``paper``: the full run (hours on a 2-core machine: worlds of 2,271 and 2 x 1,500 scans, 300 queries each).
+``paper-small``: the same experiments (every row, every 10 deg, k = 1..25) on the same towns sampled coarser and
+30 queries a world, sized for a shared 2-core machine (about 30 min after its worlds are simulated once).
 ``paper-quick``: minutes, small stand-in worlds: it checks the command, it measures nothing."""
 
 

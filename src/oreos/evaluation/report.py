@@ -11,6 +11,7 @@ import numpy as np
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.baselines.base import STAGES
 from oreos.evaluation import plots
+from oreos.evaluation.demo_protocol import differences_markdown
 from oreos.evaluation.protocols import (
     EvalSplit,
     MethodResult,
@@ -54,8 +55,9 @@ def _records(res: MethodResult) -> dict[str, Any]:
     }
 
 
-def summarize(split: EvalSplit, results: dict[str, MethodResult], config: ProtocolConfig) -> dict[str, Any]:
-    """All numbers of one dataset's evaluation."""
+def summarize(split: EvalSplit, results: dict[str, MethodResult], config: ProtocolConfig,
+              rerank: int = 1) -> dict[str, Any]:
+    """All numbers of one dataset's evaluation; ``rerank``: the places ``oreos-eq`` re-ranked by ``w`` (1: none)."""
     methods: dict[str, Any] = {}
     runtime = runtime_table(results)
     for name, res in results.items():
@@ -121,6 +123,7 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
             "demo_place_radius_m": config.demo_place_radius_m,
             "demo_pose_tol_m": config.demo_pose_tol_m,
             "demo_pose_tol_deg": config.demo_pose_tol_deg,
+            "rerank": int(rerank),
         },
         "methods": methods,
     }
@@ -132,17 +135,6 @@ def _pct(x: float | None) -> str:
 
 def _num(x: float | None, nd: int = 2) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
-
-
-DEMO_DIFFERENCES = (
-    "Why `oreos demo` reports more on the same world: it counts a place within 3 m (here 1.5 m, the paper's: on a "
-    "map of places 3 m apart whose queries lie 1.3-1.5 m aside, the neighbouring place 1.6-1.7 m away is as close "
-    "and counts wrong), and a success when the pose after ICP is within 1 m / 5 deg (here: the place within 1.5 m "
-    "and the yaw within 2.5 deg); it re-ranks the first 50 places by `w` (here: `v` alone; `--rerank 50` does the "
-    "same), verifies up to k = 5 candidates with yaw hypotheses +180 / -10 / +10 deg (here: k = 1, one ICP from "
-    "the model's yaw); and it localizes every session-1 scan at a random heading in 0..360 deg (here: the scans "
-    "with a map place within 1.5 m, at least 3 m apart, turned by each rotation). docs/paper.md measures each step."
-)
 
 
 def _rotation_table(ms: dict[str, Any], rots: list[float], per_rot: Any, mean: Any) -> list[str]:
@@ -190,9 +182,14 @@ def markdown(summary: dict[str, Any]) -> str:
         d = m["demo_criteria"]
         lines.append(f"| {n} | {_pct(d['place_recall_mean'])} | {_pct(d['pose_recall_mean'])} | "
                      f"{_pct(m['localization_recall_mean'])} |")
-    lines += ["", DEMO_DIFFERENCES]
-    lines += ["", "**Place recognition** recall@k %, mean +- std over the rotated copies:", ""]
-    ks = [k for k in (1, 5, 10, 25) if k <= len(next(iter(ms.values()))["recall_at_k_mean"])]
+    lines += ["", "Why `oreos demo` reports more on the same world: what it does, beside what this evaluation did "
+              "(read off the code: `oreos.evaluation.demo_protocol`):", ""]
+    lines += differences_markdown(p, rerank=int(p.get("rerank", 1)))
+    n_k = len(next(iter(ms.values()))["recall_at_k_mean"])
+    ks = [k for k in (1, 5, 10, 25) if k <= n_k]
+    lines += ["", f"**Place recognition** recall@k %, mean +- std over the {len(rots)} rotated copies of the table "
+              f"above; k = {', '.join(map(str, ks))} shown of 1..{n_k} (every k: results.json, "
+              "`recall_at_k_mean`):", ""]
     lines.append("| method | " + " | ".join(f"@{k}" for k in ks) + " |")
     lines.append("|---" * (len(ks) + 1) + "|")
     for n, m in ms.items():
@@ -201,7 +198,7 @@ def markdown(summary: dict[str, Any]) -> str:
             mu, sd = m["recall_at_k_mean"][k - 1], m["recall_at_k_std"][k - 1]
             cells.append("-" if mu is None else f"{100 * mu:.1f} +- {100 * (sd or 0):.1f}")
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
-    lines += ["", "**Yaw estimation** before ICP (correct top-1 places, all rotations):", "",
+    lines += ["", f"**Yaw estimation** before ICP (correct top-1 places, pooled over all {len(rots)} rotations):", "",
               "| method | mean [deg] | std [deg] | median [deg] | with estimate [%] | max over rotations of the mean [deg] |",
               "|---|---|---|---|---|---|"]
     for n, m in ms.items():

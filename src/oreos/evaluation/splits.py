@@ -21,6 +21,7 @@ import numpy as np
 from oreos.datasets.base import ScanDataset
 from oreos.datasets.sampling import nearest_within, sample_by_distance, split_by_time
 from oreos.errors import ConfigError, DatasetError
+from oreos.evaluation.demo_protocol import DEMO_PLACE_RADIUS_M, DEMO_POSE_TOL_DEG, DEMO_POSE_TOL_M
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,11 @@ class ProtocolConfig:
     """Keep at most this many queries (evenly spread over the selected ones)."""
     map_spacing_m: float = 0.0
     """Thin the map places to at least this far apart (0: every map frame)."""
-    demo_place_radius_m: float = 3.0
+    demo_place_radius_m: float = DEMO_PLACE_RADIUS_M
     """``oreos demo``'s place criterion: a top-1 place within this is right (the paper's is 1.5 m). ICP also runs
     for a top-1 place this close, so the demo's pose criterion can be counted on the same queries."""
-    demo_pose_tol_m: float = 1.0
-    demo_pose_tol_deg: float = 5.0
+    demo_pose_tol_m: float = DEMO_POSE_TOL_M
+    demo_pose_tol_deg: float = DEMO_POSE_TOL_DEG
     """``oreos demo``'s pose criterion: the pose after ICP within 1 m and 5 deg of the truth."""
 
     def __post_init__(self) -> None:
