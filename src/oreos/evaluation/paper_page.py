@@ -69,6 +69,7 @@ def reduced_sizes(result: dict[str, Any]) -> list[str]:
 
 def _header(result: dict[str, Any], command: str) -> list[str]:
     m, s = result["machine"], result["sizes"]
+    proto = next(iter(result["worlds"].values()))["summary"]["protocol"]
     lines = []
     if result.get("reduced"):
         what = "it checks the command end to end and measures nothing" if result["mode"] == "paper-quick" else \
@@ -84,7 +85,8 @@ def _header(result: dict[str, Any], command: str) -> list[str]:
               f"{', '.join(f'{x:.2f}' for x in m['load_average'])}, at the end "
               f"{', '.join(f'{x:.2f}' for x in result.get('load_average_end') or [])}; torch and ICP one thread",
               f"- yaw sweep {', '.join(f'{a:g}' for a in s['rotations_deg'])} deg; k = 1..{s['max_k']}; success: "
-              "the top-1 place within 1.5 m and the yaw after ICP within 2.5 deg (the paper's)",
+              f"the top-1 place within {proto['positive_radius_m']:g} m and the yaw after ICP within "
+              f"{proto['yaw_tol_deg']:g} deg (the paper's)",
               f"- FPFH + RANSAC (`locnet++ + FR`): {s['fpfh_queries']} queries of each world (evenly spread, the "
               f"same every run) at the rotations that are multiples of {s['fpfh_rotation_step_deg']:g} deg, Open3D, "
               f"at most {s.get('fpfh_iterations', 100_000):,} RANSAC iterations",
@@ -164,7 +166,8 @@ def _fig5(name: str, w: dict[str, Any], fig: str | None) -> list[str]:
 def _table2(name: str, w: dict[str, Any]) -> list[str]:
     ds = w["paper_dataset"]
     lines = [f"### Table II, {name}: |yaw error| before ICP", "",
-             "Over the (rotation, query) pairs whose top-1 place is within 1.5 m, the yaw measured against that place; "
+             f"Over the (rotation, query) pairs whose top-1 place is within "
+             f"{w['summary']['protocol']['positive_radius_m']:g} m, the yaw measured against that place; "
              "recall: the share of them with an estimate.", "",
              "| row | mean [deg] | std [deg] | median [deg] | recall [%] | pairs | paper: mean / std / recall |",
              "|---|---|---|---|---|---|---|"]
@@ -202,7 +205,9 @@ def _demo(name: str, w: dict[str, Any]) -> list[str]:
     lines = [f"### {name}: the same queries by `oreos demo`'s criteria", "",
              f"Top-1 place within {p['demo_place_radius_m']:g} m; pose after the one ICP within "
              f"{p['demo_pose_tol_m']:g} m / {p['demo_pose_tol_deg']:g} deg; means over the rotations, %.", "",
-             "| row | place within 1.5 m (recall@1) | place within 3 m | pose within 1 m / 5 deg | paper's success |",
+             f"| row | place within {p['positive_radius_m']:g} m (recall@1) | place within "
+             f"{p['demo_place_radius_m']:g} m | pose within {p['demo_pose_tol_m']:g} m / {p['demo_pose_tol_deg']:g} "
+             "deg | paper's success |",
              "|---|---|---|---|---|"]
     for row, m in sm["methods"].items():
         d = m["demo_criteria"]

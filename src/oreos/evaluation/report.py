@@ -168,16 +168,17 @@ def markdown(summary: dict[str, Any]) -> str:
     if subset:
         lines += ["Evaluated on a subset: " + "; ".join(subset) + ".", ""]
     # Fig. 4 as a table: every rotation the mean averages over.
-    lines += ["**Metric global localization** (k = 1; place within 1.5 m and yaw after ICP within 2.5 deg), recall % "
-              "at every query rotation (columns, deg; the mean is over all of them):", ""]
+    p = summary["protocol"]
+    lines += [f"**Metric global localization** (k = 1; place within {p['positive_radius_m']:g} m and yaw after ICP "
+              f"within {p['yaw_tol_deg']:g} deg), recall % "
+              "at every query rotation (columns, deg; the mean is over the rotations each method ran):", ""]
     lines += _rotation_table(ms, rots, lambda m: m["localization_recall_vs_rotation"],
                              lambda m: m["localization_recall_mean"])
-    p = summary["protocol"]
     lines += ["", f"**The same queries by `oreos demo`'s criteria** (k = 1, ranked as above, one ICP): top-1 place "
               f"within {p['demo_place_radius_m']:g} m, and pose after ICP within {p['demo_pose_tol_m']:g} m / "
               f"{p['demo_pose_tol_deg']:g} deg, recall % (mean over the rotations):", "",
               "| method | place within " + f"{p['demo_place_radius_m']:g} m | pose within {p['demo_pose_tol_m']:g} m / "
-              f"{p['demo_pose_tol_deg']:g} deg | paper's success (1.5 m / 2.5 deg) |", "|---|---|---|---|"]
+              f"{p['demo_pose_tol_deg']:g} deg | paper's success ({p['positive_radius_m']:g} m / {p['yaw_tol_deg']:g} deg) |", "|---|---|---|---|"]
     for n, m in ms.items():
         d = m["demo_criteria"]
         lines.append(f"| {n} | {_pct(d['place_recall_mean'])} | {_pct(d['pose_recall_mean'])} | "
