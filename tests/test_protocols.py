@@ -253,3 +253,19 @@ def test_suggest_map_split_by_hand():
     assert suggest_map_split(straight.times_s, straight.poses[:, :2, 3], ProtocolConfig()) is None
     with pytest.raises(DatasetError, match="no --map-split gives a query within 1.5 m of an earlier frame"):
         make_split([straight], ProtocolConfig())
+
+
+def test_the_tables_take_their_criteria_from_the_protocol(two_sessions):
+    from oreos.evaluation.report import markdown, summarize
+
+    cfg = ProtocolConfig(rotations_deg=(0.0, 45.0, 90.0), max_k=2, max_queries=2, positive_radius_m=2.0,
+                         yaw_tol_deg=4.0)
+    split = make_split(list(two_sessions), cfg)
+    res = run_evaluation(split, [_OracleOnSplit(split, 1.0, cfg.rotations_deg)], cfg)
+    md = markdown(summarize(split, res, cfg, rerank=7))
+    assert "place within 2 m and yaw after ICP within 4 deg" in md and "paper's success (2 m / 4 deg)" in md
+    assert "| place counted right | top-1 place within 3 m | top-1 place within 2 m |" in md
+    assert "| ranking | the first 50 places by `v`, re-ranked by the aligned correlation of `w` | the first 7 " in md
+    assert "1.5 m" not in md and "2.5 deg" not in md
+    # every rotation the means average over has its column; recall@k says which k it shows of how many
+    assert "| method | 0 | 45 | 90 | mean | max - min |" in md and "k = 1 shown of 1..2" in md
