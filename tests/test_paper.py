@@ -299,8 +299,8 @@ def test_readme_states_every_claim_of_the_committed_page():
     block = readme[readme.index(README_BEGIN) + len(README_BEGIN):readme.index(README_END)].strip().splitlines()
     assert block == readme_lines(result)
     n_claims = len({(c["subject"], c["claim"]) for w in result["worlds"].values() for c in w["claims"]})
-    assert len(block) == n_claims and all(ln.count(": holds") + ln.count(": does not hold")
-                                          + ln.count(": not measured") == len(result["worlds"]) for ln in block)
+    verdicts = sum(ln.count(": holds") + ln.count(": does not hold") + ln.count(": not measured") for ln in block)
+    assert len(block) == n_claims and verdicts == sum(len(w["claims"]) for w in result["worlds"].values())
 
 
 def test_readme_lines_follow_the_verdicts():
