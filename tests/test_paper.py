@@ -311,3 +311,23 @@ def test_readme_lines_follow_the_verdicts():
     assert readme_lines(result) == ["- `oreos`: flat — a: holds; b: does not hold"]
     result["worlds"]["b"]["claims"][0]["holds"] = None
     assert readme_lines(result) == ["- `oreos`: flat — a: holds; b: not measured"]
+
+
+def test_issue_targets_misaligned_from_k_and_the_control(summary):
+    controls = {"oreos": "oreos random-0"}
+    # 30-90 deg: oreos 45-55 % against LocNet's 12 %; 0 deg (80 against 50) does not count
+    c = pc.above_locnet_misaligned("w", summary, controls)
+    assert c.holds is True and "smallest gap +33.0 points at 30 deg" in c.measured
+    summary["methods"]["oreos"]["localization_recall_vs_rotation"] = [0.5, 0.45, 0.1, 0.5]
+    assert pc.above_locnet_misaligned("w", summary, controls).holds is False
+    # recall@k from k = 2: +0 and +10 points hold; k = 1's -10 is not counted
+    summary["methods"]["oreos"]["recall_at_k_mean"] = [0.1, 0.5, 0.7]
+    assert pc.beats_locnet_from_k("w", summary, from_k=2).holds is True
+    assert pc.beats_locnet_from_k("w", summary, from_k=1).holds is False
+    # recall@1 0.1 against the control's 0.05: error 0.90 of 0.95, not half
+    h = pc.halves_control("w", summary, controls)
+    assert h.holds is False and "0.95 of it" in h.measured
+    summary["methods"]["oreos"]["recall_at_k_mean"] = [0.55, 0.6, 0.7]  # error 0.45 <= 0.5 * 0.95
+    assert pc.halves_control("w", summary, controls).holds is True
+    summary["methods"]["oreos"]["recall_at_k_mean"] = [0.5, 0.6, 0.7]  # error 0.50 > 0.475
+    assert pc.halves_control("w", summary, controls).holds is False

@@ -23,6 +23,9 @@ The rules (a ``point`` is a percentage point of recall):
 * **yaw**: the row's mean |yaw error| before ICP is at most the paper's and
   it gives an estimate for every correct top-1 place (100 % recall).
 * **faster**: the row's total median ms per query is below LocNet++ + FR's.
+
+Issue 27's targets, beyond the paper's words: at least LocNet (base)'s localization recall at every rotation of
+30 deg and more; recall@k at least LocNet's for k >= 5; the recall@1 error at most half the random control's.
 """
 
 from __future__ import annotations
@@ -218,13 +221,73 @@ def faster(world: str, dataset: str, summary: dict[str, Any], row: str = OREOS) 
                  f"{'-' if b is None else f'{b:.1f}'} ms median per query on this machine ({ratio})", bool(holds))
 
 
+TARGET_FROM_K = 5
+"""Issue 27's target: recall@k at least LocNet (base)'s for every k from this one."""
+TARGET_ERROR_SHARE = 0.5
+"""Issue 27's target: the row's recall@1 error (1 - recall@1) at most this share of its random control's."""
+
+
+def above_locnet_misaligned(world: str, summary: dict[str, Any], controls: dict[str, str | None],
+                            row: str = OREOS) -> Claim:
+    claim = f"localization recall at least LocNet (base)'s at every yaw of {MISALIGNED_DEG:.0f} deg and more"
+    paper = "issue 27's target (Fig. 4: LocNet fails for larger yaw)"
+    ms = summary["methods"]
+    if row not in ms or LOCNET not in ms:
+        return _missing(world, row, claim, paper, [row, LOCNET])
+    rots = np.asarray(summary["rotations_deg"], dtype=np.float64)
+    d = (_vals(ms[row]["localization_recall_vs_rotation"]) - _vals(ms[LOCNET]["localization_recall_vs_rotation"]))
+    d = d[rots >= MISALIGNED_DEG]
+    if not np.isfinite(d).any():
+        return Claim(world, row, claim, paper, "no rotation of 30 deg or more measured", False)
+    worst = float(np.nanmin(d))
+    at = float(rots[rots >= MISALIGNED_DEG][int(np.nanargmin(d))])
+    return Claim(world, row, claim, paper, f"smallest gap {100 * worst:+.1f} points at {at:g} deg; "
+                 f"{controls_text(summary, controls, row)}", bool(np.isfinite(d).all() and worst >= 0))
+
+
+def beats_locnet_from_k(world: str, summary: dict[str, Any], row: str = OREOS, from_k: int = TARGET_FROM_K) -> Claim:
+    claim = f"recall@k at least LocNet (base)'s for k >= {from_k}"
+    paper = "issue 27's target (Fig. 5: OREOS above LocNet (base))"
+    ms = summary["methods"]
+    if row not in ms or LOCNET not in ms:
+        return _missing(world, row, claim, paper, [row, LOCNET])
+    d = (_vals(ms[row]["recall_at_k_mean"]) - _vals(ms[LOCNET]["recall_at_k_mean"]))[from_k - 1:]
+    if not len(d) or not np.isfinite(d).any():
+        return Claim(world, row, claim, paper, f"no recall@{from_k} or beyond measured", False)
+    worst = int(np.nanargmin(d))
+    return Claim(world, row, claim, paper, f"smallest gap {100 * d[worst]:+.1f} points at k = {worst + from_k}",
+                 bool(np.isfinite(d).all() and (d >= 0).all()))
+
+
+def halves_control(world: str, summary: dict[str, Any], controls: dict[str, str | None], row: str = OREOS) -> Claim:
+    claim = "cuts its random initialisation's recall@1 error by at least half"
+    paper = "issue 27's target (learning pays)"
+    ms = summary["methods"]
+    ctrl = controls.get(row)
+    if row not in ms or ctrl is None or ctrl not in ms:
+        return _missing(world, row, claim, paper, [row, str(ctrl)])
+    a, b = ms[row]["recall_at_k_mean"][0], ms[ctrl]["recall_at_k_mean"][0]
+    if a is None or b is None:
+        return Claim(world, row, claim, paper, "no recall@1 measured", False)
+    err, err_c = 1.0 - a, 1.0 - b
+    share = f"{err / err_c:.2f} of it" if err_c > 0 else "the control makes no error"
+    holds = err <= TARGET_ERROR_SHARE * err_c if err_c > 0 else err <= 0
+    return Claim(world, row, claim, paper, f"recall@1 error {100 * err:.1f} % against its random control's "
+                 f"{100 * err_c:.1f} % ({share}; rule: at most {TARGET_ERROR_SHARE:.2f}); Scan Context's recall@1 "
+                 f"{_pct((ms.get(SC, {}).get('recall_at_k_mean') or [None])[0])}", bool(holds))
+
+
 def world_claims(world: str, dataset: str, summary: dict[str, Any], controls: dict[str, str | None],
                  on_subset: dict[str, dict[str, Any]]) -> list[Claim]:
     """Every claim of the paper on one world, for OREOS and then for ``oreos-eq / rerank`` (not in the paper)."""
     out = [flat(world, summary, controls), level(world, dataset, summary, controls), collapse(world, summary, controls),
            fr(world, dataset, summary, on_subset), beats_locnet(world, summary, controls),
            yaw(world, dataset, summary, controls), faster(world, dataset, summary)]
+    rows = [OREOS] + ([OREOS_EQ] if OREOS_EQ in summary["methods"] else [])
     if OREOS_EQ in summary["methods"]:
         out += [flat(world, summary, controls, OREOS_EQ), beats_locnet(world, summary, controls, OREOS_EQ),
                 yaw(world, dataset, summary, controls, OREOS_EQ), faster(world, dataset, summary, OREOS_EQ)]
+    for row in rows:  # issue 27's targets beyond the paper's own words
+        out += [above_locnet_misaligned(world, summary, controls, row), beats_locnet_from_k(world, summary, row),
+                halves_control(world, summary, controls, row)]
     return out
