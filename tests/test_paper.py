@@ -331,3 +331,6 @@ def test_issue_targets_misaligned_from_k_and_the_control(summary):
     assert pc.halves_control("w", summary, controls).holds is True
     summary["methods"]["oreos"]["recall_at_k_mean"] = [0.5, 0.6, 0.7]  # error 0.50 > 0.475
     assert pc.halves_control("w", summary, controls).holds is False
+    summary["methods"]["oreos random-0"]["recall_at_k_mean"] = [1.0, 1.0, 1.0]  # a perfect control: nothing to halve
+    h = pc.halves_control("w", summary, controls)
+    assert h.holds is None and "nothing to halve" in h.measured

@@ -270,11 +270,13 @@ def halves_control(world: str, summary: dict[str, Any], controls: dict[str, str 
     if a is None or b is None:
         return Claim(world, row, claim, paper, "no recall@1 measured", False)
     err, err_c = 1.0 - a, 1.0 - b
-    share = f"{err / err_c:.2f} of it" if err_c > 0 else "the control makes no error"
-    holds = err <= TARGET_ERROR_SHARE * err_c if err_c > 0 else err <= 0
+    sc = _pct((ms.get(SC, {}).get("recall_at_k_mean") or [None])[0])
+    if err_c <= 0:  # nothing to halve: the world cannot tell whether learning paid
+        return Claim(world, row, claim, paper, f"recall@1 error {100 * err:.1f} % against its random control's "
+                     f"0.0 %: the control makes no error, nothing to halve; Scan Context's recall@1 {sc}", None)
     return Claim(world, row, claim, paper, f"recall@1 error {100 * err:.1f} % against its random control's "
-                 f"{100 * err_c:.1f} % ({share}; rule: at most {TARGET_ERROR_SHARE:.2f}); Scan Context's recall@1 "
-                 f"{_pct((ms.get(SC, {}).get('recall_at_k_mean') or [None])[0])}", bool(holds))
+                 f"{100 * err_c:.1f} % ({err / err_c:.2f} of it; rule: at most {TARGET_ERROR_SHARE:.2f}); Scan "
+                 f"Context's recall@1 {sc}", bool(err <= TARGET_ERROR_SHARE * err_c))
 
 
 def world_claims(world: str, dataset: str, summary: dict[str, Any], controls: dict[str, str | None],
