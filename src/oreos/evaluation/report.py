@@ -11,10 +11,12 @@ import numpy as np
 from oreos.storage.atomic import FORMAT_VERSION, atomic_write_json, atomic_write_text
 from oreos.baselines.base import STAGES
 from oreos.evaluation import plots
+from oreos.evaluation.demo_protocol import differences_markdown
 from oreos.evaluation.protocols import (
     EvalSplit,
     MethodResult,
     ProtocolConfig,
+    demo_criteria,
     localization_recall,
     modern_metrics,
     place_recognition,
@@ -48,11 +50,14 @@ def _records(res: MethodResult) -> dict[str, Any]:
         "yaw_truth_deg": grid(res.yaw_truth_deg),
         "yaw_error_after_icp_deg": grid(res.yaw_error_icp_deg),
         "success": [[bool(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.success)],
+        "top1_distance_m": grid(res.top1_distance_m),
+        "pose_success": [[bool(v) if ev[r, q] else None for q, v in enumerate(row)] for r, row in enumerate(res.pose_success)],
     }
 
 
-def summarize(split: EvalSplit, results: dict[str, MethodResult], config: ProtocolConfig) -> dict[str, Any]:
-    """All numbers of one dataset's evaluation."""
+def summarize(split: EvalSplit, results: dict[str, MethodResult], config: ProtocolConfig,
+              rerank: int = 1) -> dict[str, Any]:
+    """All numbers of one dataset's evaluation; ``rerank``: the places ``oreos-eq`` re-ranked by ``w`` (1: none)."""
     methods: dict[str, Any] = {}
     runtime = runtime_table(results)
     for name, res in results.items():
@@ -60,6 +65,7 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
         pr_mean, pr_std = place_recognition(res, config.max_k)
         mm = modern_metrics(res)
         rec = localization_recall(res)
+        demo_place, demo_pose = demo_criteria(res, config.demo_place_radius_m)
         methods[name] = {
             "has_yaw": res.has_yaw,
             "descriptor_bytes_per_place": res.descriptor_bytes,
@@ -89,6 +95,12 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
                 "f1_max": _f(mm.f1_max),
                 "auc": _f(mm.auc),
             },
+            "demo_criteria": {
+                "place_recall_vs_rotation": _fl(demo_place),
+                "place_recall_mean": _f(np.nanmean(demo_place)) if np.isfinite(demo_place).any() else None,
+                "pose_recall_vs_rotation": _fl(demo_pose),
+                "pose_recall_mean": _f(np.nanmean(demo_pose)) if np.isfinite(demo_pose).any() else None,
+            },
             "runtime_ms": {k: _f(v) for k, v in runtime[name].items()},
             "records": _records(res),
         }
@@ -108,6 +120,10 @@ def summarize(split: EvalSplit, results: dict[str, MethodResult], config: Protoc
             "positive_radius_m": config.positive_radius_m,
             "yaw_tol_deg": config.yaw_tol_deg,
             "max_k": config.max_k,
+            "demo_place_radius_m": config.demo_place_radius_m,
+            "demo_pose_tol_m": config.demo_pose_tol_m,
+            "demo_pose_tol_deg": config.demo_pose_tol_deg,
+            "rerank": int(rerank),
         },
         "methods": methods,
     }
@@ -119,6 +135,18 @@ def _pct(x: float | None) -> str:
 
 def _num(x: float | None, nd: int = 2) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
+
+
+def _rotation_table(ms: dict[str, Any], rots: list[float], per_rot: Any, mean: Any) -> list[str]:
+    """A table with a column per rotation, the mean and the spread (max - min) of each method's row."""
+    lines = ["| method | " + " | ".join(f"{a:.0f}" for a in rots) + " | mean | max - min |",
+             "|---" * (len(rots) + 3) + "|"]
+    for n, m in ms.items():
+        r = per_rot(m)
+        vals = [v for v in r if v is not None]
+        spread = (max(vals) - min(vals)) if vals else None
+        lines.append(f"| {n} | " + " | ".join(_pct(v) for v in r) + f" | {_pct(mean(m))} | {_pct(spread)} |")
+    return lines
 
 
 def markdown(summary: dict[str, Any]) -> str:
@@ -139,19 +167,30 @@ def markdown(summary: dict[str, Any]) -> str:
               for n, m in ms.items() if m["evaluated_pairs"] < summary["queries"] * len(rots)]
     if subset:
         lines += ["Evaluated on a subset: " + "; ".join(subset) + ".", ""]
-    # Fig. 4 as a table (every 30 deg) + mean.
-    show = [i for i, a in enumerate(rots) if round(a) % 30 == 0]
-    lines += ["**Metric global localization** (k = 1; place within 1.5 m and yaw after ICP within 2.5 deg), recall %:", ""]
-    lines.append("| method | " + " | ".join(f"{rots[i]:.0f} deg" for i in show) + " | mean | max - min |")
-    lines.append("|---" * (len(show) + 3) + "|")
+    # Fig. 4 as a table: every rotation the mean averages over.
+    p = summary["protocol"]
+    lines += [f"**Metric global localization** (k = 1; place within {p['positive_radius_m']:g} m and yaw after ICP "
+              f"within {p['yaw_tol_deg']:g} deg), recall % "
+              "at every query rotation (columns, deg; the mean is over the rotations each method ran):", ""]
+    lines += _rotation_table(ms, rots, lambda m: m["localization_recall_vs_rotation"],
+                             lambda m: m["localization_recall_mean"])
+    lines += ["", f"**The same queries by `oreos demo`'s criteria** (k = 1, ranked as above, one ICP): top-1 place "
+              f"within {p['demo_place_radius_m']:g} m, and pose after ICP within {p['demo_pose_tol_m']:g} m / "
+              f"{p['demo_pose_tol_deg']:g} deg, recall % (mean over the rotations):", "",
+              "| method | place within " + f"{p['demo_place_radius_m']:g} m | pose within {p['demo_pose_tol_m']:g} m / "
+              f"{p['demo_pose_tol_deg']:g} deg | paper's success ({p['positive_radius_m']:g} m / {p['yaw_tol_deg']:g} deg) |", "|---|---|---|---|"]
     for n, m in ms.items():
-        r = m["localization_recall_vs_rotation"]
-        vals = [v for v in r if v is not None]
-        spread = (max(vals) - min(vals)) if vals else None
-        lines.append(f"| {n} | " + " | ".join(_pct(r[i]) for i in show)
-                     + f" | {_pct(m['localization_recall_mean'])} | {_pct(spread)} |")
-    lines += ["", "**Place recognition** recall@k %, mean +- std over the rotated copies:", ""]
-    ks = [k for k in (1, 5, 10, 25) if k <= len(next(iter(ms.values()))["recall_at_k_mean"])]
+        d = m["demo_criteria"]
+        lines.append(f"| {n} | {_pct(d['place_recall_mean'])} | {_pct(d['pose_recall_mean'])} | "
+                     f"{_pct(m['localization_recall_mean'])} |")
+    lines += ["", "Why `oreos demo` reports more on the same world: what it does, beside what this evaluation did "
+              "(read off the code: `oreos.evaluation.demo_protocol`):", ""]
+    lines += differences_markdown(p, rerank=int(p.get("rerank", 1)))
+    n_k = len(next(iter(ms.values()))["recall_at_k_mean"])
+    ks = [k for k in (1, 5, 10, 25) if k <= n_k]
+    lines += ["", f"**Place recognition** recall@k %, mean +- std over the {len(rots)} rotated copies of the table "
+              f"above; k = {', '.join(map(str, ks))} shown of 1..{n_k} (every k: results.json, "
+              "`recall_at_k_mean`):", ""]
     lines.append("| method | " + " | ".join(f"@{k}" for k in ks) + " |")
     lines.append("|---" * (len(ks) + 1) + "|")
     for n, m in ms.items():
@@ -160,7 +199,7 @@ def markdown(summary: dict[str, Any]) -> str:
             mu, sd = m["recall_at_k_mean"][k - 1], m["recall_at_k_std"][k - 1]
             cells.append("-" if mu is None else f"{100 * mu:.1f} +- {100 * (sd or 0):.1f}")
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
-    lines += ["", "**Yaw estimation** before ICP (correct top-1 places, all rotations):", "",
+    lines += ["", f"**Yaw estimation** before ICP (correct top-1 places, pooled over all {len(rots)} rotations):", "",
               "| method | mean [deg] | std [deg] | median [deg] | with estimate [%] | max over rotations of the mean [deg] |",
               "|---|---|---|---|---|---|"]
     for n, m in ms.items():
