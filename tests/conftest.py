@@ -38,3 +38,13 @@ def synthetic_scan(n: int = 5000, seed: int = 0) -> np.ndarray:
     z = np.where(g.random(n) < 0.5, -1.73 + g.normal(0, 0.02, n), g.uniform(-1.5, 3.0, n))
     inten = g.random(n)
     return np.stack([r * np.cos(az), r * np.sin(az), z, inten], axis=1).astype(np.float32)
+
+
+def one_error_line(result, path, fragment: str = "") -> str:
+    """The CLI run failed with exit code 1 and exactly one ``error:`` line naming ``path`` (and ``fragment``), no
+    traceback; that line."""
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and str(path) in errors[0] and fragment in errors[0], result.output
+    return errors[0]

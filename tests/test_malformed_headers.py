@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import synthetic_scan
+from conftest import one_error_line, synthetic_scan
 from oreos.cli.main import app
 from oreos.errors import ScanReadError
 from oreos.io.readers import read_scan
@@ -82,15 +82,6 @@ def test_headers_of_real_sizes_still_read(tmp_path):
                        "b.ply": ply("200"), "c.npy": npy("(200, 4)")}.items():
         (tmp_path / name).write_bytes(data)
         np.testing.assert_allclose(read_scan(tmp_path / name), PTS, atol=5e-4 if name.startswith("a.") else 0)
-
-
-def one_error_line(result, path) -> str:
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert result.exit_code == 1, result.output
-    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1 and str(path) in errors[0], result.output
-    assert "Traceback" not in result.output
-    return errors[0]
 
 
 @pytest.mark.parametrize("name", ["neg-2-2.npy", "zero-by-huge.npy", "count-10**26.pcd", "points-2**63-ascii.pcd",

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import synthetic_scan
+from conftest import one_error_line, synthetic_scan
 from oreos.cli.main import app
 from oreos.io.writers import write_kitti_bin
 
@@ -60,14 +60,6 @@ def read_only(monkeypatch, folder: Path, err: int = errno.EROFS) -> None:
 
     monkeypatch.setattr(os, "open", guarded_open)
     monkeypatch.setattr(os, "mkdir", guarded_mkdir)
-
-
-def one_error_line(result, path: Path, fragment: str) -> str:
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
-    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1 and str(path) in errors[0] and fragment in errors[0], result.output
-    return errors[0]
 
 
 # ------------------------------------------------------------------ read-only filesystems (EROFS)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import synthetic_scan
+from conftest import one_error_line, synthetic_scan
 from oreos.cli.main import app
 from oreos.datasets.factory import open_dataset
 from oreos.datasets.folder import FolderDataset, read_poses_file
@@ -46,14 +46,6 @@ def folder_of_scans(tmp_path: Path, n: int = 3, names: list[str] | None = None) 
     for k, name in enumerate(names or [f"{i:06d}" for i in range(n)]):
         write_kitti_bin(folder / f"{name}.bin", synthetic_scan(200, seed=k))
     return folder
-
-
-def one_error_line(result, path: Path, fragment: str) -> str:
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
-    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1 and str(path) in errors[0] and fragment in errors[0], result.output
-    return errors[0]
 
 
 # ------------------------------------------------------------------ not UTF-8
