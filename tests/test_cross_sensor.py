@@ -57,9 +57,10 @@ def test_a_query_is_checked_against_what_the_maps_own_scans_look_like():
     assert far.status == "other_sensor" and "30% allowed; the map's own scans have 20%" in far.reason
     image = np.full((64, 900), -1.0, np.float32)
     image[::3, :] = 0.5  # 22 of the 64 rows: an HDL-32E seen in an HDL-64E image
-    assert "22 of the 64 image rows, fewer than the 32 required" in check_image_fit(image, hdl64, 0.3, cfg)
+    assert "22 of the 64 image rows, fewer than the 26 required" in check_image_fit(image, hdl64, 0.3, cfg)
     assert check_image_fit(image, hdl64, 0.3, cfg, map_row_share=22 / 64) == ""
-    assert "fewer than the 27 required" in check_image_fit(image, hdl64, 0.3, cfg, map_row_share=0.83)
+    # a map whose own scans fill 89 % of the rows: 0.4 * 0.89 * 64 = 22.8 rows required
+    assert "fewer than the 23 required" in check_image_fit(image, hdl64, 0.3, cfg, map_row_share=0.89)
 
 
 # ------------------------------------------------------------------ the real scans

@@ -82,15 +82,19 @@ def _image(rows_filled: int, share_per_row: float, rows: int = 64, cols: int = 9
 
 def test_row_check_names_the_rows_and_the_requirement():
     msg = check_image_fit(_image(16, 0.9), get_sensor("hdl64"), map_fill=0.2, config=LocalizerConfig())
-    assert "fills only 16 of the 64 image rows, fewer than the 32 required" in msg
+    assert "fills only 16 of the 64 image rows, fewer than the 26 required" in msg
     assert "pixels" not in msg
 
 
 def test_fill_check_names_the_pixels_not_the_rows():
-    # every row is filled (the row check passes), but only 3% of the pixels against the map's 78%
-    msg = check_image_fit(_image(64, 0.03), get_sensor("hdl64"), map_fill=0.78, config=LocalizerConfig())
+    # every row and every column is filled (the row and column checks pass: each holds 3% of its pixels), but only
+    # 3% of the pixels against the map's 78%: two pixels a column, on rows that walk down the image
+    sparse = np.full((64, 900), -1.0, np.float32)
+    cols = np.arange(900)
+    sparse[(2 * cols) % 64, cols] = sparse[(2 * cols + 1) % 64, cols] = 0.5
+    msg = check_image_fit(sparse, get_sensor("hdl64"), map_fill=0.78, config=LocalizerConfig())
     assert "fills 3% of the image pixels, fewer than the 39% required" in msg and "78%" in msg
-    assert "rows" not in msg
+    assert "rows" not in msg and "columns" not in msg
     assert check_image_fit(_image(64, 0.8), get_sensor("hdl64"), map_fill=0.78, config=LocalizerConfig()) == ""
 
 

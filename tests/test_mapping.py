@@ -175,7 +175,7 @@ def test_build_record_hand_computed_and_the_local_builds_own(street):
     _, ds = street
     pm = PlaceMap.build(ds, ProfileModel(), every_m=None, frames="1,3")
     assert sorted(pm.info) == sorted(rec) == sorted([
-        "dataset", "dataset_name", "frames", "every_m", "cloud_max_range_m", "median_image_fill",
+        "dataset", "dataset_name", "world_frame", "frames", "every_m", "cloud_max_range_m", "median_image_fill",
         "median_outside_fov", "median_row_share", "build_s", "scans_per_s", "oreos_version", "created_utc"])
     assert pm.info["frames"] == "1,3" and pm.sessions[0]["added_utc"] == pm.info["created_utc"]
 

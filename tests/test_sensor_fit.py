@@ -38,14 +38,25 @@ def test_a_scan_of_the_sensor_fits_and_each_check_names_its_numbers():
     above = (hdl32.beam_elevations() > 5.0).sum() + (hdl32.beam_elevations() < -27.8).sum()  # 4 + 3 of 32 rings
     assert check == "outside" and why.startswith(f"{round(100 * above / 32)}% of its points lie outside the "
                                                  "vertical field of view -24.8..2 deg, more than the 10% allowed")
-    # 8 rings in the field of view: fewer than half of the 64 rows
+    # 8 rings in the field of view: fewer than 40 % of the 64 rows (ceil(0.4 * 64) = 26)
     check, why = does_not_fit(_ring_scan(np.linspace(0.0, -20.0, 8)), get_sensor("hdl64"))
-    assert (check, why) == ("rows", "it fills only 8 of the 64 image rows, fewer than the 32 required "
+    assert (check, why) == ("rows", "it fills only 8 of the 64 image rows, fewer than the 26 required "
                                     "(a scan of another LiDAR?)")
     # a 70 deg wide scan in a spinning sensor: a fifth of its columns, u = floor((180 - az) / 360 * 900) from
     # 362 (az +35) to 537 (az -35): 176 columns
     check, why = does_not_fit(_ring_scan(hdl32.beam_elevations(), -35.0, 35.0), hdl32)
     assert check == "columns" and why.startswith("it fills only 176 of the 900 image columns, fewer than the 450")
+
+
+def test_a_scan_with_every_other_ring_removed_is_still_the_sensors_own():
+    # the benchmark's rings_half damage on a real OS1-64 keyframe fills 30-31 of the 64 rows (MulRan's own scans
+    # fill 60): still the sensor's own scan, never "another LiDAR"; a quarter of the rings (16 of 64) is not
+    os1 = get_sensor("os1-64")
+    elevations = os1.beam_elevations()
+    assert does_not_fit(_ring_scan(elevations[2:-2:2]), os1) == ("", "")  # 30 rings: 30 rows
+    check, why = does_not_fit(_ring_scan(elevations[::4]), os1)
+    assert (check, why) == ("rows", "it fills only 16 of the 64 image rows, fewer than the 26 required "
+                                    "(a scan of another LiDAR?)")
 
 
 def test_a_reference_relaxes_only_what_its_own_scans_miss():

@@ -44,10 +44,11 @@ class LocalizerConfig:
     """More than this share of points outside the sensor's vertical field of view (+-3 deg), beyond the share of
     the map's own scans (recorded at build; 0 for the sensor's own scans, a third for OS1-64 scans in the
     HDL-64E projection of the shipped models): another sensor."""
-    min_row_share: float = 0.5
+    min_row_share: float = 0.4
     """The scan must fill at least this share of the image rows (2% of a row's pixels) that the map's scans fill
     (recorded at build; all for the sensor's own scans, 22 of 64 for HDL-32E scans in an HDL-64E image):
-    else another sensor."""
+    else another sensor. 40 %, not half: a real scan with every other ring removed fills 30 of the OS1-64's 64
+    rows (its own scans fill 60), and is no other LiDAR's."""
     min_col_share: float = 0.5
     """The scan must fill at least this share of the image columns (2% of a column's pixels) of the map's sensor:
     else another sensor (a limited-field LiDAR's scan, the Livox Avia's 70 deg, in a map of a spinning one)."""

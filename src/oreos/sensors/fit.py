@@ -7,8 +7,9 @@ order, each with its own numbers:
 1. ``outside``: at most ``max_outside_fov`` (10 %) of its points (within S's
    range) lie more than :data:`FOV_MARGIN_DEG` outside S's field of view
    (vertical, and horizontal for a limited one such as the Livox Avia);
-2. ``rows``: it fills at least ``min_row_share`` (half) of S's image rows
-   (a row counts with 2 % of its pixels filled);
+2. ``rows``: it fills at least ``min_row_share`` (40 %) of S's image rows
+   (a row counts with 2 % of its pixels filled; a scan with every other ring
+   removed, 30 of a real OS1-64's 64 rows, is still the sensor's own);
 3. ``columns``: it fills at least ``min_col_share`` (half) of S's image
    columns (an Avia's 70 deg scan fills a fifth of a spinning LiDAR's);
 4. ``fill``: only against a reference (a map's own scans): at least
@@ -59,7 +60,7 @@ class FitLimits:
     """The thresholds of :func:`misfit` (the localizer's come from its config)."""
 
     max_outside_fov: float = 0.10
-    min_row_share: float = 0.5
+    min_row_share: float = 0.4
     min_col_share: float = 0.5
     min_fill_ratio: float = 0.5
 
