@@ -212,6 +212,7 @@ def main() -> None:
     summary = run(args)
     print(report(summary))
     if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(summary, indent=1) + "\n")
 
 

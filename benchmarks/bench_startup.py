@@ -6,7 +6,7 @@
 Each measured run is a fresh process (issue 25's start-up): ``oreos localize MAP SCAN --json`` (``cli``) or
 ``oreos.Localizer.load(MAP).localize(oreos.read_scan(SCAN))`` (``api``), timed from the spawn to its first
 result line on stdout (``first``) and to its exit (``exit``), with the child's CPU time and peak RSS,
-measured (``os.wait4``'s rusage of that child, ``ru_maxrss``: the most resident memory the process ever held;
+measured (CPU from ``os.wait4``'s rusage of that child; peak RSS from its own ``VmHWM``, see :class:`_PeakRss`;
 the largest over the runs is reported). Each configuration gets ``--warmup`` untimed runs first (the page cache warm, as for a
 service restarted on the same machine), then ``--repeats`` timed ones: median and p90. ``torch`` is the
 same run with ``OREOS_RUNTIME=torch`` (the model in torch, as before issue 25). The machine's load averages
@@ -121,6 +121,38 @@ def sized_map(real: Path, n: int, d: Path) -> Path:
 
 
 # --------------------------------------------------------------------------- one run
+class _PeakRss:
+    """The child's own peak resident memory: ``VmHWM`` of ``/proc/PID/status``, read every 5 ms while it runs.
+
+    Not ``wait4``'s ``ru_maxrss``: Linux keeps the largest RSS a process held across ``exec``, and the child is
+    forked (vforked) from this benchmark, so its ``ru_maxrss`` is at least this process's (321 MB for every row
+    once a 10^5-place map was made here). ``VmHWM`` is the child's own memory; the last 5 ms before it exits
+    are not seen.
+    """
+
+    def __init__(self, pid: int) -> None:
+        import threading
+
+        self.mb, self._path, self._done = 0.0, f"/proc/{pid}/status", threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._done.is_set():
+            try:
+                with open(self._path) as fh:
+                    for row in fh:
+                        if row.startswith("VmHWM:"):
+                            self.mb = max(self.mb, int(row.split()[1]) / 1024)
+            except (OSError, ValueError, IndexError):
+                pass  # not started yet, or exiting
+            self._done.wait(0.005)
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join()
+
+
 def run_once(mode: str, runtime: str, map_dir: Path, scan: Path) -> dict[str, float | bool]:
     """A fresh process: seconds to its first stdout line and to its exit, its CPU seconds and peak RSS (MB)."""
     code = CLI if mode == "cli" else API
@@ -133,16 +165,18 @@ def run_once(mode: str, runtime: str, map_dir: Path, scan: Path) -> dict[str, fl
         env["OREOS_RUNTIME"] = "torch"
     t0 = time.perf_counter()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, text=True)
+    peak = _PeakRss(proc.pid)
     line = proc.stdout.readline()
     first = time.perf_counter() - t0
     rest = proc.stdout.read()
+    peak.stop()
     _, status, usage = os.wait4(proc.pid, 0)
     exit_s = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
     del rest
     ok = bool(line) and bool(json.loads(line).get("success"))
     return {"first_s": first, "exit_s": exit_s, "cpu_s": usage.ru_utime + usage.ru_stime,
-            "rss_mb": usage.ru_maxrss / 1024, "success": ok}
+            "rss_mb": peak.mb, "success": ok}
 
 
 def measure(mode: str, runtime: str, map_dir: Path, scan: Path, repeats: int, warmup: int) -> dict[str, object]:
@@ -211,7 +245,7 @@ def main() -> None:
               f"{r['load_start'][0]:.2f}, {r['load_end'][0]:.2f} |")
     print(f"\n{start['cores']} cores; load average (1, 5, 15 min) {loads_text(start['load'])} at start ({start['utc']}), "
           f"{loads_text(end['load'])} at end ({end['utc']}); {args.warmup} warm-up + {args.repeats} timed runs each; "
-          f"peak RSS measured (the child's ru_maxrss); query {scan}")
+          f"peak RSS measured (the child's own VmHWM); query {scan}")
     for rt, top in imports.items():
         print(f"\nslowest top-level imports, oreos localize ({rt}, {max(maps):,} places): "
               + ", ".join(f"{name} {ms:.0f} ms" for name, ms in top))

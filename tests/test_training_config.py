@@ -169,12 +169,18 @@ def test_cli_train_refuses_a_bad_config_value_in_one_line(tmp_path, text, field,
     assert why in res.output
 
 
-@pytest.mark.parametrize("option, value, why", [
-    ("--epochs", "0", "greater than or equal to 1"),
-    ("--epochs", "100000000000000000000", "less than or equal to 10000"),
-    ("--threads", "100000", "less than or equal to 256"),
-    ("--steps-per-epoch", "1000000000000", "less than or equal to 1000000"),
+@pytest.mark.parametrize("option, value, field", [
+    ("--epochs", "0", "epochs"),
+    ("--epochs", "100000000000000000000", "epochs"),
+    ("--threads", "100000", "threads"),
+    ("--steps-per-epoch", "1000000000000", "steps_per_epoch"),
 ])
-def test_cli_train_overrides_go_through_the_same_bounds(tmp_path, option, value, why):
+def test_cli_train_overrides_go_through_the_same_bounds(tmp_path, option, value, field):
+    # the CLI refuses what TrainConfig would (its own bounds, read from the config's fields), before anything runs
+    from oreos.training.config import TrainConfig
+
+    meta = {type(m).__name__: m for m in TrainConfig.model_fields[field].metadata}
+    lo, hi = meta["Ge"].ge, meta["Le"].le
+    assert (lo, hi) == {"epochs": (1, 10_000), "threads": (1, 256), "steps_per_epoch": (1, 1_000_000)}[field]
     res, run = run_train(tmp_path, option, value)
-    assert_one_line_error(res, run, f"error: {option}: Input should be {why}")
+    assert_one_line_error(res, run, f"error: {option}: {value} is out of range; {option} must be in {lo}..{hi}")

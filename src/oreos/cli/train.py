@@ -11,6 +11,7 @@ import typer
 from oreos.cli.common import console, handle_errors, on_interrupt, progress
 from oreos.cli.options import MAX_THREADS, DataSensor, ForceOutput, PoseTopic, Topic, int_option
 from oreos.errors import ConfigError
+from oreos.training.config import MAX_EPOCHS, MAX_STEPS  # the CLI's bounds are the config's (torch-free module)
 
 
 def register(app: typer.Typer) -> None:
@@ -25,7 +26,7 @@ def register(app: typer.Typer) -> None:
         config: Path | None = typer.Option(None, "--config", "-c", help="YAML training config (see configs/)."),
         arch: str | None = typer.Option(None, "--arch", help="Architecture: oreos, oreos-eq or locnet."),
         device: str | None = typer.Option(None, "--device", help="cpu or cuda."),
-        epochs: int | None = int_option(None, "--epochs", lo=1, hi=100_000, help="Number of epochs (overrides the "
+        epochs: int | None = int_option(None, "--epochs", lo=1, hi=MAX_EPOCHS, help="Number of epochs (overrides the "
                                         "config)."),
         val: list[Path] | None = typer.Option(None, "--val", help="Held-out validation world(s), same layout as --data "
                                               "(default: a split of --data: the end of each world's last session and "
@@ -34,7 +35,7 @@ def register(app: typer.Typer) -> None:
         cache: Path | None = typer.Option(None, "--cache", help="Range-image cache folder (default RUN/cache)."),
         threads: int | None = int_option(None, "--threads", lo=1, hi=MAX_THREADS, help="Torch CPU threads "
                                          "(overrides the config)."),
-        steps_per_epoch: int | None = int_option(None, "--steps-per-epoch", lo=1, hi=10_000_000, help="Steps per "
+        steps_per_epoch: int | None = int_option(None, "--steps-per-epoch", lo=1, hi=MAX_STEPS, help="Steps per "
                                                  "epoch (overrides the config)."),
         init: Path | None = typer.Option(None, "--init", help="Start from these weights (fine-tuning: a fresh optimizer "
                                          "and lr schedule); ignored when --out holds a run to resume."),

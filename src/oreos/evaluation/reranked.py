@@ -14,12 +14,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import torch
 
 from oreos.baselines.base import Method, Retrieval, top_k_euclidean
 from oreos.baselines.deep import DeepDescriptor, DeepMethod
 from oreos.errors import ConfigError
 from oreos.localization.retrieval import Reranked, can_rerank, rerank
+from oreos.models import inference
 from oreos.models.base import DescriptorModel
 
 UNRANKED_DISTANCE = 2.0
@@ -75,8 +75,8 @@ class RerankedMethod(Method):
         at = np.flatnonzero(last[1].indices == map_index)
         if not len(at) or last[1].correlation is None:
             return self.base.estimate_yaw(query, map_index)
-        with self.timer("yaw"), torch.inference_mode():
-            delta, _conf = self.model.yaw_from_correlation(last[1].correlation[int(at[0]):int(at[0]) + 1])
+        with self.timer("yaw"):  # the localizer's own call: the correlation is a numpy array (either runtime)
+            delta, _conf = inference.yaw_from_correlation(self.model, last[1].correlation[int(at[0]):int(at[0]) + 1])
         value = float(delta[0])
         return value if np.isfinite(value) else None
 

@@ -35,7 +35,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from oreos.errors import ConfigError, OreosError
-from oreos.models.base import ModelConfig
+from oreos.models.config import ModelConfig
 from oreos.sensors.lookup import get_sensor
 from oreos.training.augment import KINDS as DAMAGE_KINDS
 from oreos.training.run_files import read_yaml_config
