@@ -320,6 +320,8 @@ def test_oreos_localize_imports_no_torch(maps):
     modules = _imported(r.stderr)
     assert "oreos.localization.localizer" in modules and "onnxruntime" in modules  # the check sees the lazy imports
     assert not {m for m in modules if m == "torch" or m.startswith("torch.")}
+    # nor the training config: train's option bounds come from oreos.training.limits, which imports nothing
+    assert "oreos.training.limits" in modules and "oreos.training.config" not in modules
     # a user's own weights still localize, through torch, imported then (this untrained model may not verify)
     r = subprocess.run([sys.executable, "-X", "importtime", "-c", cli, "localize", str(maps["own_map"]),
                         str(maps["query"]), "--json", "--weights", str(maps["own"])],

@@ -11,7 +11,7 @@ import typer
 from oreos.cli.common import console, handle_errors, on_interrupt, progress
 from oreos.cli.options import MAX_THREADS, DataSensor, ForceOutput, PoseTopic, Topic, int_option
 from oreos.errors import ConfigError
-from oreos.training.config import MAX_EPOCHS, MAX_STEPS  # the CLI's bounds are the config's (torch-free module)
+from oreos.training.limits import MAX_EPOCHS, MAX_STEPS  # the config's own bounds, from a module that imports nothing
 
 
 def register(app: typer.Typer) -> None:

@@ -40,18 +40,19 @@ from oreos.sensors.lookup import get_sensor
 from oreos.training.augment import KINDS as DAMAGE_KINDS
 from oreos.training.run_files import read_yaml_config
 
-SEED_END = 2**32
-"""Seeds are ``0 <= seed < SEED_END``."""
-MAX_THREADS = 256
-MAX_BATCH_SIZE = 1024
-MAX_EPOCHS = 10_000
-MAX_STEPS = 1_000_000
-MAX_VAL_QUERIES = 100_000
-MAX_DESCRIPTOR_DIM = 4096
-MAX_LOSS_WEIGHT = 100.0
-MAX_LR = 1.0
-MAX_PLACE_RADIUS_M = 100.0
-MAX_DISTANCE_M = 1000.0
+from oreos.training.limits import (  # noqa: F401 (re-exported: the bounds live where the CLI reads them cheaply)
+    MAX_BATCH_SIZE,
+    MAX_DESCRIPTOR_DIM,
+    MAX_DISTANCE_M,
+    MAX_EPOCHS,
+    MAX_LOSS_WEIGHT,
+    MAX_LR,
+    MAX_PLACE_RADIUS_M,
+    MAX_STEPS,
+    MAX_THREADS,
+    MAX_VAL_QUERIES,
+    SEED_END,
+)
 
 Epoch = Annotated[int, Field(ge=0, le=MAX_EPOCHS)]
 RingRadius = Annotated[float, Field(ge=0, le=MAX_DISTANCE_M)]
