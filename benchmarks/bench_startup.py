@@ -39,7 +39,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))  # this tree's oreos, as in the measured processes (PYTHONPATH below)
 KITTI00 = ROOT.parent / "shared" / "data" / "kitti" / "sequences" / "00"
 REAL_FRAMES = "0,2,4,15,94,198"
 QUERY_FRAME = 1

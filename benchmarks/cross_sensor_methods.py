@@ -286,12 +286,10 @@ def _median(values: list[float], nd: int) -> str:
 def main() -> None:
     import argparse
     import os
-    import sys
     import time
 
     import torch
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from cross_sensor import HEADINGS_DEG, ROOT, write_page
 
     from oreos.evaluation.benchmark import random_control

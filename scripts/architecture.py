@@ -201,7 +201,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--draw", type=Path, help="write the stage diagram to this PNG")
     args = parser.parse_args(argv)
-    sys.path.insert(0, str(SRC))
     from oreos import STAGES
 
     sources = module_sources()

@@ -21,7 +21,6 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only compare; exit 1 if the file is out of date")
     args = parser.parse_args(argv)
-    sys.path.insert(0, str(ROOT / "src"))
     from oreos.localization.result_line import result_schema_text
 
     text = result_schema_text()
