@@ -33,7 +33,7 @@ def invoke(*args: str):
 def test_info_and_verify(setup):
     r = invoke("info", setup["map"])
     assert r.exit_code == 0, r.output
-    assert "2 places in 1 session(s)" in r.output and "hdl64" in r.output and "oreos-eq" in r.output
+    assert "2 places in 1 session," in r.output and "hdl64" in r.output and "oreos-eq" in r.output
     assert "index   exact" in r.output and "kB a place" in r.output
     r = invoke("verify", setup["map"])
     assert r.exit_code == 0 and "ok, 2 places" in r.output, r.output
@@ -172,3 +172,10 @@ def test_a_bad_transform_is_one_line(setup, elsewhere, tmp_path, spec, says):
     errors = [line for line in r.output.splitlines() if line.startswith("error:")]
     assert r.exit_code == 1 and len(errors) == 1 and says in errors[0], r.output
     assert not (tmp_path / "ab").exists()
+
+
+def test_counts_say_one_place_not_one_places():
+    from oreos.cli.common import count
+
+    assert count(1, "place") == "1 place" and count(0, "place") == "0 places"
+    assert count(1200, "place") == "1,200 places" and count(2, "session") == "2 sessions"

@@ -17,7 +17,8 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def benchmark_cmd(
         mode: str = typer.Option("quick", "--mode", help="quick (CI, minutes) or full (maps of 1,000-2,000 places, "
-                                 "400 queries a world); paper: the OREOS paper's experiments on two held-out worlds "
+                                 "400 queries a world); sensors: a world for each sensor family (VLP-16, OS1-64, OS0-64, Livox Avia; "
+                                 "sensors-quick: the same, tiny); paper: the OREOS paper's experiments on two held-out worlds "
                                  "(docs/paper.md; hours), paper-small: the same on coarser worlds, 30 queries "
                                  "each (about 30 min), paper-quick: tiny worlds, a check in minutes."),
         data: Path = typer.Option(Path("data/benchmark"), "--data", help="Where the benchmark's worlds are simulated "

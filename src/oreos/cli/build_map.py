@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.common import console, count, handle_errors, kept_as_it_was, progress
 from oreos.cli.options import (Arch, BuildWeights, DataSensor, EveryM, ForceOutput, Frames, Poses, PoseTopic, Topic,
                                VoxelM, int_option)
 
@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
             pm.save(out, force=force)
         size = sum(p.stat().st_size for p in out.iterdir())
         console.print(
-            f"wrote [bold]{out}[/]: {len(pm)} places from {dataset.name} ({pm.model['arch']}, sensor {pm.sensor.name}), "
+            f"wrote [bold]{out}[/]: {count(len(pm), 'place')} from {dataset.name} ({pm.model['arch']}, sensor {pm.sensor.name}), "
             f"{size / 1e6:.1f} MB on disk, {pm.info['scans_per_s']} scans/s",
             highlight=False,
         )

@@ -30,6 +30,12 @@ _DEFAULT_NOTE = "stopped by Ctrl-C"
 _interrupt_note = [_DEFAULT_NOTE]
 
 
+def count(n: int, noun: str, plural: str | None = None) -> str:
+    """``n`` and its noun, singular for one: ``count(1, "place")`` is "1 place", ``count(1200, "place")``
+    "1,200 places"."""
+    return f"{n:,} {noun if n == 1 else (plural or noun + 's')}"
+
+
 def on_interrupt(note: str) -> None:
     """What the running command prints after ``interrupted:`` on Ctrl-C: what was kept, how to resume."""
     _interrupt_note[0] = note

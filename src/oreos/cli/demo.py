@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.common import console, count, handle_errors, kept_as_it_was, progress
 from oreos.cli.options import MAX_SEED, K, Arch, BuildWeights, ForceOutput, int_option
 # the demo's criteria, written once (docs/paper.md sets them beside the paper protocol's)
 from oreos.evaluation.demo_protocol import DEMO_HEADINGS_DEG, DEMO_K
@@ -228,7 +228,7 @@ def register(app: typer.Typer) -> None:
 
         from rich.table import Table
 
-        console.print(f"\n[bold]oreos demo[/] ({model_arch}): map of {len(pm)} places from session 0, "
+        console.print(f"\n[bold]oreos demo[/] ({model_arch}): map of {count(len(pm), 'place')} from session 0, "
                       f"{n} session-1 queries at random headings", highlight=False)
         console.print(f"  place recall@1 (within {PLACE_RADIUS_M:g} m): [bold]{place_rec:.1f}%[/]", highlight=False)
         console.print(f"  localized within {POSE_TOL_M:g} m / {POSE_TOL_DEG:g} deg: [bold]{100.0 * n_correct / n:.1f}%[/] "

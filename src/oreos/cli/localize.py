@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from oreos.cli.common import console, err_console, handle_errors, on_interrupt
+from oreos.cli.common import console, count, err_console, handle_errors, on_interrupt
 from oreos.cli.options import (K, Gt, GtPoseTopic, Index, MapWeights, QuerySensor, Rotate, Threads, Topic, TurnSeed,
                                float_option)
 from oreos.cli.localize_inputs import Query, expand_folders, file_time_s, open_bags, queries  # noqa: F401 (file_time_s)
@@ -310,7 +310,7 @@ def _table(map_dir: Path, loc: Localizer, runs: list[Query], results: list[Local
     from rich.table import Table
 
     first, last = judge.columns()
-    table = Table(title=f"{map_dir} ({len(loc.map)} places, {loc.map.model['arch']}; x, y in m, yaw in deg)")
+    table = Table(title=f"{map_dir} ({count(len(loc.map), 'place')}, {loc.map.model['arch']}; x, y in m, yaw in deg)")
     table.add_column(TABLE_COLUMNS[0], no_wrap=True)
     for col in [*first, *TABLE_COLUMNS[1:-1], *last, TABLE_COLUMNS[-1]]:
         table.add_column(col, justify="left" if col in ("status", "right") else "right", no_wrap=True,

@@ -14,7 +14,7 @@ from typing import Any
 
 import typer
 
-from oreos.cli.common import console, handle_errors, kept_as_it_was, progress
+from oreos.cli.common import console, count, handle_errors, kept_as_it_was, progress
 from oreos.cli.options import EveryM, ForceOutput, Frames, MapWeights, Poses, PoseTopic, Topic, int_option
 
 map_app = typer.Typer(name="map", help="Inspect, verify and grow place maps (sessions, merge, index).",
@@ -55,7 +55,7 @@ def map_summary(map_dir: Path) -> dict[str, Any]:
 def info_cmd(map_dir: Path = typer.Argument(..., help="Map folder (made by `oreos build-map`).")) -> None:
     """Places, sessions, sensor, model, size on disk and search index of a map (reads no array)."""
     s = map_summary(map_dir)
-    console.print(f"[bold]{s['path']}[/]: {s['places']:,} places in {len(s['sessions'])} session(s), layout {s['layout']}",
+    console.print(f"[bold]{s['path']}[/]: {count(s['places'], 'place')} in {count(len(s['sessions']), 'session')}, layout {s['layout']}",
                   highlight=False, soft_wrap=True)
     console.print(f"  sensor  {s['sensor']}\n  model   {s['model']}\n  index   {s['index']}\n"
                   f"  size    {s['size_bytes'] / 1e6:,.1f} MB on disk, {s['bytes_per_place'] / 1e3:.1f} kB a place"
@@ -63,7 +63,7 @@ def info_cmd(map_dir: Path = typer.Argument(..., help="Map folder (made by `oreo
                   f"  world   {s['world_frame']}", highlight=False, soft_wrap=True)
     for sess in s["sessions"]:
         extra = f"  {sess.get('dataset')}" if sess.get("dataset") else ""
-        console.print(f"  session {sess['id']:>3}  {sess['num_places']:>9,} places  {sess['name']}{extra}", highlight=False, soft_wrap=True)
+        console.print(f"  session {sess['id']:>3}  {sess['num_places']:>9,} {'place ' if sess['num_places'] == 1 else 'places'}  {sess['name']}{extra}", highlight=False, soft_wrap=True)
 
 
 @map_app.command("verify")
@@ -76,7 +76,7 @@ def verify_cmd(map_dir: Path = typer.Argument(..., help="Map folder.")) -> None:
 
     t0 = time.perf_counter()
     pm = PlaceMap.load(map_dir, verify=True)
-    console.print(f"{map_dir}: ok, {len(pm):,} places, {_size(Path(map_dir)) / 1e6:,.1f} MB checked in "
+    console.print(f"{map_dir}: ok, {count(len(pm), 'place')}, {_size(Path(map_dir)) / 1e6:,.1f} MB checked in "
                   f"{time.perf_counter() - t0:.1f} s", highlight=False, soft_wrap=True)
 
 
@@ -122,8 +122,8 @@ def add_cmd(
     with locked(map_dir):
         add_session(map_dir, new, name=name)
     s = map_summary(map_dir)
-    console.print(f"added {len(new):,} places as session {s['sessions'][-1]['id']} to [bold]{map_dir}[/]: "
-                  f"{s['places']:,} places in {len(s['sessions'])} sessions, index {s['index']}", highlight=False, soft_wrap=True)
+    console.print(f"added {count(len(new), 'place')} as session {s['sessions'][-1]['id']} to [bold]{map_dir}[/]: "
+                  f"{count(s['places'], 'place')} in {count(len(s['sessions']), 'session')}, index {s['index']}", highlight=False, soft_wrap=True)
 
 
 @map_app.command("merge")
@@ -156,7 +156,7 @@ def merge_cmd(
     kept_as_it_was(out)
     merge_maps(a, b, out, force=force, same_frame=same_frame, transform=T)
     s = map_summary(out)
-    console.print(f"wrote [bold]{out}[/]: {s['places']:,} places in {len(s['sessions'])} sessions, index {s['index']}",
+    console.print(f"wrote [bold]{out}[/]: {count(s['places'], 'place')} in {count(len(s['sessions']), 'session')}, index {s['index']}",
                   highlight=False, soft_wrap=True)
 
 
@@ -175,8 +175,8 @@ def remove_cmd(
     with locked(map_dir):
         remove_session(map_dir, session)
     s = map_summary(map_dir)
-    console.print(f"removed session {session} from [bold]{map_dir}[/]: {s['places']:,} places left in "
-                  f"{len(s['sessions'])} session(s)", highlight=False, soft_wrap=True)
+    console.print(f"removed session {session} from [bold]{map_dir}[/]: {count(s['places'], 'place')} left in "
+                  f"{count(len(s['sessions']), 'session')}", highlight=False, soft_wrap=True)
 
 
 @map_app.command("index")
