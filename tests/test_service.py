@@ -463,13 +463,16 @@ def test_health_is_not_ready_while_loading_and_after_a_failed_load(street):
         assert OreosClient(srv.url).wait_ready(60)["ready"] is True
         assert httpx.get(srv.url + "/health").status_code == 200
 
+    map_dir = Path(street["map"])
+
     def fail() -> Any:
-        raise MapError("/some/map: checksum mismatch")
+        raise MapError(f"{map_dir.resolve()}/manifest.json: checksum mismatch")
 
     with BackgroundServer(LocalizationService(_config(street), load=fail)) as srv:
-        h = httpx.get(srv.url + "/health")
-        assert h.status_code == 503 and h.json()["state"] == "failed" and "checksum" in h.json()["error"]
-        with pytest.raises(ServiceError, match="could not be loaded: /some/map: checksum mismatch"):
+        h = httpx.get(srv.url + "/health")  # no token needed: the server's path to the map is never shown
+        assert h.status_code == 503 and h.json()["state"] == "failed"
+        assert h.json()["error"] == f"{map_dir.name}/manifest.json: checksum mismatch"
+        with pytest.raises(ServiceError, match=f"could not be loaded: {map_dir.name}/manifest.json: checksum mismatch"):
             OreosClient(srv.url).wait_ready(10)
     assert srv.service.state == "failed"  # stopping keeps it: the CLI exits 1 with the message
 

@@ -80,6 +80,16 @@ def map_name(config: ServiceConfig) -> str:
     return path.name or path.resolve().name or "map"
 
 
+def without_map_path(message: str, config: ServiceConfig) -> str:
+    """``message`` as a client is told it: the server's path to the map (as given, resolved or absolute) is
+    replaced by the map's folder name."""
+    given = Path(config.map_dir)
+    paths = {str(given), str(given.absolute()), str(given.resolve())} - {"", "."}
+    for path in sorted(paths, key=len, reverse=True):
+        message = message.replace(path, map_name(config))
+    return message
+
+
 def map_info(loc: Any, config: ServiceConfig) -> dict[str, Any]:
     """``GET /map``: what the service localizes in, by name and checksum, never by a path of the server's."""
     from oreos.map.manifest import DIGEST_FIELD
@@ -245,7 +255,7 @@ class LocalizationService:
     def health(self) -> dict[str, Any]:
         out: dict[str, Any] = {"ready": self.state == "ready", "state": self.state}
         if self._error:
-            out["error"] = self._error
+            out["error"] = without_map_path(self._error, self.config)
         st = self.stats()
         if st is not None:
             out.update(places=self._info.get("places"), workers=st.workers, queue=st.queue, running=st.running,
@@ -266,7 +276,8 @@ class LocalizationService:
             raise NotReady(f"the map {map_name(self.config)} is still loading; retry after "
                            f"{self.config.retry_after_s:g} s", retry_after_s=self.config.retry_after_s)
         if self.state == "failed":
-            raise NotReady(f"the map could not be loaded: {self._error}", retry_after_s=None)
+            raise NotReady(f"the map could not be loaded: {without_map_path(self._error, self.config)}",
+                           retry_after_s=None)
         raise NotReady("the service is stopping", retry_after_s=None)
 
     # ---------------------------------------------------------------- work
