@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install install-baselines bench benchmark benchmark-quick paper paper-small clean
+.PHONY: demo test install install-baselines bench benchmark benchmark-quick benchmark-sensors paper paper-small clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,10 @@ benchmark: $(VENV)/.baselines
 
 benchmark-quick: $(VENV)/.baselines
 	$(BIN)/oreos benchmark --mode quick --data data/benchmark-quick --out out/benchmark-quick
+
+# A world for each sensor family (VLP-16, OS1-64, OS0-64, Livox Avia), the same rows and targets (docs/sensors.md).
+benchmark-sensors: $(VENV)/.baselines
+	$(BIN)/oreos benchmark --mode sensors --data data/benchmark-sensors --out out/benchmark-sensors --docs docs/sensors.md
 
 # The paper's experiments (docs/paper.md): `paper` at the paper's sizes (hours on 2 cores), `paper-small` the
 # same rows and sweep on coarser worlds, 30 queries each (about 30 minutes on a shared 2-core machine).

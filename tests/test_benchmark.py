@@ -219,3 +219,27 @@ def test_a_world_of_another_simulator_is_simulated_again(tmp_path):
     rec.write_text(json.dumps(stale))
     path2, _ = bw.ensure_world(spec, tmp_path)  # made again, not refused for holding our own record
     assert json.loads(rec.read_text()) == first and len(list((path2 / "sequences" / "00" / "velodyne").iterdir())) == 2
+
+
+def test_rings_half_removes_every_other_ring_of_the_worlds_own_sensor():
+    from oreos.evaluation.damage import CONDITIONS, for_beams, get_conditions
+    from oreos.sensors.lookup import get_sensor
+
+    beams = get_sensor("vlp16").beam_elevations()  # 16 rings, 2 deg apart
+    az = np.radians(np.arange(0.0, 360.0, 10.0))
+    pts = np.array([[10 * np.cos(a), 10 * np.sin(a), 10 * np.tan(np.radians(e)), 0.0] for e in beams for a in az],
+                   dtype=np.float32)
+    (cond,) = [c for c in for_beams(get_conditions(["clean", "rings_half"]), beams) if c.name == "rings_half"]
+    kept = cond.apply(pts, np.random.default_rng(0))
+    elev = np.round(np.degrees(np.arctan2(kept[:, 2], np.hypot(kept[:, 0], kept[:, 1]))), 3)
+    assert len(kept) == 8 * len(az) and len(np.unique(elev)) == 8  # 8 whole rings of 16 kept
+    assert np.all(np.diff(np.sort(np.unique(elev))) > 3.9)  # every other one: 4 deg apart
+    hdl64_rings = CONDITIONS["rings_half"].apply(pts, np.random.default_rng(0))  # the HDL-64E's rings: not half
+    assert len(hdl64_rings) != 8 * len(az)
+
+
+def test_sensor_modes_have_a_world_for_each_family():
+    for mode in ("sensors", "sensors-quick"):
+        sensors = [w.sensor for w in MODES[mode].worlds]
+        assert sensors == ["vlp16", "os1-64", "os0-64", "avia"]
+        assert all(w.sessions == 2 for w in MODES[mode].worlds)

@@ -38,9 +38,10 @@ from oreos.evaluation.benchmark import (
 from oreos.evaluation.benchmark_pose import fpfh_available, pose_table
 from oreos.evaluation.benchmark_real import REAL_HEADINGS_DEG, real_cases
 from oreos.evaluation.benchmark_worlds import MODES, POSITIVE_RADIUS_M, ensure_world, simulator_digest, world_split
-from oreos.evaluation.damage import Condition, get_conditions
+from oreos.evaluation.damage import Condition, for_beams, get_conditions
 from oreos.evaluation.protocols import EvalSplit, rotated_query_pose
 from oreos.geometry import wrap_deg, yaw_deg_of
+from oreos.sensors.lookup import get_sensor
 
 log = logging.getLogger(__name__)
 
@@ -194,8 +195,10 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
     worlds = spec.worlds if sensor is None else tuple(dataclasses.replace(w, sensor=sensor) for w in spec.worlds)
     if sensor is not None:
         result["sensor"] = sensor
+    all_conds = conds
     for w in worlds:
         t0 = time.time()
+        conds = for_beams(all_conds, get_sensor(w.sensor).beam_elevations())  # rings_half: this world's rings
         path, info = ensure_world(w, data_root, workers=workers,
                                   progress=(lambda d, t, _n=w.name: progress(f"simulate {_n}", d, t)) if progress else None)
         split = world_split(path, max_queries=spec.max_queries, name=w.name)
@@ -236,6 +239,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                         result["localization"][w.name][f"{row.label} ({PREPARED})"] = localize_world(
                             split, row, loc_conds, spec.localize_queries, w.name, prepared=True)
         result["worlds"][w.name]["seconds"] = round(time.time() - t0, 1)
+    conds = all_conds
     for case in real_cases(shared) if shared is not None else []:
         real = case.split
         if progress:

@@ -115,7 +115,32 @@ MODES: dict[str, ModeSpec] = {
         pose_queries=5, pose_conditions=("clean",),
     ),
 }
-"""``full``: maps of 1,000-2,000 places, 400 queries a world. ``quick``: a few hundred places, 100 queries (CI)."""
+"""``full``: maps of 1,000-2,000 places, 400 queries a world. ``quick``: a few hundred places, 100 queries (CI).
+``sensors`` / ``sensors-quick``: one world a sensor family (:data:`SENSOR_FAMILIES`)."""
+
+SENSOR_FAMILIES: tuple[tuple[str, str], ...] = (
+    ("vlp16", "a 16-beam spinning LiDAR (Velodyne VLP-16, +-15 deg)"),
+    ("os1-64", "a 64-beam Ouster OS1-64 (+-16.6 deg, 1024 columns)"),
+    ("os0-64", "a wide-field Ouster OS0-64 (+-45 deg, 50 m)"),
+    ("avia", "a limited-field Livox Avia (70 deg, non-repetitive rosette)"),
+)
+"""The sensor families of issue 28's benchmark: a 16-beam, an OS1-64, a wide-field and a limited-field LiDAR.
+Each world is the same kind of town as the ``change`` world (two sessions with long-term change), simulated with
+that sensor; the models see its scans through their own projection (as ``oreos build-map --sensor`` gives them)."""
+
+
+def _sensor_mode(name: str, first_seed: int, loop_m: float, max_queries: int, localize_queries: int,
+                 localize_conditions: tuple[str, ...]) -> ModeSpec:
+    worlds = tuple(WorldSpec(sensor, f"{what}: a {loop_m:.0f} m loop driven twice each way per session, two sessions "
+                             "with long-term change 0.3 (map: session 0, queries: session 1)", "loop",
+                             first_seed + i, 2, 2, 0.3, loop_length_m=loop_m, sensor=sensor)
+                   for i, (sensor, what) in enumerate(SENSOR_FAMILIES))
+    return ModeSpec(name=name, worlds=worlds, max_queries=max_queries, localize_queries=localize_queries,
+                    localize_conditions=localize_conditions)
+
+
+MODES["sensors"] = _sensor_mode("sensors", 920, 400.0, 200, 30, ("clean", "sector90"))
+MODES["sensors-quick"] = _sensor_mode("sensors-quick", 930, 200.0, 30, 5, ("clean",))
 
 
 def _world_record(spec: WorldSpec) -> dict[str, Any]:

@@ -126,3 +126,11 @@ def get_conditions(names: list[str] | tuple[str, ...] | None) -> list[Condition]
     if unknown:
         raise ConfigError(f"unknown condition(s) {unknown}; choose from {', '.join(CONDITIONS)}")
     return [CONDITIONS[n] for n in names]
+
+
+def for_beams(conditions: list[Condition], beam_elevations_deg: np.ndarray) -> list[Condition]:
+    """``conditions`` with ``rings_half`` removing every other ring of these beams (a world's own sensor; the
+    default is the HDL-64E's). For a non-repetitive sensor the "rings" are the rows of its own image."""
+    beams = np.asarray(beam_elevations_deg, dtype=np.float64)
+    return [Condition(c.name, c.description, lambda p, g, _b=beams: remove_rings(p, g, _b))
+            if c.name == "rings_half" else c for c in conditions]
