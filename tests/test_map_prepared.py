@@ -78,7 +78,7 @@ def test_build_save_and_load_keep_the_spectra(street_map, tmp_path):
     _spectra_match_w(street_map)
     out = street_map.save(tmp_path / "map")
     manifest = json.loads((out / MANIFEST).read_text())
-    assert manifest["layout"] == MAP_LAYOUT == 3
+    assert manifest["layout"] == MAP_LAYOUT == 4
     assert manifest["arrays"]["w_rfft"]["dtype"] == "complex64"
     loaded = PlaceMap.load(out, verify=True)
     _spectra_match_w(loaded)
@@ -123,7 +123,7 @@ def test_an_older_map_loads_reranks_the_same_and_map_index_adds_the_spectra(stre
     assert a.success == b.success and a.icp_tries == b.icp_tries and a.fitness == b.fitness
     reindex(old)
     _spectra_match_w(PlaceMap.load(old, verify=True))
-    assert json.loads((old / MANIFEST).read_text())["layout"] == 3
+    assert json.loads((old / MANIFEST).read_text())["layout"] == MAP_LAYOUT
 
 
 def test_map_ops_keep_the_spectra_with_their_scans(street_map, tiny_eq, tmp_path):

@@ -25,7 +25,8 @@ Pipeline of :meth:`Localizer.localize` (each stage timed, ``timings_ms``):
    no extra hypotheses, ``confident_yaw``; one far behind the best aligned
    similarity is not tried, ``max_similarity_gap``), so a hopeless query
    ends in a bounded time, as a failure. A map place's cloud is read from
-   disk and prepared (covariances, voxel map, kd-tree) on its first use, the
+   disk and prepared (covariances, read from the map where it stores them
+   (layout 4, :mod:`oreos.map.normals`), voxel map, kd-tree) on its first use, the
    first candidate's in a helper thread while the yaw and the query's cloud
    are computed, and kept in a cache bounded in megabytes (``cache_mb``).
 
@@ -204,8 +205,10 @@ class Localizer:
         return t
 
     def _start_preparing(self, i: int) -> Any:
-        """A future of place ``i`` prepared (its cloud read here: a damaged map file raises here)."""
-        return _preparer().submit(_prepare_long_lived, self.map.cloud(i), self.config.registration)
+        """A future of place ``i`` prepared (its cloud and the covariances the map stores of it read here: a
+        damaged map file raises here)."""
+        cfg = self.config.registration
+        return _preparer().submit(_prepare_long_lived, self.map.cloud(i), cfg, self.map.normals(i, cfg.num_neighbors))
 
     # ---------------------------------------------------------------- localization
     def localize(self, points: np.ndarray, k: int | None = None) -> LocalizationResult:
@@ -418,6 +421,6 @@ def _preparer() -> Any:
 os.register_at_fork(after_in_child=_PREPARER.clear)  # a forked child has none of its parent's threads
 
 
-def _prepare_long_lived(cloud: np.ndarray, config: RegistrationConfig) -> PreparedTarget:
+def _prepare_long_lived(cloud: np.ndarray, config: RegistrationConfig, normals: np.ndarray | None) -> PreparedTarget:
     with long_lived_allocations():  # its large blocks mmapped: given back when it is evicted
-        return prepare_target(cloud, config, downsampled=True)
+        return prepare_target(cloud, config, downsampled=True, normals=normals)

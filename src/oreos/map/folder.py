@@ -30,6 +30,7 @@ from oreos.errors import MapError, OreosError
 from oreos.map.describe import model_identity
 from oreos.map.index import INDEX_FILE, DescriptorIndex
 from oreos.map.manifest import ARRAY_DTYPES, MANIFEST, check_arrays, write_manifest
+from oreos.map.normals import NORMALS_ARRAY, NORMALS_DTYPE, NORMALS_NEIGHBORS, normals_chunks
 from oreos.map.spectra import SPECTRA_ARRAY, SPECTRA_DTYPE, has_azimuth, spectra_chunks, spectra_shape
 from oreos.map.store import FileGuard, mapped, open_entry, sha256_file, verify_folder, write_array
 from oreos.sensors.file import sensor_from_record, sensor_record
@@ -38,7 +39,7 @@ from oreos.sensors.presets import SensorPreset
 if TYPE_CHECKING:
     from oreos.models.base import DescriptorModel
 
-OPTIONAL_ARRAYS = ("session", "place_scan", "w_rfft")
+OPTIONAL_ARRAYS = ("session", "place_scan", "w_rfft", "cloud_normals")
 """Arrays a map folder may hold besides :data:`~oreos.map.manifest.ARRAY_DTYPES`'s."""
 
 
@@ -52,9 +53,11 @@ def save_index(search: DescriptorIndex, folder: Path) -> dict[str, Any]:
 
 def write_map_folder(path: Path, arrays: dict[str, np.ndarray], search: DescriptorIndex, *, sensor: SensorPreset,
                      model: dict[str, Any], cloud_voxel_m: float, sessions: list[dict[str, Any]],
-                     build: dict[str, Any], force: bool = False, model_input: SensorPreset | None = None) -> Path:
+                     build: dict[str, Any], force: bool = False, model_input: SensorPreset | None = None,
+                     normals_neighbors: int | None = None) -> Path:
     """Write a map folder at ``path``: ``arrays`` (name -> array, in the order written), the index and the manifest;
-    ``w``'s spectra (:mod:`oreos.map.spectra`) are computed from it when ``arrays`` lacks them.
+    ``w``'s spectra (:mod:`oreos.map.spectra`) and the clouds' normals (:mod:`oreos.map.normals`, made with
+    ``normals_neighbors`` where ``arrays`` holds them) are computed when ``arrays`` lacks them.
 
     An existing map at ``path`` is replaced (it may be the source of ``arrays``: the new folder is written beside
     it and swapped in); ``force`` replaces another kind of oreos output.
@@ -68,9 +71,16 @@ def write_map_folder(path: Path, arrays: dict[str, np.ndarray], search: Descript
         if SPECTRA_ARRAY not in entries and has_azimuth(w.shape):  # a map made before layout 3: add them
             entries[SPECTRA_ARRAY] = write_array(tmp / f"{SPECTRA_ARRAY}.npy", spectra_chunks(w), SPECTRA_DTYPE,
                                                  spectra_shape(w.shape))
+        if NORMALS_ARRAY not in entries or normals_neighbors is None:  # a map made before layout 4: add them
+            cm = arrays["cloud_cm"]
+            entries[NORMALS_ARRAY] = write_array(tmp / f"{NORMALS_ARRAY}.npy",
+                                                 normals_chunks(cm, arrays["cloud_offsets"]), NORMALS_DTYPE,
+                                                 tuple(cm.shape))
+            normals_neighbors = NORMALS_NEIGHBORS
         write_manifest(tmp, num_places=len(arrays["poses"]), sensor=sensor_record(sensor), model=model,
                        cloud_voxel_m=cloud_voxel_m, arrays=entries, sessions=sessions, index=save_index(search, tmp),
-                       build=build, model_input=None if model_input is None else sensor_record(model_input))
+                       build=build, model_input=None if model_input is None else sensor_record(model_input),
+                       normals_neighbors=normals_neighbors)
     return path
 
 
@@ -102,13 +112,17 @@ def open_map_folder(path: Path, manifest: dict[str, Any], model: DescriptorModel
     # and v are memory-mapped: numpy arrays, their pages read when touched
     arrays: dict[str, Any] = {name: rows[name] if name in ("w", "cloud_cm") else mapped(rows[name])
                               for name in ARRAY_DTYPES}
-    # so are w's spectra (re-ranking reads the candidates' rows)
-    extra = {name: rows[name] if name == "w_rfft" else mapped(rows[name]) for name in OPTIONAL_ARRAYS if name in rows}
+    # so are w's spectra (re-ranking reads the candidates' rows) and the clouds' normals
+    extra = {name: rows[name] if name in ("w_rfft", NORMALS_ARRAY) else mapped(rows[name])
+             for name in OPTIONAL_ARRAYS if name in rows}
+    neighbors = manifest["cloud"].get("normals_neighbors")
     return dict(sensor=sensor, model_input=model_input, model=manifest["model"],
                 cloud_voxel_m=float(manifest["cloud"]["voxel_m"]), info=dict(manifest.get("build", {}), path=str(path)),
                 session=extra.get("session"),
                 sessions=list(manifest.get("sessions") or []), place_scan=extra.get("place_scan"),
-                w_rfft=extra.get("w_rfft"), index_entry=index_entry, path=path, _guards=guards, **arrays)
+                w_rfft=extra.get("w_rfft"), index_entry=index_entry, path=path, _guards=guards,
+                cloud_normals=extra.get(NORMALS_ARRAY) if neighbors is not None else None,
+                normals_neighbors=neighbors, **arrays)
 
 
 def _recorded_sensor(record: dict[str, Any], path: Path) -> SensorPreset:

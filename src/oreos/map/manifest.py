@@ -34,15 +34,18 @@ DIGEST_FIELD = "manifest_sha256"
 ARRAY_DTYPES: dict[str, str] = {"poses": "float64", "frame_ids": "int64", "v": "float32", "w": "float16",
                                 "cloud_offsets": "int64", "cloud_cm": "int16"}
 """The map's arrays every map holds and their dtypes, in the order they are written."""
-OPTIONAL_DTYPES: dict[str, str] = {"session": "int32", "place_scan": "int64", "w_rfft": "complex64"}
+OPTIONAL_DTYPES: dict[str, str] = {"session": "int32", "place_scan": "int64", "w_rfft": "complex64",
+                                   "cloud_normals": "int16"}
 """Arrays of layout 2 (:data:`MAP_LAYOUT`): each place's session id, and the scan (row of ``w`` and of the
 clouds) each place uses when places share scans (absent: place i uses scan i); of layout 3: the spectra of
-``w`` along azimuth for re-ranking (:mod:`oreos.map.spectra`; only a ``w`` with an azimuth axis has them)."""
-MAP_LAYOUT = 3
+``w`` along azimuth for re-ranking (:mod:`oreos.map.spectra`; only a ``w`` with an azimuth axis has them); of layout 4: the clouds'
+covariances for ICP, a normal a point (:mod:`oreos.map.normals`)."""
+MAP_LAYOUT = 4
 """Layout 1: the six arrays, the index rebuilt at load. Layout 2: sessions, an optional place -> scan table
 and a persistent search index (``index.faiss``); layout-1 maps still load (one session, an index in memory).
 Layout 3: the spectra of ``w`` (``w_rfft``); maps of layouts 1-2 still load and re-rank without them, computing
-them per query as before (``oreos map index MAP`` adds them)."""
+them per query as before (``oreos map index MAP`` adds them). Layout 4: the covariances of the clouds
+(``cloud_normals``); maps of layouts 1-3 estimate them at query time, as before."""
 INDEX_KINDS = ("exact", "ivf", "hnsw")
 CLOUD_SCALE_M = 0.01
 """Quantisation of stored clouds: 1 cm (int16 covers +-327 m)."""
@@ -96,6 +99,7 @@ class CloudEntry(BaseModel):
     model_config = _STRICT
     voxel_m: Positive
     scale_m: Positive
+    normals_neighbors: Annotated[int, Field(ge=3, le=1 << 16)] | None = None
 
 
 class BuildEntry(BaseModel):
@@ -138,7 +142,7 @@ class Manifest(BaseModel):
         want = {"poses": "(num_places, 4, 4)", "frame_ids": "(num_places,)", "v": "(num_places, D)",
                 "w": f"({what}, ...)", "cloud_offsets": f"({what} + 1,)", "cloud_cm": "(M, 3)",
                 "session": "(num_places,)", "place_scan": "(num_places,)",
-                "w_rfft": f"({what}, ..., cols // 2 + 1) of w's (..., cols)"}
+                "w_rfft": f"({what}, ..., cols // 2 + 1) of w's (..., cols)", "cloud_normals": "cloud_cm's (M, 3)"}
         dtypes = {**ARRAY_DTYPES, **OPTIONAL_DTYPES}
         for name, entry in self.arrays.items():
             if name not in dtypes:
@@ -147,7 +151,8 @@ class Manifest(BaseModel):
             fits = {"poses": s == [n, 4, 4], "frame_ids": s == [n], "v": len(s) == 2 and s[0] == n and s[1] >= 1,
                     "w": len(s) >= 2 and s[0] == scans, "cloud_offsets": s == [scans + 1],
                     "cloud_cm": len(s) == 2 and s[1] == 3, "session": s == [n], "place_scan": s == [n],
-                    "w_rfft": has_azimuth(s_w) and s == list(spectra_shape(s_w))}[name]
+                    "w_rfft": has_azimuth(s_w) and s == list(spectra_shape(s_w)),
+                    "cloud_normals": s == self.arrays["cloud_cm"].shape}[name]
             if not fits:
                 raise ValueError(f"array {name!r} has shape {tuple(s)}, a map of {n} places needs {want[name]}")
             if entry.dtype != dtypes[name]:
@@ -172,10 +177,12 @@ def with_digest(manifest: dict[str, Any]) -> dict[str, Any]:
 def write_manifest(folder: Path, *, num_places: int, sensor: dict[str, Any], model: dict[str, Any],
                    cloud_voxel_m: float, arrays: dict[str, Any], sessions: list[dict[str, Any]],
                    index: dict[str, Any], build: dict[str, Any],
-                   model_input: dict[str, Any] | None = None) -> dict[str, Any]:
+                   model_input: dict[str, Any] | None = None,
+                   normals_neighbors: int | None = None) -> dict[str, Any]:
     """Write ``folder/manifest.json`` of a map folder being written (a saved map or a composed one), with its
     digest; ``sensor`` is the sensor's record (``model_input`` the model's input projection's, if not the
-    sensor), ``arrays`` and ``index`` the written files' entries. Returns it."""
+    sensor), ``arrays`` and ``index`` the written files' entries; ``normals_neighbors``: the ``num_neighbors`` of
+    the stored normals, if any (:mod:`oreos.map.normals`). Returns it."""
     manifest = with_digest({
         "format": MAP_FORMAT,
         "format_version": FORMAT_VERSION,
@@ -185,7 +192,8 @@ def write_manifest(folder: Path, *, num_places: int, sensor: dict[str, Any], mod
         "sensor": sensor,
         **({} if model_input is None else {"model_input": model_input}),
         "model": model,
-        "cloud": {"voxel_m": cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame"},
+        "cloud": {"voxel_m": cloud_voxel_m, "scale_m": CLOUD_SCALE_M, "frame": "place sensor frame",
+                  **({} if normals_neighbors is None else {"normals_neighbors": normals_neighbors})},
         "world_frame": WORLD_FRAME,
         "arrays": arrays,
         "sessions": sessions,

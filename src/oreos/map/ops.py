@@ -9,7 +9,8 @@ every array hashed while it is written. The search index is updated, not
 retrained: new places are added to a trained IVF index
 (:meth:`~oreos.map.index.DescriptorIndex.extended`), a merged or thinned map
 re-fills the first map's trained index (:meth:`~oreos.map.index.DescriptorIndex.rebuilt`). The spectra of
-``w`` (:mod:`oreos.map.spectra`) follow their scans; a map made before them gets them computed, so any of
+``w`` (:mod:`oreos.map.spectra`) and the clouds' normals (:mod:`oreos.map.normals`) follow their scans; a map made
+before them gets them computed, so any of
 these operations (``oreos map index MAP`` the cheapest) brings an older map to the current layout.
 """
 
@@ -30,6 +31,7 @@ from oreos.map.folder import save_index
 from oreos.map.index import DescriptorIndex
 from oreos.map.manifest import write_manifest
 from oreos.map.place_map import PlaceMap
+from oreos.map.normals import NORMALS_ARRAY, NORMALS_DTYPE, NORMALS_NEIGHBORS, normals_chunks
 from oreos.map.spectra import SPECTRA_ARRAY, SPECTRA_DTYPE, has_azimuth, spectra_shape, w_spectra
 from oreos.map.store import write_array
 from oreos.sensors.file import sensor_record
@@ -109,12 +111,17 @@ def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, An
     session_parts = [np.vectorize(lambda s, m=p.session_map: m[int(s)], otypes=[np.int32])(
         np.asarray(p.source.session_ids()[p.places])) if len(p.places) else np.zeros(0, np.int32) for p in parts]
 
-    def clouds(p: Part, uniq: np.ndarray) -> Iterator[np.ndarray]:
+    def clouds(p: Part, uniq: np.ndarray, normals: bool = False) -> Iterator[np.ndarray]:
+        """The clouds of scans ``uniq`` of ``p`` (``normals``: their normals, stored or computed)."""
         off = np.asarray(p.source.cloud_offsets)
+        rows = p.source.cloud_normals if normals else p.source.cloud_cm
+        if normals and (rows is None or p.source.normals_neighbors != NORMALS_NEIGHBORS):
+            yield from normals_chunks(p.source.cloud_cm, off, uniq)  # a map made before layout 4
+            return
         for a, b in _runs(uniq):
             lo, hi = int(off[a]), int(off[b])
             for c in range(lo, hi, 8 * ROWS_PER_CHUNK):
-                yield np.asarray(p.source.cloud_cm[c:min(hi, c + 8 * ROWS_PER_CHUNK)])
+                yield np.asarray(rows[c:min(hi, c + 8 * ROWS_PER_CHUNK)])
 
     with output_dir(path, "map", force=force) as tmp:
         arrays = {
@@ -136,12 +143,15 @@ def compose(path: Path | str, parts: Sequence[Part], sessions: list[dict[str, An
             arrays[SPECTRA_ARRAY] = write_array(
                 tmp / f"{SPECTRA_ARRAY}.npy", [c for p, u in zip(parts, scans) for c in _spectra(p.source, u)],
                 SPECTRA_DTYPE, spectra_shape((scan_base, *w_shape)))
+        arrays[NORMALS_ARRAY] = write_array(  # the clouds' covariances: copied where a part has them, else computed
+            tmp / f"{NORMALS_ARRAY}.npy", [c for p, u in zip(parts, scans) for c in clouds(p, u, normals=True)],
+            NORMALS_DTYPE, (int(cloud_offsets[-1]), 3))
         entry = save_index(index(np.load(tmp / "v.npy", mmap_mode="r")), tmp)
         counts = np.bincount(np.concatenate(session_parts), minlength=max(s["id"] for s in sessions) + 1)
         sessions = [{**s, "num_places": int(counts[s["id"]])} for s in sessions if counts[s["id"]] > 0]
         write_manifest(tmp, num_places=n, sensor=sensor_record(first.sensor), model=first.model,
                        cloud_voxel_m=first.cloud_voxel_m, arrays=arrays, sessions=sessions, index=entry, build=info,
-                       model_input=sensor_record(first.input_sensor))
+                       model_input=sensor_record(first.input_sensor), normals_neighbors=NORMALS_NEIGHBORS)
     return Path(path)
 
 

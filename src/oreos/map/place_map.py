@@ -23,6 +23,8 @@ On disk a map is a folder::
     MAP/place_scan.npy    (N,) int64          optional: the scan of each place (absent: place i is scan i)
     MAP/w_rfft.npy        (S, C, F) complex64 spectra of w along azimuth, for re-ranking (layout 3; w with an
                                               azimuth axis only, F = cols // 2 + 1: :mod:`oreos.map.spectra`)
+    MAP/cloud_normals.npy (M, 3) int16        the clouds' covariances for ICP, a normal a point (layout 4:
+                                              :mod:`oreos.map.normals`)
     MAP/index.faiss       the search index over v (IVF / HNSW maps; exact search needs none)
 
 written through :func:`oreos.storage.outputs.output_dir` (a crash mid-write leaves
@@ -74,6 +76,7 @@ from oreos.map.folder import check_model_matches, open_map_folder, write_map_fol
 from oreos.map.index import AUTO_APPROX_MIN_PLACES, INDEX_FILE, DescriptorIndex  # noqa: F401 (re-exported)
 from oreos.map.manifest import ARRAY_DTYPES, CLOUD_SCALE_M, check_arrays  # noqa: F401 (CLOUD_SCALE_M re-exported)
 from oreos.map.manifest import read_manifest as _read_manifest
+from oreos.map.normals import NORMALS_ARRAY, decode_cloud
 from oreos.map.spectra import spectra_shape
 from oreos.map.store import FileGuard, fd_path, one_version
 from oreos.sensors.presets import SensorPreset
@@ -128,6 +131,12 @@ class PlaceMap:
     model_input: SensorPreset | None = None
     """The projection the model reads the scans through (None: :attr:`sensor`, as maps built before recorded
     the model's own sensor as the map's)."""
+    cloud_normals: Any = None
+    """(M, 3) int16 normals of the clouds' points, row for row with ``cloud_cm`` (:mod:`oreos.map.normals`):
+    their covariances for ICP. None: not stored (a map made before layout 4; a map built in memory gets
+    them at save)."""
+    normals_neighbors: int | None = None
+    """The ``num_neighbors`` the stored normals were made with."""
 
     def __post_init__(self) -> None:
         n = len(self.poses)
@@ -135,7 +144,8 @@ class PlaceMap:
         if not (len(self.frame_ids) == len(self.v) == n and len(self.w) == scans and len(self.cloud_offsets) == scans + 1
                 and (self.session is None or len(self.session) == n)
                 and (self.place_scan is None or len(self.place_scan) == n)
-                and (self.w_rfft is None or tuple(self.w_rfft.shape) == spectra_shape(self.w.shape))):
+                and (self.w_rfft is None or tuple(self.w_rfft.shape) == spectra_shape(self.w.shape))
+                and (self.cloud_normals is None or tuple(self.cloud_normals.shape) == tuple(self.cloud_cm.shape))):
             raise MapError(
                 f"inconsistent map: {n} poses, {len(self.frame_ids)} frame ids, {len(self.v)} v, "
                 f"{len(self.w)} w, {len(self.cloud_offsets)} cloud offsets"
@@ -163,6 +173,8 @@ class PlaceMap:
             out["place_scan"] = self.place_scan
         if self.w_rfft is not None:
             out["w_rfft"] = self.w_rfft
+        if self.cloud_normals is not None and self.normals_neighbors is not None:
+            out[NORMALS_ARRAY] = self.cloud_normals
         return out
 
     # ---------------------------------------------------------------- access
@@ -193,14 +205,26 @@ class PlaceMap:
     def session_ids(self) -> np.ndarray:
         return np.zeros(len(self), np.int32) if self.session is None else np.asarray(self.session, dtype=np.int32)
 
-    def cloud(self, i: int) -> np.ndarray:
-        """The (n, 3) float32 downsampled cloud of place ``i`` in its sensor frame."""
+    def _cloud_rows(self, i: int) -> tuple[int, int]:
         j = int(self.scan_of(int(i)))
         a, b = (int(x) for x in self.cloud_offsets[j:j + 2])
         if not 0 <= a <= b <= len(self.cloud_cm):
             raise MapError(f"{self.path or 'map'}: cloud_offsets of place {i} ({a}:{b}) lie outside the "
                            f"{len(self.cloud_cm)} cloud points; the map is corrupt, rebuild it")
-        return np.asarray(self.cloud_cm[a:b]).astype(np.float32) * np.float32(CLOUD_SCALE_M)
+        return a, b
+
+    def cloud(self, i: int) -> np.ndarray:
+        """The (n, 3) float32 downsampled cloud of place ``i`` in its sensor frame."""
+        a, b = self._cloud_rows(i)
+        return decode_cloud(self.cloud_cm[a:b])
+
+    def normals(self, i: int, num_neighbors: int) -> np.ndarray | None:
+        """The stored (n, 3) int16 normals of place ``i``'s cloud (:mod:`oreos.map.normals`), if the map holds
+        them made with ``num_neighbors``; else None (its covariances are estimated then)."""
+        if self.cloud_normals is None or self.normals_neighbors != num_neighbors:
+            return None
+        a, b = self._cloud_rows(i)
+        return np.asarray(self.cloud_normals[a:b])
 
     def positions_xy(self) -> np.ndarray:
         return np.asarray(self.poses[:, :2, 3], dtype=np.float64).copy()
@@ -298,7 +322,8 @@ class PlaceMap:
         return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model_input=self.model_input,
                                 model=self.model,
                                 cloud_voxel_m=self.cloud_voxel_m, sessions=self.sessions,
-                                build={k: v for k, v in self.info.items() if k != "path"}, force=force)
+                                build={k: v for k, v in self.info.items() if k != "path"}, force=force,
+                                normals_neighbors=self.normals_neighbors if NORMALS_ARRAY in self._arrays() else None)
 
     @classmethod
     def read_manifest(cls, path: str | Path) -> dict[str, Any]:

@@ -6,10 +6,12 @@ clouds through :func:`downsample` and keeps them ready for ICP. Modules:
 - :mod:`~oreos.registration.config`: the method and its parameters (:class:`RegistrationConfig`);
 - :mod:`~oreos.registration.points`: finite points in range, voxel downsampling, the ground;
 - :mod:`~oreos.registration.icp`: prepared targets and sources, the alignment and its fitness;
+- :mod:`~oreos.registration.covariances`: a cloud's covariances as a map stores them, handed back to small_gicp;
 - :mod:`~oreos.registration.memory`: where a prepared target's memory comes from.
 """
 
 from oreos.registration.config import METHODS, RegistrationConfig
+from oreos.registration.covariances import stored_normals
 from oreos.registration.icp import (
     PreparedSource,
     PreparedTarget,
@@ -42,4 +44,5 @@ __all__ = [
     "register",
     "register_points",
     "slide_ratio",
+    "stored_normals",
 ]

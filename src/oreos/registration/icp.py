@@ -3,11 +3,11 @@
 A map place is prepared once, on its first use as a candidate
 (:func:`prepare_target`, about 5-10 ms): its downsampled cloud gets
 covariances, a Gaussian voxel map (VGICP) or a kd-tree (GICP /
-point-to-plane), and a kd-tree for the fitness. None of it can be stored with
-the map and loaded back: small_gicp 1.0.1 (the newest release) builds a point
-cloud only from points, its covariances only by estimating them (kNN, about
-two thirds of the time), its voxel map only from such a cloud and its kd-tree
-only by building it, with nothing to load a saved one. The localizer keeps prepared
+point-to-plane), and a kd-tree for the fitness. The covariances (kNN, about
+two thirds of the time) a map stores and hands back
+(:mod:`oreos.registration.covariances`); the rest small_gicp 1.0.1 (the newest
+release) builds only from a cloud, with nothing to load a saved voxel map or
+kd-tree. The localizer keeps prepared
 places in a cache bounded in bytes (:attr:`PreparedTarget.nbytes`). A query is prepared
 once per localization (:func:`prepare_source`: strided subsampling, a voxel
 grid, a cap on the point count, covariances) and can then be aligned against
@@ -37,6 +37,7 @@ import small_gicp
 from oreos.errors import ConfigError
 from oreos.geometry import se2_to_matrix
 from oreos.registration.config import _SOLVER_NAME, RegistrationConfig
+from oreos.registration.covariances import cloud_with_covariances, covariances_from_normals
 from oreos.registration.memory import TARGET_BYTES_PER_POINT
 from oreos.registration.points import _finite_xyz, downsample, ground_mask
 
@@ -106,18 +107,24 @@ def prepare_target(
     config: RegistrationConfig | None = None,
     *,
     downsampled: bool = False,
+    normals: np.ndarray | None = None,
 ) -> PreparedTarget:
     """Covariances, kd-tree and (VGICP) voxel map of a map place's cloud.
 
     ``points`` are raw scan points unless ``downsampled`` says they already
-    went through :func:`downsample` (as a map's stored clouds have).
+    went through :func:`downsample` (as a map's stored clouds have). ``normals``: the covariances a map stores
+    of these points (:func:`~oreos.registration.covariances.stored_normals`, made with this config's
+    ``num_neighbors``), used instead of estimating them (GICP / VGICP; about two thirds of the preparation).
     """
     cfg = config or RegistrationConfig()
     if downsampled:
         xyz = _finite_xyz(points, np.inf)
     else:
         xyz = downsample(points, cfg.map_voxel_m, max_range_m=cfg.max_range_m).astype(np.float64)
-    cloud = small_gicp.PointCloud(xyz)
+    stored = None
+    if normals is not None and cfg.method in ("vgicp", "gicp") and len(normals) == len(xyz) >= cfg.num_neighbors:
+        stored = cloud_with_covariances(xyz, covariances_from_normals(normals))
+    cloud = small_gicp.PointCloud(xyz) if stored is None else stored
     # a kd-tree over the bare points (its own copy of them, in the same order): it finds the cloud's neighbours
     # for the covariances as one over the cloud would (the same indices: bit for bit the same covariances and
     # voxel map), and it is the fitness's tree too, without keeping the cloud's covariances alive; VGICP needs
@@ -125,7 +132,7 @@ def prepare_target(
     tree = small_gicp.KdTree(xyz if cfg.method == "vgicp" else cloud, num_threads=cfg.num_threads)
     voxelmap = None
     if len(xyz) >= cfg.num_neighbors:
-        if cfg.method in ("vgicp", "gicp"):
+        if cfg.method in ("vgicp", "gicp") and stored is None:
             small_gicp.estimate_covariances(cloud, tree, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
         elif cfg.method == "plane_icp":
             small_gicp.estimate_normals(cloud, tree, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads)
