@@ -61,7 +61,7 @@ def register(app: typer.Typer) -> None:
         console.print(
             f"wrote [bold]{out}[/]: {count(len(pm), 'place')} from {dataset.name} ({pm.model['arch']}, sensor {pm.sensor.name}), "
             f"{size / 1e6:.1f} MB on disk, {pm.info['scans_per_s']} scans/s",
-            highlight=False,
+            highlight=False, soft_wrap=True,  # one line, however long the path: a script can grep it
         )
         note = other_scans_note(pm.info, pm.sensor)
         if note:

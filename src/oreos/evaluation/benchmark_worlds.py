@@ -3,7 +3,7 @@
 Every world is made by :func:`oreos.sim.sessions.simulate` with a fixed seed
 that no training or validation run uses (training worlds 100-155, validation
 200-201, test 300-301, the older evaluation worlds 0-1; the benchmark's own
-are 900-902 for the full run and 910-912 for the quick one). A world folder
+are 900-902 for the full run, 910-912 for the quick one, 950-953 and 960-963 for the sensor families). A world folder
 holds the simulator's ``simulation.json``; the benchmark records it with a
 digest of the simulator (:func:`oreos.sim.version.simulator_digest`: its source
 and the sensor presets), so a result names the simulator that made its data.
@@ -139,8 +139,8 @@ def _sensor_mode(name: str, first_seed: int, loop_m: float, max_queries: int, lo
                     localize_conditions=localize_conditions)
 
 
-MODES["sensors"] = _sensor_mode("sensors", 920, 400.0, 200, 30, ("clean", "sector90"))
-MODES["sensors-quick"] = _sensor_mode("sensors-quick", 930, 200.0, 30, 5, ("clean",))
+MODES["sensors"] = _sensor_mode("sensors", 950, 400.0, 200, 30, ("clean", "sector90"))
+MODES["sensors-quick"] = _sensor_mode("sensors-quick", 960, 200.0, 30, 5, ("clean",))
 
 
 def _world_record(spec: WorldSpec) -> dict[str, Any]:
