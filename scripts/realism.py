@@ -8,11 +8,14 @@ Cases (sensor: real frames / where the simulated scans are taken):
   KITTI 00 replay at the poses of the 00 frames and 24 more poses spread over the drive;
 * ``os1-64`` and ``os1-64-mulran``: the 21 MulRan KAIST03 keyframes / the simulated KAIST03 replay at
   the same 21 keyframe poses;
-* ``hdl32``: the HDL-32E pair and the NCLT scan / a simulated loop (three pairs of scans 1 m apart, 100 m apart).
+* ``hdl32``: the HDL-32E pair and the NCLT scan / a simulated loop (three pairs of scans 1 m apart, 100 m apart);
+* ``avia``: the 457 Livox Avia keyframes of the hku_mb walk / 30 scans along a simulated loop, thinned to every
+  n-th return as the real keyframes were (n measured: the one that gives the real keyframes' angular spacing).
 
 Each case is simulated in the worlds of ``--seeds`` (no training, validation or benchmark world uses
 0-9). Figures: :mod:`oreos.evaluation.realism`. The HDL-64E case is also simulated with the realism
 effects added one at a time (:mod:`oreos.sim.realism`): the before / after table of every effect.
+``--only sensors`` makes only the per-sensor tables (not the effects, a quarter of the time).
 ``--docs`` rewrites the generated sections of that page (between their ``<!-- realism:... -->``
 markers) and draws ``docs/img/sim_range_images.png`` and ``sim_bev.png``; real frames are drawn only
 with ``--with-real DIR`` (they are the datasets' data: never commit them).
@@ -56,7 +59,15 @@ LABELS: dict[str, str] = {
     "side_far": "Scan Context bins beside the road 20-40 m away with a point",
     "sc_near": "Scan Context distance, same place 0.5-2 m apart", "sc_far": "Scan Context distance, places 30 m or "
     "more apart", "render_s": "simulation s a scan (median, this run)",
+    "empty_above": "empty pixels above the horizon (where the real frames ever return)",
+    "empty_below": "empty pixels below the horizon (where the real frames ever return)",
+    "fov_covered": "field of view covered (5 x 5 deg cells with a point)", "above_horizon": "points above the "
+    "horizon", "range_median_m": "median range [m]", "range_0_3": "range 0-3 m", "range_3_5": "range 3-5 m",
+    "range_40_500": "range 40-500 m", "spacing_deg": "angle to the nearest point [deg]",
+    "cpu_s": "simulation CPU s a scan (median, this run)",
 }
+AVIA_FRAMES = tuple(range(0, 390, 13))
+"""Poses of the simulated loop the Avia is cast at (30 a world)."""
 
 
 def shared_data() -> Path:
@@ -72,6 +83,11 @@ class Case:
     real_xy: np.ndarray
     near_crop_m: float = 0.0
     """The real frames hold no point nearer than this (their dataset's processing): cut simulated scans alike."""
+    keep_every: int = 1
+    """The real frames kept every n-th return (their SLAM's point filter): thin simulated scans alike."""
+    never: np.ndarray | None = None
+    """Pixels of the sensor's image empty in every real frame (the rig, the open sky behind): left out of the
+    empty pixels above / below the horizon."""
 
 
 def kitti_case(root: Path) -> Case:
@@ -98,7 +114,15 @@ def mulran_case(root: Path, sensor: str) -> Case:
     scans = [read_scan(f) for f in sorted((d / "Scans").glob("*.pcd"))]
     # SC-A-LOAM saved the keyframes without their near points: cut the simulated ones where the real ones start
     crop = float(np.percentile(np.concatenate([np.linalg.norm(s[:, :3], axis=1) for s in scans]), 0.1))
-    return Case(sensor, "MulRan KAIST03", scans, read_kitti_poses(d / "poses.txt")[:len(scans), :2, 3], crop)
+    never = np.stack([project(s, sensor) == EMPTY for s in scans]).all(0)
+    return Case(sensor, "MulRan KAIST03", scans, read_kitti_poses(d / "poses.txt")[:len(scans), :2, 3], crop,
+                never=never)
+
+
+def avia_case(root: Path) -> Case:
+    """The 457 real Livox Avia keyframes (no pairs: a 70 deg view shares little with a scan 1 m away)."""
+    scans = [read_scan(f) for f in sorted((root / "avia" / "hku_mb" / "scans").glob("*.pcd"))]
+    return Case("avia", "the hku_mb walk (Livox Avia)", scans, np.zeros((0, 2)))
 
 
 def hdl32_case(root: Path) -> Case:
@@ -122,7 +146,7 @@ def simulate_case(case: Case, seed: int, realism: Realism) -> tuple[list[np.ndar
         traj, frames, k = make_trajectory("mulran-kaist03"), tuple(range(21)), 80
     else:
         traj, frames, k = make_trajectory("loop", route_seed=seed, loop_spec=LoopSpec(length_m=400.0, laps=1)), \
-            (0, 1, 100, 101, 200, 201), None
+            AVIA_FRAMES if case.sensor == "avia" else (0, 1, 100, 101, 200, 201), None
     if k is not None:
         traj = Trajectory(traj.name, traj.poses[:k], traj.times_s[:k], traj.source_frames[:k], traj.Tr, traj.info)
     world = build_world(route_of(traj), seed, **realism.world_kwargs())
@@ -136,14 +160,21 @@ def simulate_case(case: Case, seed: int, realism: Realism) -> tuple[list[np.ndar
         times.append(time.process_time() - t0)
         if case.near_crop_m:
             pts = pts[np.linalg.norm(pts[:, :3], axis=1) >= case.near_crop_m]
-        scans.append(pts)
+        scans.append(R.keep_every(pts, case.keep_every))
     return scans, specs[0].poses[list(frames), :2, 3], times
 
 
-def figures(scans: list[np.ndarray], xy: np.ndarray, sensor: str) -> dict[str, list[float]]:
+def figures(scans: list[np.ndarray], xy: np.ndarray, sensor: str, never: np.ndarray | None = None
+            ) -> dict[str, list[float]]:
+    if sensor == "avia":
+        per = [R.fov_figures(s, sensor) | {"spacing_deg": R.angular_spacing_deg(s)} for s in scans]
+        return {k: [p[k] for p in per] for k in per[0]}
     per = [R.scan_figures(s, sensor) for s in scans]
     out = {k: [p[k] for p in per] for k in R.FIGURES}
     out.update(R.pair_figures(scans, xy))
+    if never is not None:
+        ab = [R.empty_above_below(s, sensor, never) for s in scans]
+        out["empty_above"], out["empty_below"] = [a for a, _ in ab], [b for _, b in ab]
     return out
 
 
@@ -151,7 +182,7 @@ def sim_figures(case: Case, seeds: list[int], realism: Realism) -> dict[str, lis
     acc: dict[str, list[float]] = {}
     for seed in seeds:
         scans, xy, times = simulate_case(case, seed, realism)
-        for k, v in figures(scans, xy + 1e5 * seed, case.sensor).items():  # worlds never pair
+        for k, v in figures(scans, xy + 1e5 * seed, case.sensor, case.never).items():  # worlds never pair
             acc.setdefault(k, []).extend(v)
         acc.setdefault("render_s", []).extend(times)
     return acc
@@ -173,14 +204,44 @@ def verdict(real: tuple, sim: tuple) -> str:
 
 
 def sensor_table(case: Case, sim: dict[str, list[float]]) -> str:
-    real = figures(case.real, case.real_xy, case.sensor)
+    real = figures(case.real, case.real_xy, case.sensor, case.never)
     crop = (f"; simulated points nearer than {case.near_crop_m:.1f} m removed, as the real frames have none"
             if case.near_crop_m else "")
     lines = [f"#### `{case.sensor}` against {case.real_name} ({len(case.real)} real frames{crop})", "",
              "| figure | real | simulated | inside real spread? |", "|---|---|---|---|"]
-    for k in list(R.FIGURES) + ["sc_near", "sc_far"]:
+    extra = ["empty_above", "empty_below"] if case.never is not None else []
+    for k in list(R.FIGURES) + ["sc_near", "sc_far"] + extra:
         r, s = R.summarize(real.get(k, [])), R.summarize(sim.get(k, []))
         lines.append(f"| {LABELS[k]} | {fmt(k, r)} | {fmt(k, s)} | {verdict(r, s)} |")
+    return "\n".join(lines)
+
+
+def avia_table(case: Case, seeds: list[int]) -> str:
+    """The Avia's figures, the simulated scans thinned by the n measured on the real keyframes' spacing."""
+    real = figures(case.real, case.real_xy, case.sensor)
+    spacing = R.summarize(real["spacing_deg"])[0]
+    raw = [simulate_case(replace(case, keep_every=1), s, Realism()) for s in seeds]
+    tried = {n: float(np.median([R.angular_spacing_deg(R.keep_every(p, n)) for sc, _, _ in raw for p in sc]))
+             for n in range(1, 9)}
+    n = min(tried, key=lambda k: abs(tried[k] - spacing))
+    sims = [R.keep_every(p, n) for sc, _, _ in raw for p in sc]
+    sim = figures(sims, np.zeros((0, 2)), case.sensor)
+    sim["cpu_s"] = [t for _, _, ts in raw for t in ts]
+    pts = np.concatenate(case.real[:50])[:, :3]
+    shared = 1.0 - len(np.unique(np.floor(pts / 0.02).astype(np.int64), axis=0)) / len(pts)
+    lines = [f"#### `avia` against {case.real_name} ({len(case.real)} real keyframes; simulated scans thinned to "
+             f"every {n}th return)", "",
+             f"The real keyframes are not on a voxel grid ({shared:.1%} of the points of the first 50 share a 2 cm "
+             f"voxel with another, and the distance to the nearest point grows with range): their SLAM kept every "
+             f"n-th return. Seen from the sensor a real point's nearest neighbour is {spacing:.3f} deg away "
+             f"(median); every simulated scan ({len(sims)}, raw {fmt('points', R.summarize([len(p) for sc, _, _ in raw for p in sc]))} returns) "
+             f"is thinned to every n-th return in the pattern's time order, n = {n} giving the nearest angle "
+             f"(n = 1..8: " + ", ".join(f"{k}: {v:.3f}" for k, v in tried.items()) + " deg).", "",
+             "| figure | real | simulated | inside real spread? |", "|---|---|---|---|"]
+    for k in ["points", "spacing_deg", "fov_covered", "above_horizon", "range_median_m"] + [
+            f for f in R.FOV_FIGURES if f.startswith("range_") and f != "range_median_m"] + ["cpu_s"]:
+        r, s_ = R.summarize(real.get(k, [])), R.summarize(sim.get(k, []))
+        lines.append(f"| {LABELS[k]} | {fmt(k, r)} | {fmt(k, s_)} | {verdict(r, s_)} |")
     return "\n".join(lines)
 
 
@@ -278,6 +339,8 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2,3")
     ap.add_argument("--docs", type=Path, default=None)
     ap.add_argument("--with-real", type=Path, default=None)
+    ap.add_argument("--only", choices=["sensors"], default=None, help="only the per-sensor tables (no effects, no "
+                    "pictures)")
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",")]
     root = shared_data()
@@ -285,19 +348,26 @@ def main() -> None:
         raise SystemExit(f"no real frames under {root}; set OREOS_SHARED_DATA")
     t0 = time.perf_counter()
     kitti = kitti_case(root)
-    eff, sims = effects_table(kitti, seeds)
     cases = [kitti, mulran_case(root, "os1-64"), mulran_case(root, "os1-64-mulran"), hdl32_case(root)]
-    other, after = other_effects_table({c.sensor: c for c in cases}, seeds)
-    eff += "\n\nEffects for other sensors (their presets carry what the effect adds; all other effects on):\n\n" + other
-    tables = [sensor_table(kitti, sims[-1][1])] + [
-        sensor_table(c, after[c.sensor] if c.sensor in after else sim_figures(c, seeds, Realism())) for c in cases[1:]]
-    head = (f"Made by `.venv/bin/python scripts/realism.py --seeds {a.seeds} --docs docs/realism.md` in "
+    if a.only is None:
+        eff, sims = effects_table(kitti, seeds)
+        other, after = other_effects_table({c.sensor: c for c in cases}, seeds)
+        eff += "\n\nEffects for other sensors (their presets carry what the effect adds; all other effects on):\n\n" + other
+        after[kitti.sensor] = sims[-1][1]
+    else:
+        eff, after = "", {}
+    tables = [sensor_table(c, after[c.sensor] if c.sensor in after else sim_figures(c, seeds, Realism()))
+              for c in cases] + [avia_table(avia_case(root), seeds)]
+    only = f" --only {a.only}" if a.only else ""
+    head = (f"Made by `.venv/bin/python scripts/realism.py --seeds {a.seeds}{only} --docs docs/realism.md` in "
             f"{time.perf_counter() - t0:.0f} s (simulator digest `{digest()}`; worlds {a.seeds}; every cell the "
             f"median with the min-max spread in brackets).")
     print(head, eff, *tables, sep="\n\n")
     if a.docs:
-        write_section(a.docs, "effects", head + "\n\n" + eff)
+        if a.only is None:
+            write_section(a.docs, "effects", head + "\n\n" + eff)
         write_section(a.docs, "sensors", head + "\n\n" + "\n\n".join(tables))
+    if a.docs and a.only is None:
         sim, _, _ = simulate_case(kitti, seeds[0], Realism())
         img = a.docs.parent / "img"
         names = [f"simulated HDL-64E at KITTI 00 frame {f}, world seed {seeds[0]}" for f in KITTI_SIM_FRAMES[6:10]]

@@ -180,3 +180,77 @@ def summarize(values: list[float]) -> tuple[float, float, float, int]:
     if not len(v):
         return (float("nan"),) * 3 + (0,)
     return float(np.median(v)), float(v.min()), float(v.max()), len(v)
+
+
+# --- a limited-field sensor (Livox Avia) against keyframes its SLAM thinned out ---------------------------------
+
+FOV_RANGE_BINS_M = (0.0, 3.0, 5.0, 10.0, 20.0, 40.0, 500.0)
+FOV_FIGURES: tuple[str, ...] = ("points", "fov_covered", "above_horizon", "range_median_m") + tuple(
+    f"range_{a:g}_{b:g}" for a, b in zip(FOV_RANGE_BINS_M[:-1], FOV_RANGE_BINS_M[1:]))
+"""The figures of :func:`fov_figures`."""
+
+
+def keep_every(points: np.ndarray, n: int) -> np.ndarray:
+    """Every ``n``-th point in the scan's own (time) order, from the first: a LiDAR-inertial odometry's point
+    filter (FAST-LIO's ``point_filter_num``), which thins a scan by angle, not by a voxel grid."""
+    if n < 1:
+        raise ValueError(f"keep every n-th point: n must be >= 1, got {n}")
+    return points[::n]
+
+
+def angular_spacing_deg(points: np.ndarray) -> float:
+    """Median angle between a point's direction and its nearest neighbour's, seen from the sensor [deg].
+
+    A voxel grid leaves points about a voxel apart at every range; thinning by angle (:func:`keep_every`)
+    leaves them a fixed angle apart: this figure says how far apart, whatever the range."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points[:, :3], np.float64)
+    r = np.linalg.norm(p, axis=1)
+    u = p[r > 0] / r[r > 0, None]
+    if len(u) < 2:
+        return float("nan")
+    d, _ = cKDTree(u).query(u, k=2)
+    return float(np.degrees(2.0 * np.arcsin(np.clip(np.median(d[:, 1]) / 2.0, 0.0, 1.0))))
+
+
+def fov_figures(points: np.ndarray, sensor: str | SensorPreset, cell_deg: float = 5.0) -> dict[str, float]:
+    """Every figure of :data:`FOV_FIGURES` for one scan of a limited-field sensor.
+
+    ``fov_covered``: share of the ``cell_deg`` x ``cell_deg`` cells of the sensor's field of view (azimuth and
+    elevation range of its preset) that hold a point; ``above_horizon``: share of the points above the
+    sensor's horizontal plane; ``range_*``: share of the points per range bin (:data:`FOV_RANGE_BINS_M`).
+    """
+    preset = get_sensor(sensor)
+    p = np.asarray(points[:, :3], np.float64)
+    r = np.linalg.norm(p, axis=1)
+    p, r = p[r > 0], r[r > 0]
+    az = np.degrees(np.arctan2(p[:, 1], p[:, 0]))
+    el = np.degrees(np.arcsin(np.clip(p[:, 2] / r, -1.0, 1.0)))
+    n_az = max(int(round(preset.azimuth_span_deg / cell_deg)), 1)
+    n_el = max(int(round(preset.fov_deg / cell_deg)), 1)
+    ia = np.floor((az - preset.azimuth_min_deg) / preset.azimuth_span_deg * n_az).astype(np.int64)
+    ie = np.floor((el - preset.fov_down_deg) / preset.fov_deg * n_el).astype(np.int64)
+    inside = (ia >= 0) & (ia < n_az) & (ie >= 0) & (ie < n_el)
+    cells = np.unique(ia[inside] * n_el + ie[inside])
+    out = {"points": float(len(p)), "fov_covered": float(len(cells) / (n_az * n_el)),
+           "above_horizon": float((p[:, 2] > 0).mean()) if len(p) else float("nan"),
+           "range_median_m": float(np.median(r)) if len(r) else float("nan")}
+    hist, _ = np.histogram(r, bins=FOV_RANGE_BINS_M)
+    for (a, b), v in zip(zip(FOV_RANGE_BINS_M[:-1], FOV_RANGE_BINS_M[1:]), hist / max(len(p), 1)):
+        out[f"range_{a:g}_{b:g}"] = float(v)
+    return out
+
+
+def empty_above_below(points: np.ndarray, sensor: str | SensorPreset, blocked: np.ndarray | None = None
+                      ) -> tuple[float, float]:
+    """Share of empty pixels of the sensor's range image in the rows above and below the horizon (0 deg),
+    leaving out the pixels of ``blocked`` (a ``(rows, cols)`` mask: what the rig hides in every scan)."""
+    preset = get_sensor(sensor)
+    img = project(np.asarray(points, np.float32), preset)
+    centre = preset.fov_up_deg - (np.arange(preset.rows) + 0.5) * (preset.fov_up_deg - preset.fov_down_deg) / preset.rows
+    keep = np.ones(img.shape, bool) if blocked is None else ~blocked
+    empty = img == EMPTY
+    up, down = keep & (centre > 0)[:, None], keep & (centre <= 0)[:, None]
+    return (float(empty[up].mean()) if up.any() else float("nan"),
+            float(empty[down].mean()) if down.any() else float("nan"))
