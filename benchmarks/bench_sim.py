@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from oreos.sim.patterns import pattern_rays
 from oreos.sim.realism import Realism
 from oreos.sim.scenes import first_hits
 from oreos.sim.sessions import SessionRenderer, build_world, make_trajectory, session_specs
@@ -60,7 +61,10 @@ def main() -> None:
     # the bare Embree cast of every ray of one scan (no sensor model)
     T = specs[0].poses[idx[-1]]
     scene = cache.scene_at(T[:3, 3])
-    d = (specs[0].params.directions().astype(np.float64) @ T[:3, :3].T).astype(np.float32)
+    par = specs[0].params
+    d0 = par.directions() if par.pattern == "spinning" else pattern_rays(  # a scan pattern: one frame's rays
+        par.pattern, par.points_per_frame, par.points_per_s, par.pattern_fov_deg, 0.0)
+    d = (d0.astype(np.float64) @ T[:3, :3].T).astype(np.float32)
     o = np.broadcast_to(T[:3, 3], d.shape)
     casts = []
     for _ in range(a.repeats):
