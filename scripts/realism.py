@@ -65,6 +65,8 @@ LABELS: dict[str, str] = {
     "horizon", "range_median_m": "median range [m]", "range_0_3": "range 0-3 m", "range_3_5": "range 3-5 m",
     "range_40_500": "range 40-500 m", "spacing_deg": "angle to the nearest point [deg]",
     "cpu_s": "simulation CPU s a scan (median, this run)",
+    "surface_holes": "holes inside one surface (an empty pixel between two returns of one range)",
+    "empty_below_uncut": "empty pixels below the horizon, before the near points are cut",
 }
 AVIA_FRAMES = tuple(range(0, 390, 13))
 """Poses of the simulated loop the Avia is cast at (30 a world)."""
@@ -135,8 +137,10 @@ def hdl32_case(root: Path) -> Case:
     return Case("hdl32", "HDL-32E pair + NCLT", scans, np.asarray(xy))
 
 
-def simulate_case(case: Case, seed: int, realism: Realism) -> tuple[list[np.ndarray], np.ndarray, list[float]]:
-    """Simulated scans of the case's sensor in the world of ``seed``, their positions and render times."""
+def simulate_case(case: Case, seed: int, realism: Realism, uncut: list[np.ndarray] | None = None
+                  ) -> tuple[list[np.ndarray], np.ndarray, list[float]]:
+    """Simulated scans of the case's sensor in the world of ``seed``, their positions and render times
+    (``uncut``, if given, gets the scans before their near points are cut)."""
     from oreos.sim.sessions import SessionRenderer, build_world, make_trajectory, session_specs
     from oreos.sim.trajectory import LoopSpec, Trajectory, route_of
 
@@ -158,6 +162,8 @@ def simulate_case(case: Case, seed: int, realism: Realism) -> tuple[list[np.ndar
         t0 = time.process_time()
         pts = rend.render(0, f)
         times.append(time.process_time() - t0)
+        if uncut is not None:
+            uncut.append(pts)
         if case.near_crop_m:
             pts = pts[np.linalg.norm(pts[:, :3], axis=1) >= case.near_crop_m]
         scans.append(R.keep_every(pts, case.keep_every))
@@ -175,16 +181,22 @@ def figures(scans: list[np.ndarray], xy: np.ndarray, sensor: str, never: np.ndar
     if never is not None:
         ab = [R.empty_above_below(s, sensor, never) for s in scans]
         out["empty_above"], out["empty_below"] = [a for a, _ in ab], [b for _, b in ab]
+        out["surface_holes"] = [R.surface_holes(s, sensor, never) for s in scans]
     return out
 
 
 def sim_figures(case: Case, seeds: list[int], realism: Realism) -> dict[str, list[float]]:
     acc: dict[str, list[float]] = {}
     for seed in seeds:
-        scans, xy, times = simulate_case(case, seed, realism)
+        uncut: list[np.ndarray] | None = [] if case.never is not None else None
+        scans, xy, times = simulate_case(case, seed, realism, uncut)
         for k, v in figures(scans, xy + 1e5 * seed, case.sensor, case.never).items():  # worlds never pair
             acc.setdefault(k, []).extend(v)
         acc.setdefault("render_s", []).extend(times)
+        acc.setdefault("world", []).extend([float(seed)] * len(scans))
+        if uncut is not None:
+            acc.setdefault("empty_below_uncut", []).extend(R.empty_above_below(s, case.sensor, case.never)[1]
+                                                           for s in uncut)
     return acc
 
 
@@ -209,10 +221,17 @@ def sensor_table(case: Case, sim: dict[str, list[float]]) -> str:
             if case.near_crop_m else "")
     lines = [f"#### `{case.sensor}` against {case.real_name} ({len(case.real)} real frames{crop})", "",
              "| figure | real | simulated | inside real spread? |", "|---|---|---|---|"]
-    extra = ["empty_above", "empty_below"] if case.never is not None else []
+    extra = ["empty_above", "empty_below", "empty_below_uncut", "surface_holes"] if case.never is not None else []
     for k in list(R.FIGURES) + ["sc_near", "sc_far"] + extra:
         r, s = R.summarize(real.get(k, [])), R.summarize(sim.get(k, []))
         lines.append(f"| {LABELS[k]} | {fmt(k, r)} | {fmt(k, s)} | {verdict(r, s)} |")
+    if case.never is not None and sim.get("world"):
+        w = np.asarray(sim["world"])
+        per = [(int(s), *(float(np.median(np.asarray(sim[k])[w == s])) for k in ("points", "empty")))
+               for s in sorted(set(w.tolist()))]
+        lines += ["", f"The last four rows leave out the {case.never.mean():.1%} of the image that no real frame "
+                  "fills. The median of each world: " + "; ".join(f"world {s}: {p:,.0f} points, {e:.3f} empty"
+                                                                    for s, p, e in per) + "."]
     return "\n".join(lines)
 
 

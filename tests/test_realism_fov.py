@@ -51,3 +51,15 @@ def test_empty_above_and_below_the_horizon_leave_out_the_blocked_pixels():
     blocked = np.zeros((4, 4), bool)
     blocked[2] = True  # the row of -0.5 deg: the rig
     assert R.empty_above_below(pts, tiny, blocked) == pytest.approx((7 / 8, 2 / 4))
+
+
+def test_surface_holes_count_a_dropped_return_inside_a_wall_not_the_sky_above_it():
+    # one column of 6 rows (centres +2.5 .. -2.5 deg): a wall 10 m away in rows 2-5 with row 3 dropped;
+    # rows 0-1 are sky. The only hole is row 3, of the 4 rows that have a neighbour on both sides.
+    col = SensorPreset(name="col", rows=6, cols=1, fov_up_deg=3.0, fov_down_deg=-3.0, max_range_m=100.0)
+    el = np.array([0.5, -1.5, -2.5])  # rows 2, 4, 5
+    pts = _at(np.zeros(3), el, 10.0 / np.cos(np.radians(el)))
+    assert R.surface_holes(pts, col) == pytest.approx(1 / 4)
+    blocked = np.zeros((6, 1), bool)
+    blocked[3] = True
+    assert R.surface_holes(pts, col, blocked) == 0.0

@@ -254,3 +254,17 @@ def empty_above_below(points: np.ndarray, sensor: str | SensorPreset, blocked: n
     up, down = keep & (centre > 0)[:, None], keep & (centre <= 0)[:, None]
     return (float(empty[up].mean()) if up.any() else float("nan"),
             float(empty[down].mean()) if down.any() else float("nan"))
+
+
+def surface_holes(points: np.ndarray, sensor: str | SensorPreset, blocked: np.ndarray | None = None) -> float:
+    """Share of the pixels of the sensor's range image (but ``blocked``) that are empty between two returns of one
+    surface: the pixels above and below it in its column return, at ranges within 10 % + 0.3 m of each other.
+    A dark or specular patch (a window, a black car) drops such returns; the sky or the cut of near points
+    leaves whole regions empty, not holes."""
+    preset = get_sensor(sensor)
+    img = project(np.asarray(points, np.float32), preset)
+    up, mid, dn = img[:-2], img[1:-1], img[2:]
+    both = (up != EMPTY) & (dn != EMPTY)
+    hole = (mid == EMPTY) & both & (np.abs(up - dn) < 0.1 * np.maximum(up, dn) + 0.3)
+    keep = np.ones(mid.shape, bool) if blocked is None else ~blocked[1:-1]
+    return float(hole[keep].mean()) if keep.any() else float("nan")
