@@ -31,8 +31,11 @@ install-baselines: $(VENV)/.baselines
 demo: $(STAMP)
 	$(BIN)/oreos demo --out demo_out
 
+# Two test processes (pytest-xdist; a file's tests stay in one, in order: the README's blocks build on each
+# other); PYTEST_ARGS= runs them in this process alone.
+PYTEST_ARGS ?= -n 2 --dist loadfile
 test: $(VENV)/.baselines
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 # The learning benchmark (docs/results.md): `benchmark` is the full run that writes the page,
 # `benchmark-quick` the few-minute check CI runs (its page stays in out/). Both need the baselines extra (FPFH).
