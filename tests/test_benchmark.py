@@ -243,3 +243,15 @@ def test_sensor_modes_have_a_world_for_each_family():
         sensors = [w.sensor for w in MODES[mode].worlds]
         assert sensors == ["vlp16", "os1-64", "os0-64", "avia"]
         assert all(w.sessions == 2 for w in MODES[mode].worlds)
+
+
+def test_a_limited_field_of_view_world_keeps_its_queries_heading_and_the_page_says_so():
+    from oreos.evaluation.benchmark_worlds import queries_turned
+
+    assert [queries_turned(w) for w in MODES["sensors"].worlds] == [True, True, True, False]  # the Avia's kept
+    assert all(queries_turned(w) for w in MODES["full"].worlds)
+    res = _result(0.9, 0.6, 0.8, 0.8)
+    assert "except on" not in markdown(res, "oreos benchmark", {})
+    res["worlds"]["w"]["queries_turned"] = False
+    assert "turned to a random heading (its own seed), except on w: a limited field of view" in markdown(
+        res, "oreos benchmark", {})

@@ -98,6 +98,16 @@ def _retrieval_table(rows: dict[str, dict[str, dict[str, float]]], conds: list[s
     return lines
 
 
+def _unturned(result: dict[str, Any]) -> str:
+    """The page's note on the worlds whose queries keep their own heading (a limited field of view)."""
+    kept = [w for w, info in result.get("worlds", {}).items() if info.get("queries_turned") is False]
+    if not kept:
+        return ""
+    return (f", except on {', '.join(kept)}: a limited field of view turned is no scan its sensor could make (the "
+            "localizer refuses it as another sensor's), so those queries keep the heading they were driven at, each "
+            "way round the loop")
+
+
 def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> str:
     conds = list(result["conditions"])
     m = result["machine"]
@@ -114,7 +124,7 @@ def markdown(result: dict[str, Any], command: str, figures: dict[str, str]) -> s
         f"{', '.join(f'{x:.2f}' for x in result.get('load_average_end') or [])}; torch uses 1 thread",
         f"- simulator: SHA-256 of `src/oreos/sim/*.py` and `src/oreos/sensors/presets.py` `{result['simulator_sha256'][:16]}...`",
         f"- a retrieved place within {result['positive_radius_m']:g} m of the query is a true match; every query is "
-        "turned to a random heading (its own seed); `rerank`: the first "
+        "turned to a random heading (its own seed)" + _unturned(result) + "; `rerank`: the first "
         f"{result['rerank']} places by `v`, re-ranked by the peak circular correlation of `w` (`oreos.localization.retrieval`)",
         "- rows: each shipped model, the same architecture at random initialisation (seeds 0 and 1: the control), "
         + (", ".join(f"`{k}`" for k in result.get("baselines", {})) + " (baselines, shipped weights), "

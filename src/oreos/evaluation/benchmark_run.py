@@ -37,7 +37,14 @@ from oreos.evaluation.benchmark import (
 )
 from oreos.evaluation.benchmark_pose import fpfh_available, pose_table
 from oreos.evaluation.benchmark_real import REAL_HEADINGS_DEG, real_cases
-from oreos.evaluation.benchmark_worlds import MODES, POSITIVE_RADIUS_M, ensure_world, simulator_digest, world_split
+from oreos.evaluation.benchmark_worlds import (
+    MODES,
+    POSITIVE_RADIUS_M,
+    ensure_world,
+    queries_turned,
+    simulator_digest,
+    world_split,
+)
 from oreos.evaluation.damage import Condition, for_beams, get_conditions
 from oreos.evaluation.protocols import EvalSplit, rotated_query_pose
 from oreos.geometry import wrap_deg, yaw_deg_of
@@ -94,12 +101,13 @@ PREPARED = "places prepared"
 
 
 def localize_world(split: EvalSplit, row: ModelRow, conditions: list[Condition], n_queries: int,
-                   world: str, *, prepared: bool = False) -> dict[str, dict[str, float]]:
+                   world: str, *, prepared: bool = False, turn: bool = True) -> dict[str, dict[str, float]]:
     """The :class:`~oreos.localization.localizer.Localizer` of ``row``'s model on ``n_queries`` queries per condition.
 
     Default config: places are prepared for ICP when first tried (a bounded cache, the first candidate in a
     helper thread). ``prepared``: every place prepared before the first query and no helper thread: the
     localization itself on one core, as a service that preloads its map (``oreos serve --preload``) runs it.
+    ``turn``: each query turned to a random heading; else as its sensor saw it (a limited field of view).
     """
     from oreos.localization.localizer import Localizer, LocalizerConfig
     from oreos.map.place_map import PlaceMap
@@ -114,7 +122,8 @@ def localize_world(split: EvalSplit, row: ModelRow, conditions: list[Condition],
     for c in conditions:
         records = []
         for qi in qs:
-            pts, heading = damaged_query(split.read(split.query_refs[qi]), c, query_seed(world, c.name, int(qi)))
+            pts, heading = damaged_query(split.read(split.query_refs[qi]), c, query_seed(world, c.name, int(qi)),
+                                         None if turn else 0.0)
             res = loc.localize(pts)
             T_true = rotated_query_pose(split.query_poses[qi], heading)
             right = False
@@ -198,7 +207,11 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
     all_conds = conds
     for w in worlds:
         t0 = time.time()
-        conds = for_beams(all_conds, get_sensor(w.sensor).beam_elevations())  # rings_half: this world's rings
+        world_sensor = get_sensor(w.sensor)
+        conds = for_beams(all_conds, world_sensor.beam_elevations())  # rings_half: this world's rings
+        # a limited field of view turned is no scan its sensor could make (the localizer refuses it, rightly):
+        # such a world's queries keep the heading they were driven at (each way round the loop)
+        turn = queries_turned(w)
         path, info = ensure_world(w, data_root, workers=workers,
                                   progress=(lambda d, t, _n=w.name: progress(f"simulate {_n}", d, t)) if progress else None)
         split = world_split(path, max_queries=spec.max_queries, name=w.name)
@@ -212,7 +225,8 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                 progress(f"prepare {_n}", done[0], _t)
 
         data = prepare_world(split, conds, sensor=rows[0].model.config.sensor,
-                             max_range_m=float(rows[0].model.config.max_range_m), sc=sc, world=w.name, on_step=step)
+                             max_range_m=float(rows[0].model.config.max_range_m), sc=sc, world=w.name, on_step=step,
+                             headings_deg=None if turn else np.zeros(len(split.query_refs)))
         if progress:
             progress(f"rank {w.name}", 0, 1)
         result["retrieval"][w.name] = evaluate_world(split, data, rows, sc, conds, rerank_n=rerank_n)
@@ -224,6 +238,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
             result["poses"][w.name] = pose_table(split, models[default_label], default_label, pose_conds,
                                                  spec.pose_queries, w.name, with_fpfh=with_fpfh)
         result["worlds"][w.name] = {**info, "description": w.description, "map_places": len(split.map_refs),
+                                    "queries_turned": turn,
                                     "queries": len(split.query_refs), "query_candidates": split.candidate_queries,
                                     "queries_with_match": split.selected_queries}
         if localize:
@@ -234,10 +249,10 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                     if progress:
                         progress(f"localize {w.name} {row.label}", 0, 1)
                     result["localization"][w.name][row.label] = localize_world(split, row, loc_conds,
-                                                                               spec.localize_queries, w.name)
+                                                                               spec.localize_queries, w.name, turn=turn)
                     if row.label == default_label:
                         result["localization"][w.name][f"{row.label} ({PREPARED})"] = localize_world(
-                            split, row, loc_conds, spec.localize_queries, w.name, prepared=True)
+                            split, row, loc_conds, spec.localize_queries, w.name, prepared=True, turn=turn)
         result["worlds"][w.name]["seconds"] = round(time.time() - t0, 1)
     conds = all_conds
     for case in real_cases(shared) if shared is not None else []:

@@ -68,6 +68,14 @@ class WorldSpec:
                     density=self.density, max_frames=self.max_frames, sensor=self.sensor)
 
 
+def queries_turned(spec: WorldSpec) -> bool:
+    """Whether a world's queries are turned to random headings: only where its sensor sees all around (a limited
+    field of view turned is no scan that sensor could make; its queries keep the heading they were driven at)."""
+    from oreos.sensors.lookup import get_sensor
+
+    return bool(get_sensor(spec.sensor).full_circle)
+
+
 @dataclass(frozen=True)
 class ModeSpec:
     """A benchmark run: its worlds and how many queries of each are evaluated."""
