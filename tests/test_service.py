@@ -763,7 +763,15 @@ def test_connections_beyond_the_cap_are_closed_and_a_full_server_answers_503(str
         held = [_raw(srv) for _ in range(3)]
         at_cap = _raw(srv)  # the 4th: open, but a request on it finds the server full
         at_cap.sendall(b"GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
-        assert at_cap.recv(65536).startswith(b"HTTP/1.1 503 ")
+        answer = at_cap.recv(65536)
+        while not answer.endswith(b"}"):  # the body may come in a packet of its own
+            more = at_cap.recv(65536)
+            assert more, answer
+            answer += more
+        assert answer.startswith(b"HTTP/1.1 503 ") and b"retry-after: 1" in answer.lower()
+        head, _, body = answer.partition(b"\r\n\r\n")
+        assert b"application/json" in head and json.loads(body) == {  # the service's own error, not uvicorn's text
+            "error": "the server holds 4 open connections, the most allowed; retry later", "status": "busy"}
         _wait_for(lambda: _closed_by_server(at_cap), "the full server closed it")
         _wait_for(lambda: len(srv._server.server_state.connections) == 3, "the 503 connection gone")
         filler = _raw(srv)  # 4 open again

@@ -15,12 +15,16 @@ closed at once. The body has a deadline of its own, in the app
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
+import math
 import time
 from typing import Any, ClassVar
 
 import h11
 from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from oreos.service.errors import Busy
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +45,23 @@ class LimitedH11Protocol(H11Protocol):
         self._header_timer: asyncio.TimerHandle | None = None
         self._waits = 0
         """Counts the waits for a request's headers, so that a timer of an earlier one does nothing."""
+        self._app = self.app
+        self.app = self._app_or_full  # uvicorn calls self.app for each request of this connection
+
+    async def _app_or_full(self, scope: Any, receive: Any, send: Any) -> None:
+        """The app, or, while the server holds the most connections allowed, the service's JSON 503 (uvicorn's
+        own ``limit_concurrency`` answered in plain text, unlike every other error of the service)."""
+        cap = self.max_connections
+        if cap is None or scope.get("type") != "http" or len(self.connections) < cap:
+            await self._app(scope, receive, send)
+            return
+        body = json.dumps({"error": f"the server holds {cap} open connections, the most allowed; retry later",
+                           "status": Busy.word}).encode()
+        await send({"type": "http.response.start", "status": Busy.http_status,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                                (b"retry-after", str(math.ceil(Busy.retry_after_s or 1.0)).encode()),
+                                (b"connection", b"close")]})
+        await send({"type": "http.response.body", "body": body, "more_body": False})
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)

@@ -10,9 +10,9 @@ exit) ends in :meth:`LocalizationService.close`, which removes the workers'
 scratch folders (``/dev/shm/oreos-serve-PID-*``).
 
 The connections run :mod:`oreos.service.connections` (a deadline for a
-request's headers, a cap on open connections) with uvicorn's own limits:
-``timeout_keep_alive``, ``limit_concurrency``, h11's largest header; the
-body's deadline is the app's.
+request's headers, a cap on open connections, answered with the service's
+JSON 503 at the cap) with uvicorn's own limits: ``timeout_keep_alive``, h11's
+largest header; the body's deadline is the app's.
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ def _uvicorn_config(service: LocalizationService, log_level: str) -> uvicorn.Con
     return uvicorn.Config(create_app(service), http=limited_protocol(cfg.header_timeout_s, cfg.max_connections),
                           log_level=log_level, access_log=False, lifespan="on",
                           timeout_graceful_shutdown=int(GRACE_S), timeout_keep_alive=cfg.keep_alive_s,
-                          limit_concurrency=cfg.max_connections, h11_max_incomplete_event_size=1024 * cfg.max_header_kb,
+                          limit_concurrency=None, h11_max_incomplete_event_size=1024 * cfg.max_header_kb,
                           server_header=False)
 
 
