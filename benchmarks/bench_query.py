@@ -11,7 +11,8 @@
 * **Queries**: session 01 (another drive of the same route), ``--queries`` scans spread evenly, in driving order;
   a success is *right* within 2 m and 5 deg of the truth, else a *wrong* success.
 * **Methods**, each query through each in turn (each first as often): the localizer (``oreos``), optionally the
-  same map with its stored spectra hidden (``--layout2``: a map made before them), and Scan Context + the same ICP
+  same map with its stored spectra hidden (``--layout2``: a map made before them), or with its stored covariances
+  hidden (``--layout3``: each place's covariances estimated when it is prepared), and Scan Context + the same ICP
   (``scancontext+icp``: Scan Context's top candidate and yaw, then the localizer's own target preparation, cache and
   VGICP from that yaw, one try, a success at the localizer's ``min_fitness``; its own cache, so that neither method
   finds places the other prepared).
@@ -124,6 +125,10 @@ def run(args: argparse.Namespace) -> dict:
         old = Localizer.load(map_dir, runtime=args.runtime)
         old.map.w_rfft = None  # a map made before layout 3
         methods["oreos, no stored spectra"] = old.localize
+    if args.layout3:
+        no_normals = Localizer.load(map_dir, runtime=args.runtime)
+        no_normals.map.cloud_normals = None  # a map made before layout 4: covariances estimated per place
+        methods["oreos, no stored covariances"] = no_normals.localize
     sc = ScanContextICP(Localizer.load(map_dir, runtime=args.runtime), seq0)
     methods["scancontext+icp"] = sc.localize
     queries = open_dataset(seq1)
@@ -205,6 +210,7 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=500)
     ap.add_argument("--one-core", action="store_true", help="pin the process to one core")
     ap.add_argument("--layout2", action="store_true", help="also the same map with its stored spectra hidden")
+    ap.add_argument("--layout3", action="store_true", help="also the same map with its stored covariances hidden")
     ap.add_argument("--runtime", choices=("auto", "onnx", "torch"), default="auto",
                     help="the network's runtime (auto: ONNX for the shipped model)")
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
