@@ -25,9 +25,14 @@ SIM = ["--trajectory", "loop", "--loop-length", "120", "--loop-poses", "10", "--
        "--workers", "2"]
 
 
+# Ctrl-C as a terminal delivers it: SIGINT at its default in the command, whatever this process inherited (a
+# shell's background job, and everything it starts, ignores SIGINT: then Python installs no KeyboardInterrupt)
+_DEFAULT_SIGINT = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])"
+
+
 def start(args: list[str], cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(OREOS), *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    return subprocess.Popen([sys.executable, "-c", _DEFAULT_SIGINT, str(OREOS), *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
 def run_whole(args: list[str], cwd: Path) -> float:
