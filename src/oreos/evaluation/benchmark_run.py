@@ -204,11 +204,9 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
     worlds = spec.worlds if sensor is None else tuple(dataclasses.replace(w, sensor=sensor) for w in spec.worlds)
     if sensor is not None:
         result["sensor"] = sensor
-    all_conds = conds
     for w in worlds:
         t0 = time.time()
-        world_sensor = get_sensor(w.sensor)
-        conds = for_beams(all_conds, world_sensor.beam_elevations())  # rings_half: this world's rings
+        world_conds = for_beams(conds, get_sensor(w.sensor).beam_elevations())  # rings_half: this world's rings
         # a limited field of view turned is no scan its sensor could make (the localizer refuses it, rightly):
         # such a world's queries keep the heading they were driven at (each way round the loop)
         turn = queries_turned(w)
@@ -224,14 +222,14 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
             if progress:
                 progress(f"prepare {_n}", done[0], _t)
 
-        data = prepare_world(split, conds, sensor=rows[0].model.config.sensor,
+        data = prepare_world(split, world_conds, sensor=rows[0].model.config.sensor,
                              max_range_m=float(rows[0].model.config.max_range_m), sc=sc, world=w.name, on_step=step,
                              headings_deg=None if turn else np.zeros(len(split.query_refs)))
         if progress:
             progress(f"rank {w.name}", 0, 1)
-        result["retrieval"][w.name] = evaluate_world(split, data, rows, sc, conds, rerank_n=rerank_n)
+        result["retrieval"][w.name] = evaluate_world(split, data, rows, sc, world_conds, rerank_n=rerank_n)
         del data
-        pose_conds = [c for c in conds if c.name in spec.pose_conditions]
+        pose_conds = [c for c in world_conds if c.name in spec.pose_conditions]
         if pose_conds and spec.pose_queries:
             if progress:
                 progress(f"poses {w.name}", 0, 1)
@@ -242,7 +240,7 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                                     "queries": len(split.query_refs), "query_candidates": split.candidate_queries,
                                     "queries_with_match": split.selected_queries}
         if localize:
-            loc_conds = [c for c in conds if c.name in spec.localize_conditions]
+            loc_conds = [c for c in world_conds if c.name in spec.localize_conditions]
             result["localization"][w.name] = {}
             for row in rows:
                 if row.label == default_label or (row.control and row.arch == rows[0].arch and row.label.endswith("-0")):
@@ -254,7 +252,6 @@ def run_benchmark(mode: str, data_root: Path, models: dict[str, Any], *, shared:
                         result["localization"][w.name][f"{row.label} ({PREPARED})"] = localize_world(
                             split, row, loc_conds, spec.localize_queries, w.name, prepared=True, turn=turn)
         result["worlds"][w.name]["seconds"] = round(time.time() - t0, 1)
-    conds = all_conds
     for case in real_cases(shared) if shared is not None else []:
         real = case.split
         if progress:

@@ -319,11 +319,12 @@ class PlaceMap:
                                    search.kind == "exact" and len(self) >= AUTO_APPROX_MIN_PLACES):
             search = None  # another kind asked for, or an exact index in memory where auto wants IVF
         search = search or DescriptorIndex(self.v, index)
-        return write_map_folder(path, self._arrays(), search, sensor=self.sensor, model_input=self.model_input,
+        arrays = self._arrays()
+        return write_map_folder(path, arrays, search, sensor=self.sensor, model_input=self.model_input,
                                 model=self.model,
                                 cloud_voxel_m=self.cloud_voxel_m, sessions=self.sessions,
                                 build={k: v for k, v in self.info.items() if k != "path"}, force=force,
-                                normals_neighbors=self.normals_neighbors if NORMALS_ARRAY in self._arrays() else None)
+                                normals_neighbors=self.normals_neighbors if NORMALS_ARRAY in arrays else None)
 
     @classmethod
     def read_manifest(cls, path: str | Path) -> dict[str, Any]:

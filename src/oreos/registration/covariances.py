@@ -6,7 +6,7 @@ small_gicp's covariance of a point (``estimate_covariances``, GICP/VGICP) is the
 zero last row and column, or the identity where too few neighbours were found: three numbers a point, whatever
 its sign. :func:`stored_normals` computes them (``int16``, ``n * 32767``; ``(0, 0, 0)`` for an identity) and
 :func:`covariances_from_normals` turns them back into covariances, within 1e-4 of the estimated ones
-(``tests/test_icp_stored_covariances.py``).
+(``tests/test_map_normals.py``).
 
 small_gicp 1.0.1 has no call that takes covariances: a ``PointCloud`` is built from points only and its
 covariances are read-only copies. But the cloud a ``PointCloud(points)`` makes already holds a covariance a
