@@ -107,6 +107,28 @@ def test_image_rings_match_the_point_damage():
     assert np.array_equal(damaged, want)
 
 
+def test_another_lidars_rings_in_the_model_image():
+    """A VLP-16 seen through the HDL-64E image (the shipped models' input): zeroing the model-image rows of the
+    VLP-16's odd beams equals projecting the VLP-16 scan without them; the HDL-64E's own rows would not."""
+    vlp = get_sensor("vlp16")
+    elev = np.radians(vlp.beam_elevations().astype(np.float64))
+    az = np.radians((np.arange(900) + 0.5) * 0.4)
+    E, A = np.meshgrid(elev, az, indexing="ij")
+    r = 15.0
+    pts = np.stack([r * np.cos(E) * np.cos(A), r * np.cos(E) * np.sin(A), r * np.sin(E), np.ones_like(E)], -1)
+    pts, beam = pts.reshape(-1, 4).astype(np.float32), np.repeat(np.arange(len(elev)), 900)
+    rows = beam_rows(vlp, HDL64)
+    assert len(rows) == 16 and np.all(np.diff(rows) >= 0) and rows.max() <= 63
+    img = to_uint16(project(pts, HDL64), HDL64.max_range_m)
+    aug = DamageAugment.for_sensor(HDL64, 1.0, ("rings",))
+    offset = int(np.random.default_rng(4).integers(2))
+    want = to_uint16(project(pts[beam % 2 == offset], HDL64), HDL64.max_range_m)
+    assert np.array_equal(aug.apply_one(img, "rings", np.random.default_rng(4), rows), want)
+    assert not np.array_equal(aug.apply_one(img, "rings", np.random.default_rng(4)), want)
+    batch, kinds = aug(np.stack([img, img]), np.random.default_rng(5), [rows, beam_rows(HDL64)])
+    assert (kinds == 0).all() and not np.array_equal(batch[0], batch[1])
+
+
 def test_image_damage_kinds():
     img = to_uint16(project(synthetic_scan(60000, seed=5), HDL64), HDL64.max_range_m)
     aug = DamageAugment.for_sensor(HDL64, 1.0)

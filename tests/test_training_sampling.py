@@ -43,6 +43,30 @@ def test_positives_within_radius_same_world():
     assert 0.3 < cross < 0.9
 
 
+def test_limited_field_positives_face_the_same_way():
+    """Session 1 of line_pool drives the other way (yaw 180): with a 35 deg limit (a Livox Avia's half field)
+    no positive is one of them; scans without a limit (a spinning LiDAR's) keep every positive."""
+    pool = line_pool(worlds=1)
+    free = TripletSampler(pool, 1.5, (2.0, 5.0), cross_session_prob=0.5)
+    spinning = len(pool) // 4
+    limit = np.full(len(pool), 35.0)
+    limit[:spinning] = np.inf
+    limited = TripletSampler(pool, 1.5, (2.0, 5.0), cross_session_prob=0.5, positive_max_yaw_deg=limit)
+    yaw = pool.yaw_deg()
+    for a in range(len(pool)):
+        if a < spinning:
+            assert np.array_equal(limited.positives[a], free.positives[a])
+        else:
+            turned = np.abs((yaw[free.positives[a]] - yaw[a] + 180.0) % 360.0 - 180.0) > 35.0
+            assert turned.any()  # the other session passes within 0.3 m, facing the other way
+            assert np.array_equal(limited.positives[a], free.positives[a][~turned])
+    t = limited.sample(np.random.default_rng(1), 400, hard=False)
+    late = t.anchor >= spinning
+    assert late.any() and (pool.session[t.anchor][late] == pool.session[t.positive][late]).all()
+    with pytest.raises(ConfigError, match="one value a scan"):
+        TripletSampler(pool, 1.5, positive_max_yaw_deg=np.ones(3))
+
+
 def test_stage1_negatives_outside_radius():
     pool = line_pool()
     sampler = TripletSampler(pool, 1.5)

@@ -53,6 +53,42 @@ def tiny_set(seed: int = 0) -> TrainingSet:
     return TrainingSet(seqs, [0, 0])
 
 
+def test_several_lidars_in_one_training_set(tmp_path):
+    """Each sequence's own LiDAR: its beam rows reach the rings damage of its anchors, a limited field of view
+    limits its positives' yaw; a simulated world's LiDAR comes from its simulation.json."""
+    from oreos.training.augment import DamageAugment
+    from oreos.training.data import lidar_traits, world_lidar
+
+    (tmp_path / "simulation.json").write_text(json.dumps({"kind": "oreos-sim", "sensor": "avia"}))
+    assert world_lidar(tmp_path, []) == "avia"
+    assert world_lidar(tmp_path, [], data_sensor="os1-64") == "os1-64"
+    assert world_lidar(tmp_path / "nothing", []) == "hdl64"
+    rows_avia, yaw_avia = lidar_traits("avia", "hdl64")
+    rows_vlp, yaw_vlp = lidar_traits("vlp16", "hdl64")
+    assert yaw_avia == pytest.approx(35.2) and math.isinf(yaw_vlp) and len(rows_vlp) == 16
+    seqs = world_sessions()
+    with pytest.raises(ConfigError, match="one beam_rows entry per sequence"):
+        TrainingSet(seqs, [0, 0], beam_rows=[rows_vlp])
+    rows = [np.array([1, 3, 5, 7]), np.array([0, 2, 4, 6])]
+    data = TrainingSet(seqs, [0, 0], beam_rows=rows, positive_max_yaw_deg=[math.inf, 35.0])
+    n = len(seqs[0])
+    got = data.scan_beam_rows(np.array([0, n, n - 1]))
+    assert [list(r) for r in got] == [list(rows[0]), list(rows[1]), list(rows[0])]
+    assert list(data.scan_max_yaw_deg()[[0, n]]) == [math.inf, 35.0]
+    sampler = TripletSampler(data.pool, 1.5, (2.0, 5.0), positive_max_yaw_deg=data.scan_max_yaw_deg())
+    for a in range(n, 2 * n):  # session 1 faces 90 deg from session 0: a limited field keeps its own session
+        assert (data.pool.session[sampler.positives[a]] == 1).all()
+    assert any((data.pool.session[sampler.positives[a]] == 1).any() for a in range(n))
+    damage = DamageAugment(prob=1.0, max_range_m=80.0, beam_rows=np.arange(ROWS), kinds=("rings",))
+    b = make_batch(data, sampler, np.random.default_rng(2), 16, hard=False, augment=False, damage=damage)
+    t = sampler.sample(np.random.default_rng(2), 16, hard=False)
+    anchors = b.images[:16, 0].numpy()
+    for k, a in enumerate(t.anchor):
+        own = rows[int(data.sequence_of[a])]  # only rows of the anchor's own LiDAR can have been emptied
+        emptied = (anchors[k] == 0).all(axis=1) & (data.images_u16[a] > 0).any(axis=1)
+        assert set(np.flatnonzero(emptied)) <= set(own.tolist()) and emptied.any()
+
+
 def test_batch_targets_include_augmentation():
     torch.set_num_threads(1)
     data = tiny_set()

@@ -96,7 +96,13 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
         info["data_sensor"] = get_sensor(sensor).name
     if not val:
         train_seqs, val_seqs, info["validation_split"] = _split(train_seqs, train_info, out)
-    train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs])
+    from oreos.training.data import lidar_traits
+
+    lidars = [train_info[g]["sensor"] for _, g in train_seqs]
+    traits = {name: lidar_traits(name, cfg.sensor) for name in set(lidars)}
+    train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs],
+                            beam_rows=[traits[n][0] for n in lidars],
+                            positive_max_yaw_deg=[traits[n][1] for n in lidars])
     trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info, init_weights=init)
     console.print(
         f"training [bold]{cfg.arch}[/] on {len(train_set.pool)} scans of {len(data)} world(s), "

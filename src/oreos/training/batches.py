@@ -23,13 +23,23 @@ from oreos.training.sampling import (
 
 @dataclass
 class TrainingSet:
-    """Cached sequences flattened into one pool; ``group`` ids say which share a world frame."""
+    """Cached sequences flattened into one pool; ``group`` ids say which share a world frame.
+
+    Scans of several LiDARs (all seen through the model's one projection) may carry, one entry a sequence:
+    ``beam_rows``, the model image's row of each beam of the sequence's own LiDAR (the ``rings`` damage of
+    :mod:`oreos.training.augment` empties every other one), and ``positive_max_yaw_deg``, the largest yaw
+    between a scan and its positive (a limited field of view sees nothing of its place when turned round; a
+    spinning LiDAR: ``inf``)."""
 
     sequences: list[CachedSequence]
     groups: list[int]
+    beam_rows: list[np.ndarray] | None = None
+    positive_max_yaw_deg: list[float] | None = None
     images_u16: np.ndarray = field(init=False)
     pool: ScanPool = field(init=False)
     offsets: np.ndarray = field(init=False)
+    sequence_of: np.ndarray = field(init=False)
+    """(N,) the sequence of each scan of the pool."""
 
     def __post_init__(self) -> None:
         if not self.sequences:
@@ -39,13 +49,29 @@ class TrainingSet:
         shapes = {s.images_u16.shape[1:] for s in self.sequences}
         if len(shapes) != 1:
             raise ConfigError(f"all sequences must have the same image size, got {sorted(shapes)}")
+        for name, per_seq in (("beam_rows", self.beam_rows), ("positive_max_yaw_deg", self.positive_max_yaw_deg)):
+            if per_seq is not None and len(per_seq) != len(self.sequences):
+                raise ConfigError(f"one {name} entry per sequence is needed")
         self.images_u16 = np.concatenate([np.asarray(s.images_u16) for s in self.sequences])
         self.offsets = np.cumsum([0] + [len(s) for s in self.sequences])
+        self.sequence_of = np.repeat(np.arange(len(self.sequences)), [len(s) for s in self.sequences])
         self.pool = ScanPool(
             poses=np.concatenate([s.poses for s in self.sequences]).astype(np.float64),
             group=np.concatenate([np.full(len(s), g, np.int64) for s, g in zip(self.sequences, self.groups)]),
             session=np.concatenate([np.full(len(s), k, np.int64) for k, s in enumerate(self.sequences)]),
         )
+
+    def scan_beam_rows(self, index: np.ndarray) -> list[np.ndarray] | None:
+        """The own LiDAR's beam rows of each scan of ``index`` (None: one LiDAR, the damage's default)."""
+        if self.beam_rows is None:
+            return None
+        return [self.beam_rows[int(k)] for k in self.sequence_of[np.asarray(index)]]
+
+    def scan_max_yaw_deg(self) -> np.ndarray | None:
+        """(N,) :attr:`positive_max_yaw_deg` of each scan, or None when no sequence limits it."""
+        if self.positive_max_yaw_deg is None:
+            return None
+        return np.asarray(self.positive_max_yaw_deg, dtype=np.float64)[self.sequence_of]
 
 
 def to_tensor(images_u16: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
@@ -78,7 +104,7 @@ def make_batch(
     shifts = rng.integers(0, cols, size=(3, batch_size)) if augment else np.zeros((3, batch_size), np.int64)
     sources = [data.images_u16[t.anchor], data.images_u16[t.positive], data.images_u16[t.negative]]
     if damage is not None:
-        sources[0] = damage(sources[0], rng)[0]
+        sources[0] = damage(sources[0], rng, data.scan_beam_rows(t.anchor))[0]
     imgs = [roll_images(src, s) for src, s in zip(sources, shifts)]
     delta = relative_yaw_batch_deg(data.pool.poses[t.positive], data.pool.poses[t.anchor])
     target = augmented_yaw_deg(delta, shifts[0], shifts[1], cols)

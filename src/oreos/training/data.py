@@ -10,13 +10,16 @@ hard negatives are only drawn within a world.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.datasets.factory import open_dataset
-from oreos.errors import DatasetError
+from oreos.errors import DatasetError, SensorError
 from oreos.sensors.lookup import get_sensor
 from oreos.training.cache import CachedSequence, cache_dataset
 
@@ -57,6 +60,36 @@ def world_info(path: str | Path, datasets: Sequence[ScanDataset]) -> dict[str, A
     return info
 
 
+def world_lidar(path: str | Path, datasets: Sequence[ScanDataset], data_sensor: str | None = None) -> str:
+    """The LiDAR of a world's scans: the user's ``--sensor``, else the simulator's record (``simulation.json``),
+    else its datasets' own, else the HDL-64E (a KITTI sequence)."""
+    if data_sensor:
+        return get_sensor(data_sensor).name
+    sim = Path(path) / "simulation.json"
+    if sim.is_file():
+        try:
+            name = json.loads(sim.read_text()).get("sensor")
+        except (OSError, json.JSONDecodeError):
+            name = None
+        if isinstance(name, str):
+            try:
+                return get_sensor(name).name
+            except SensorError:
+                pass  # a world of a sensor file no longer there: its datasets' own below
+    own = next((d.sensor for d in datasets if d.sensor), None)
+    return get_sensor(own).name if own else "hdl64"
+
+
+def lidar_traits(lidar: str, image_sensor: str) -> tuple[np.ndarray, float]:
+    """How training treats scans of ``lidar`` seen through ``image_sensor``'s projection: the image row of each
+    of its beams (the ``rings`` damage) and the largest yaw to a positive (half a limited field of view)."""
+    from oreos.training.augment import beam_rows
+
+    own = get_sensor(lidar)
+    max_yaw = math.inf if own.full_circle else 0.5 * own.azimuth_span_deg
+    return beam_rows(own, get_sensor(image_sensor)), max_yaw
+
+
 def load_worlds(
     paths: Sequence[str | Path],
     sensor: str,
@@ -78,8 +111,7 @@ def load_worlds(
     for g, p in enumerate(paths):
         datasets = open_world(p, sensor=data_sensor or preset.name, source=source)
         info = world_info(p, datasets)
-        if data_sensor:
-            info["sensor"] = get_sensor(data_sensor).name
+        info["sensor"] = world_lidar(p, datasets, data_sensor)
         infos.append(info)
         for ds in datasets:
             label = f"{Path(p).name}/{ds.name}"

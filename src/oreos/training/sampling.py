@@ -123,7 +123,10 @@ class TripletSampler:
         hard_ring_m: tuple[float, float] = (2.0, 5.0),
         cross_session_prob: float = 0.5,
         same_world_negative_prob: float = 0.0,
+        positive_max_yaw_deg: np.ndarray | None = None,
     ) -> None:
+        """``positive_max_yaw_deg``: (N,) the largest yaw between each scan and a positive of it (a limited field
+        of view driven the other way sees nothing of the place); None: any yaw."""
         if not 0 < positive_radius_m:
             raise ConfigError(f"positive_radius_m must be > 0, got {positive_radius_m}")
         if not 0 <= hard_ring_m[0] < hard_ring_m[1]:
@@ -138,6 +141,9 @@ class TripletSampler:
         self.members = {int(g): np.flatnonzero(pool.group == g) for g in np.unique(pool.group)}
         xy = pool.xy
         n = len(pool)
+        yaw = pool.yaw_deg()
+        if positive_max_yaw_deg is not None and np.shape(positive_max_yaw_deg) != (n,):
+            raise ConfigError(f"positive_max_yaw_deg must give one value a scan ({n}), got {np.shape(positive_max_yaw_deg)}")
         self.positives: list[np.ndarray] = [np.empty(0, np.int64)] * n
         self.ring: list[np.ndarray] = [np.empty(0, np.int64)] * n
         for g in np.unique(pool.group):
@@ -147,7 +153,11 @@ class TripletSampler:
             outer = tree.query_ball_point(xy[members], self.hard_ring_m[1])
             for local, i in enumerate(members):
                 pos = members[np.asarray(near[local], dtype=np.int64)]
-                self.positives[i] = pos[pos != i]
+                pos = pos[pos != i]
+                if positive_max_yaw_deg is not None and np.isfinite(positive_max_yaw_deg[i]):
+                    turn = np.abs((yaw[pos] - yaw[i] + 180.0) % 360.0 - 180.0)
+                    pos = pos[turn <= positive_max_yaw_deg[i]]
+                self.positives[i] = pos
                 cand = members[np.asarray(outer[local], dtype=np.int64)]
                 d = np.linalg.norm(xy[cand] - xy[i], axis=1)
                 self.ring[i] = cand[(d >= self.hard_ring_m[0]) & (d <= self.hard_ring_m[1])]

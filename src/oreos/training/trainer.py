@@ -99,7 +99,8 @@ class Trainer:
             self.data_info = {**self.data_info, "init_weights": self._init_from(init_weights)}
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.sampler = TripletSampler(train.pool, config.positive_radius_m, tuple(config.hard_negative_ring_m),
-                                      config.cross_session_prob, config.same_world_negative_prob)
+                                      config.cross_session_prob, config.same_world_negative_prob,
+                                      train.scan_max_yaw_deg())
         self.use_yaw = has_yaw(self.model) and config.yaw_weight > 0
         self.use_aligned = config.aligned_weight > 0
         if self.use_aligned and not callable(getattr(self.model, "correlation", None)):
