@@ -59,12 +59,14 @@ def test_several_lidars_in_one_training_set(tmp_path):
     from oreos.training.augment import DamageAugment
     from oreos.training.data import lidar_traits, world_lidar
 
+    from oreos.sensors import get_sensor
+
     (tmp_path / "simulation.json").write_text(json.dumps({"kind": "oreos-sim", "sensor": "avia"}))
-    assert world_lidar(tmp_path, []) == "avia"
-    assert world_lidar(tmp_path, [], data_sensor="os1-64") == "os1-64"
-    assert world_lidar(tmp_path / "nothing", []) == "hdl64"
-    rows_avia, yaw_avia = lidar_traits("avia", "hdl64")
-    rows_vlp, yaw_vlp = lidar_traits("vlp16", "hdl64")
+    assert world_lidar(tmp_path, []).name == "avia"
+    assert world_lidar(tmp_path, [], data_sensor="os1-64").name == "os1-64"
+    assert world_lidar(tmp_path / "nothing", []).name == "hdl64"
+    rows_avia, yaw_avia = lidar_traits(get_sensor("avia"), get_sensor("hdl64"))
+    rows_vlp, yaw_vlp = lidar_traits(get_sensor("vlp16"), get_sensor("hdl64"))
     assert yaw_avia == pytest.approx(35.2) and math.isinf(yaw_vlp) and len(rows_vlp) == 16
     seqs = world_sessions()
     with pytest.raises(ConfigError, match="one beam_rows entry per sequence"):

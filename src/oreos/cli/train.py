@@ -87,8 +87,8 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
         def cb(label: str, done: int, total: int) -> None:
             bar.update(task, total=total, completed=done, info=label)
 
-        train_seqs, train_info = load_worlds(data, cfg.sensor, cache_dir, cb, source=source, data_sensor=sensor)
-        val_seqs, val_info = load_worlds(val or [], cfg.sensor, cache_dir, cb, data_sensor=sensor)
+        train_seqs, train_info, lidars = load_worlds(data, cfg.sensor, cache_dir, cb, source=source, data_sensor=sensor)
+        val_seqs, val_info, _ = load_worlds(val or [], cfg.sensor, cache_dir, cb, data_sensor=sensor)
     info: dict[str, Any] = {"train_worlds": train_info, "val_worlds": val_info, "sensor": cfg.sensor}
     if sensor:
         from oreos.sensors.lookup import get_sensor
@@ -96,13 +96,14 @@ def _train(cfg: Any, data: list[Path], val: list[Path] | None, out: Path, cache_
         info["data_sensor"] = get_sensor(sensor).name
     if not val:
         train_seqs, val_seqs, info["validation_split"] = _split(train_seqs, train_info, out)
+    from oreos.sensors.lookup import get_sensor
     from oreos.training.data import lidar_traits
 
-    lidars = [train_info[g]["sensor"] for _, g in train_seqs]
-    traits = {name: lidar_traits(name, cfg.sensor) for name in set(lidars)}
+    image = get_sensor(cfg.sensor)
+    traits = [lidar_traits(lidar, image) for lidar in lidars]  # one a world
     train_set = TrainingSet([s for s, _ in train_seqs], [g for _, g in train_seqs],
-                            beam_rows=[traits[n][0] for n in lidars],
-                            positive_max_yaw_deg=[traits[n][1] for n in lidars])
+                            beam_rows=[traits[g][0] for _, g in train_seqs],
+                            positive_max_yaw_deg=[traits[g][1] for _, g in train_seqs])
     trainer = Trainer(cfg, train_set, out, val=val_seqs, data_info=info, init_weights=init)
     console.print(
         f"training [bold]{cfg.arch}[/] on {len(train_set.pool)} scans of {len(data)} world(s), "

@@ -21,6 +21,7 @@ from oreos.datasets.base import ScanDataset, sequence_folders
 from oreos.datasets.factory import open_dataset
 from oreos.errors import DatasetError, SensorError
 from oreos.sensors.lookup import get_sensor
+from oreos.sensors.presets import SensorPreset
 from oreos.training.cache import CachedSequence, cache_dataset
 
 ProgressFn = Callable[[str, int, int], None]
@@ -60,11 +61,11 @@ def world_info(path: str | Path, datasets: Sequence[ScanDataset]) -> dict[str, A
     return info
 
 
-def world_lidar(path: str | Path, datasets: Sequence[ScanDataset], data_sensor: str | None = None) -> str:
-    """The LiDAR of a world's scans: the user's ``--sensor``, else the simulator's record (``simulation.json``),
-    else its datasets' own, else the HDL-64E (a KITTI sequence)."""
+def world_lidar(path: str | Path, datasets: Sequence[ScanDataset], data_sensor: str | None = None) -> SensorPreset:
+    """The LiDAR of a world's scans: the user's ``--sensor`` (a preset or a sensor file), else the simulator's
+    record (``simulation.json``), else its datasets' own, else the HDL-64E (a KITTI sequence)."""
     if data_sensor:
-        return get_sensor(data_sensor).name
+        return get_sensor(data_sensor)
     sim = Path(path) / "simulation.json"
     if sim.is_file():
         try:
@@ -73,21 +74,23 @@ def world_lidar(path: str | Path, datasets: Sequence[ScanDataset], data_sensor: 
             name = None
         if isinstance(name, str):
             try:
-                return get_sensor(name).name
+                return get_sensor(name)
             except SensorError:
                 pass  # a world of a sensor file no longer there: its datasets' own below
     own = next((d.sensor for d in datasets if d.sensor), None)
-    return get_sensor(own).name if own else "hdl64"
+    try:
+        return get_sensor(own or "hdl64")
+    except SensorError:
+        return get_sensor("hdl64")
 
 
-def lidar_traits(lidar: str, image_sensor: str) -> tuple[np.ndarray, float]:
+def lidar_traits(lidar: SensorPreset, image_sensor: SensorPreset) -> tuple[np.ndarray, float]:
     """How training treats scans of ``lidar`` seen through ``image_sensor``'s projection: the image row of each
     of its beams (the ``rings`` damage) and the largest yaw to a positive (half a limited field of view)."""
     from oreos.training.augment import beam_rows
 
-    own = get_sensor(lidar)
-    max_yaw = math.inf if own.full_circle else 0.5 * own.azimuth_span_deg
-    return beam_rows(own, get_sensor(image_sensor)), max_yaw
+    max_yaw = math.inf if lidar.full_circle else 0.5 * lidar.azimuth_span_deg
+    return beam_rows(lidar, image_sensor), max_yaw
 
 
 def load_worlds(
@@ -97,8 +100,9 @@ def load_worlds(
     progress: ProgressFn | None = None,
     source: dict[str, Any] | None = None,
     data_sensor: str | None = None,
-) -> tuple[list[tuple[CachedSequence, int]], list[dict[str, Any]]]:
-    """Cache every session of every world; returns ``[(sequence, world id)]`` and the worlds' info.
+) -> tuple[list[tuple[CachedSequence, int]], list[dict[str, Any]], list[SensorPreset]]:
+    """Cache every session of every world; returns ``[(sequence, world id)]``, the worlds' info and their LiDARs
+    (:func:`world_lidar`; the info records its name).
 
     ``sensor``: the projection the model reads (its config's); ``data_sensor``: the LiDAR of the data, the user's
     (``oreos train --sensor``; default: each dataset's own, else ``sensor``), which the model sees through
@@ -108,10 +112,12 @@ def load_worlds(
     preset = get_sensor(sensor)
     out: list[tuple[CachedSequence, int]] = []
     infos = []
+    lidars: list[SensorPreset] = []
     for g, p in enumerate(paths):
         datasets = open_world(p, sensor=data_sensor or preset.name, source=source)
         info = world_info(p, datasets)
-        info["sensor"] = world_lidar(p, datasets, data_sensor)
+        lidars.append(world_lidar(p, datasets, data_sensor))
+        info["sensor"] = lidars[-1].name
         infos.append(info)
         for ds in datasets:
             label = f"{Path(p).name}/{ds.name}"
@@ -121,4 +127,4 @@ def load_worlds(
                     progress(label, done, total)
 
             out.append((cache_dataset(ds, preset, cache_dir, cb), g))
-    return out, infos
+    return out, infos, lidars
