@@ -1,5 +1,5 @@
 # oreos-eq for every LiDAR (issue 28, stage d): the shipped stage-c weights fine-tuned on simulated worlds of
-# nine LiDARs, every one seen through the model's HDL-64E projection as build-map and localize see it: the
+# eight LiDARs, every one seen through the model's HDL-64E projection as build-map and localize see it: the
 # HDL-64E worlds 160-161 of stages a-c and 170-177 (VLP-16 twice, OS1-64, OS0-64, Livox Avia, HDL-32E,
 # Livox Mid-360, OS1-128). The rings damage empties every other beam of the scan's own LiDAR; a limited field of
 # view (the Avia) draws positives within half its field of its own heading. See docs/training.md, "Every LiDAR".
