@@ -1,6 +1,7 @@
 """Golden outputs of the shipped oreos-eq weights on a fixed, seeded range image.
 
-The values below were computed once from the shipped weights (``src/oreos/weights/oreos-eq.safetensors``,
+The values below were computed once from the shipped weights (``src/oreos/weights/oreos-eq.safetensors``, stage d,
+sha256 ``b103f27c...``,
 loaded by :func:`oreos.models.loading.load_model`) and rounded to 5 decimals. They change when the weights
 are replaced (random weights move ``v`` by up to 0.31) or when the network's arithmetic changes: plain mean
 pooling instead of GeM over azimuth moves ``v`` by up to 0.015. The input is made here, not projected from
@@ -18,10 +19,10 @@ from oreos.models.loading import load_model
 
 ATOL = 5e-5
 """Rounding (5e-6) and float32 differences between machines, well below the changes above."""
-V_FIRST_12 = [0.08761, 0.04142, 0.08143, 0.00968, 0.01109, 0.03875, 0.12143, 0.00469, -0.05097, 0.0165, 0.07355,
-              0.11892]
-W_COLUMN_0 = [0.01215, 0.01375, 0.00583, 0.01355, 0.00251, -0.00744, -0.02525, -0.00403]
-W_CHANNEL_0_COLUMNS_450_TO_453 = [-0.00016, 0.00387, 0.00826, 0.01248]
+V_FIRST_12 = [0.07423, 0.06414, 0.0751, 0.00648, 0.00972, 0.05863, 0.09929, -0.00372, -0.07279, 0.0069, 0.03991,
+              0.07889]
+W_COLUMN_0 = [0.01111, 0.01062, 0.0029, 0.01053, 0.00256, -0.00708, -0.01965, 0.00043]
+W_CHANNEL_0_COLUMNS_450_TO_453 = [0.0019, 0.00631, 0.00812, 0.01137]
 
 
 def seeded_image() -> torch.Tensor:
