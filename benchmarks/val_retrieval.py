@@ -12,7 +12,6 @@ rings_half, and a limited field of view's queries keep the heading they were dri
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from oreos.evaluation.benchmark_report import mean_of
 from oreos.evaluation.benchmark_worlds import world_split
 from oreos.evaluation.damage import for_beams, get_conditions
 from oreos.localization.localizer import load_model
-from oreos.sensors.lookup import get_sensor
+from oreos.training.data import world_lidar
 
 
 def main() -> None:
@@ -45,7 +44,7 @@ def main() -> None:
     for p in args.weights:
         rows.append(ModelRow(str(p), "oreos-eq", load_model(p), False))
     rows.append(ModelRow("oreos-eq random-0", "oreos-eq", random_control(rows[0].model, 0), True))
-    lidar = get_sensor(json.loads((args.data / "simulation.json").read_text()).get("sensor", "hdl64"))
+    lidar = world_lidar(args.data, [])
     conds = for_beams(get_conditions(args.conditions.split(",") if args.conditions else None),
                       lidar.beam_elevations())
     split = world_split(args.data, max_queries=args.queries, name=args.data.name)

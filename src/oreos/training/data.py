@@ -47,11 +47,14 @@ def open_world(path: str | Path, sensor: str | None = None, source: dict[str, An
 
 def world_info(path: str | Path, datasets: Sequence[ScanDataset]) -> dict[str, Any]:
     """What to record about a world in the weights: its folder name, sessions, frames, and
-    the simulator's JSON metadata if there is one (no absolute paths)."""
+    the simulator's JSON metadata if there is one (no absolute paths). Hidden files are skipped: oreos's
+    ownership marker (:data:`oreos.storage.layouts.MARKER`) lists every file of the world, 22 kB a world."""
     path = Path(path)
     info: dict[str, Any] = {"name": path.name, "sessions": len(datasets), "frames": sum(len(d) for d in datasets)}
     metas = {}
     for js in sorted(path.glob("*.json")):
+        if js.name.startswith("."):
+            continue
         try:
             metas[js.name] = json.loads(js.read_text())
         except (OSError, json.JSONDecodeError):
